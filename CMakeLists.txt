@@ -1,0 +1,67 @@
+cmake_minimum_required(VERSION 3.25)
+project(cuffwatch VERSION 0.1.0 LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE RelWithDebInfo)
+endif()
+
+# Where the server finds web/ when no config key says otherwise: the source tree for a build-tree run;
+# the Dockerfile installs web/ and passes its own path.
+set(CUFFWATCH_WEB_ROOT "${CMAKE_SOURCE_DIR}/web" CACHE PATH "default web root compiled into the server")
+
+find_package(PkgConfig REQUIRED)
+find_package(Threads REQUIRED)
+find_package(Boost 1.74 REQUIRED)
+find_package(nlohmann_json 3.10 REQUIRED)
+find_package(SQLite3 REQUIRED)
+pkg_check_modules(SODIUM REQUIRED IMPORTED_TARGET libsodium)
+
+add_compile_options(-Wall -Wextra -Wpedantic -Wshadow -Wno-unused-parameter)
+
+# The embedded defaults: config/cuffwatch.json compiled into the binary, so the server runs without the file.
+set(CW_GENERATED "${CMAKE_BINARY_DIR}/generated")
+file(READ "${CMAKE_SOURCE_DIR}/config/cuffwatch.json" CW_DEFAULT_CONFIG_JSON)
+configure_file(cmake/default_config.cpp.in "${CW_GENERATED}/default_config.cpp" @ONLY)
+set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS "${CMAKE_SOURCE_DIR}/config/cuffwatch.json")
+configure_file(cmake/build_info.hpp.in "${CW_GENERATED}/cuffwatch/build_info.hpp" @ONLY)
+
+file(GLOB CW_MIGRATION_FILES CONFIGURE_DEPENDS "${CMAKE_SOURCE_DIR}/migrations/*.sql")
+add_custom_command(OUTPUT "${CW_GENERATED}/embedded_migrations.cpp"
+  COMMAND ${CMAKE_COMMAND} -DMIGRATIONS_DIR=${CMAKE_SOURCE_DIR}/migrations -DOUT=${CW_GENERATED}/embedded_migrations.cpp
+          -P ${CMAKE_SOURCE_DIR}/cmake/embed_migrations.cmake
+  DEPENDS ${CW_MIGRATION_FILES} "${CMAKE_SOURCE_DIR}/cmake/embed_migrations.cmake")
+
+# ---- the core library -------------------------------------------------------------------------
+file(GLOB_RECURSE CW_CORE_SOURCES CONFIGURE_DEPENDS src/*.cpp)
+add_library(cuffwatch_core STATIC ${CW_CORE_SOURCES} "${CW_GENERATED}/default_config.cpp" "${CW_GENERATED}/embedded_migrations.cpp")
+target_include_directories(cuffwatch_core PUBLIC include "${CW_GENERATED}")
+target_link_libraries(cuffwatch_core PUBLIC nlohmann_json::nlohmann_json SQLite::SQLite3 PkgConfig::SODIUM Threads::Threads)
+target_compile_definitions(cuffwatch_core PRIVATE CUFFWATCH_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+
+# ---- the server ---------------------------------------------------------------------------------
+file(GLOB_RECURSE CW_SERVER_SOURCES CONFIGURE_DEPENDS server/*.cpp)
+list(FILTER CW_SERVER_SOURCES EXCLUDE REGEX ".*/main\\.cpp$")
+add_library(cuffwatch_server STATIC ${CW_SERVER_SOURCES})
+target_include_directories(cuffwatch_server PUBLIC server)
+target_link_libraries(cuffwatch_server PUBLIC cuffwatch_core Boost::headers)
+target_compile_definitions(cuffwatch_server PUBLIC BOOST_ASIO_NO_DEPRECATED BOOST_BEAST_USE_STD_STRING_VIEW
+  PRIVATE CUFFWATCH_WEB_ROOT="${CUFFWATCH_WEB_ROOT}")
+
+add_executable(cuffwatch server/main.cpp)
+target_link_libraries(cuffwatch PRIVATE cuffwatch_server)
+set_target_properties(cuffwatch PROPERTIES RUNTIME_OUTPUT_DIRECTORY "${CMAKE_BINARY_DIR}/server")
+install(TARGETS cuffwatch RUNTIME DESTINATION bin)
+install(DIRECTORY web/ DESTINATION share/cuffwatch/web)
+
+# ---- tests and benches --------------------------------------------------------------------------
+include(CTest)
+if(BUILD_TESTING)
+  add_subdirectory(tests)
+endif()
+option(CUFFWATCH_BUILD_BENCH "build the Google Benchmark programs" ON)
+if(CUFFWATCH_BUILD_BENCH)
+  add_subdirectory(bench)
+endif()

@@ -1,0 +1,95 @@
+// The stored aggregates as plain structs (one per table family), shared by the repositories and the API.
+// Times are ISO-8601 UTC strings as stored; dates are YYYY-MM-DD.
+#pragma once
+
+#include <cstdint>
+#include <optional>
+#include <string>
+#include <vector>
+
+namespace cuffwatch::store {
+
+using Id = std::int64_t;
+
+struct UserRecord {
+  Id id = 0;
+  std::string username;
+  std::string display_name;
+  std::string role;            // admin | clinician | teleoperator | device
+  std::string password_hash;   // argon2id, libsodium's encoded form
+  bool disabled = false;
+  std::string created_at, updated_at;
+};
+
+struct TokenRecord {
+  Id id = 0;
+  std::string token_hash;      // hash of the secret; the secret itself is never stored
+  std::string kind;            // session | service
+  Id user_id = 0;
+  std::string role;            // the role the token is scoped to
+  std::string name;
+  std::string created_at;
+  std::optional<std::string> expires_at, revoked_at;
+};
+
+struct PatientRecord {
+  Id id = 0;
+  std::string pseudonym;
+  std::string name;
+  std::string date_of_birth;
+  std::string sex;
+  std::string affected_side;
+  std::string diagnosis_tendon = "none";
+  std::string diagnosis_condition = "intact";
+  std::optional<std::string> surgery_date;
+  std::string notes;
+  std::vector<Id> clinician_ids;
+  bool archived = false;
+  std::string created_at, updated_at;
+  std::int64_t version = 1;
+};
+
+struct SessionRecord {
+  Id id = 0;
+  Id patient_id = 0;
+  std::optional<Id> clinician_id, teleoperator_id;
+  std::string status = "planned";   // planned | started | finished | aborted
+  std::string protocol;
+  std::string notes;
+  std::optional<std::string> scheduled_at, started_at, finished_at;
+  bool archived = false;
+  std::string created_at, updated_at;
+  std::int64_t version = 1;
+};
+
+struct AuditRecord {
+  Id id = 0;
+  std::string at;
+  std::optional<Id> actor_id;
+  std::string actor_username;      // filled on read
+  std::string action;              // e.g. patient.update
+  std::string target_type;         // user | token | patient | session
+  std::optional<Id> target_id;
+  std::string target_ref;          // pseudonym for patients, username for users; never personal data
+  std::string changes = "{}";      // JSON object
+};
+
+// Keyset pagination: the sort key and id of the last row a page returned.
+struct Keyset {
+  std::string key;
+  Id id = 0;
+};
+
+// Who is asking decides which patients and sessions a query can see.
+struct Visibility {
+  enum class Scope { all, clinician, teleoperator, none } scope = Scope::all;
+  Id user_id = 0;
+};
+
+template <class T>
+struct Page {
+  std::vector<T> items;
+  std::optional<Keyset> next;   // present when there may be more rows
+};
+
+}  // namespace cuffwatch::store

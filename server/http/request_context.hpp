@@ -1,0 +1,37 @@
+// What a handler gets: the request, its decoded path and query, path parameters, and the principal
+// it acts as (after authentication), plus helpers to read query parameters strictly.
+#pragma once
+
+#include <cstdint>
+#include <map>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "auth/principal.hpp"
+#include "http/types.hpp"
+
+namespace cuffwatch::server {
+
+struct RequestContext {
+  const Request& request;
+  std::string path;
+  std::multimap<std::string, std::string> query;
+  std::vector<std::int64_t> params;
+  std::optional<auth::Principal> principal;
+  std::string bearer;   // the raw token of this request (never logged)
+
+  const auth::Principal& who() const { return *principal; }
+  std::int64_t param(std::size_t i) const { return params.at(i); }
+
+  // Query parameters: each may appear once; anything not in `allowed` is an error (invalid_query).
+  void allow_query(std::initializer_list<const char*> allowed) const;
+  std::optional<std::string> query_string(const std::string& name) const;
+  std::optional<std::int64_t> query_int(const std::string& name, std::int64_t min, std::int64_t max) const;
+  std::optional<bool> query_bool(const std::string& name) const;
+  // ISO-8601 time parameter, normalised to the stored form.
+  std::optional<std::string> query_time(const std::string& name) const;
+  int query_limit() const;   // limit: 1..200, default 50
+};
+
+}  // namespace cuffwatch::server

@@ -1,0 +1,22 @@
+# Unit tests (GoogleTest) and the node-driven integration, API and browser tests, all registered with CTest.
+find_package(GTest REQUIRED)
+
+file(GLOB CW_UNIT_SOURCES CONFIGURE_DEPENDS unit/*_test.cpp)
+add_executable(cuffwatch_unit_tests ${CW_UNIT_SOURCES})
+target_link_libraries(cuffwatch_unit_tests PRIVATE cuffwatch_server GTest::gtest GTest::gtest_main GTest::gmock)
+target_compile_definitions(cuffwatch_unit_tests PRIVATE CUFFWATCH_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+include(GoogleTest)
+gtest_discover_tests(cuffwatch_unit_tests DISCOVERY_TIMEOUT 30)
+
+# Every tests/{integration,api,e2e}/*.test.mjs is one CTest test run by node's test runner against the real server.
+find_program(NODE_EXECUTABLE node REQUIRED)
+foreach(kind integration api e2e)
+  file(GLOB files CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${kind}/*.test.mjs)
+  foreach(f ${files})
+    get_filename_component(name "${f}" NAME_WE)
+    add_test(NAME ${kind}.${name} COMMAND ${NODE_EXECUTABLE} --test --test-reporter=spec "${f}"
+             WORKING_DIRECTORY ${CMAKE_SOURCE_DIR})
+    set_tests_properties(${kind}.${name} PROPERTIES
+      ENVIRONMENT "CUFFWATCH_BIN=$<TARGET_FILE:cuffwatch>" TIMEOUT 600 LABELS ${kind})
+  endforeach()
+endforeach()
