@@ -56,6 +56,8 @@ set_target_properties(cuffwatch PROPERTIES RUNTIME_OUTPUT_DIRECTORY "${CMAKE_BIN
 install(TARGETS cuffwatch RUNTIME DESTINATION bin)
 install(DIRECTORY web/ DESTINATION share/cuffwatch/web)
 
+add_subdirectory(tools)
+
 # ---- tests and benches --------------------------------------------------------------------------
 include(CTest)
 if(BUILD_TESTING)

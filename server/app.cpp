@@ -166,7 +166,7 @@ void audit(store::Connection& conn, const App& app, std::optional<store::Id> act
   a.target_type = e.target_type;
   a.target_id = e.target_id;
   a.target_ref = e.target_ref;
-  a.changes = e.changes.dump();
+  a.changes = e.changes.is_object() ? e.changes.dump() : "{}";
   store::AuditRepository(conn).append(a);
 }
 

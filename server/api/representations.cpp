@@ -2,80 +2,93 @@
 
 namespace cuffwatch::server::api {
 
-using nlohmann::json;
-
-namespace {
-template <class T>
-json or_null(const std::optional<T>& v) {
-  return v ? json(*v) : json(nullptr);
-}
-}  // namespace
-
-json user_json(const store::UserRecord& u) {
-  return {{"id", u.id},
-          {"username", u.username},
-          {"display_name", u.display_name},
-          {"role", u.role},
-          {"disabled", u.disabled},
-          {"created_at", u.created_at},
-          {"updated_at", u.updated_at}};
+Response raw_json_response(http::status status, std::string body) {
+  Response r{status, 11};
+  r.set(http::field::content_type, "application/json; charset=utf-8");
+  r.body() = std::move(body);
+  r.prepare_payload();
+  return r;
 }
 
-json service_token_json(const store::TokenRecord& t) {
-  return {{"id", t.id},
-          {"name", t.name},
-          {"role", t.role},
-          {"user_id", t.user_id},
-          {"created_at", t.created_at},
-          {"expires_at", or_null(t.expires_at)},
-          {"revoked_at", or_null(t.revoked_at)}};
+void write(JsonWriter& w, const store::UserRecord& u) {
+  w.begin_object()
+      .field("id", u.id)
+      .field("username", u.username)
+      .field("display_name", u.display_name)
+      .field("role", u.role)
+      .field("disabled", u.disabled)
+      .field("created_at", u.created_at)
+      .field("updated_at", u.updated_at)
+      .end_object();
 }
 
-json patient_json(const store::PatientRecord& p) {
-  return {{"id", p.id},
-          {"pseudonym", p.pseudonym},
-          {"name", p.name},
-          {"date_of_birth", p.date_of_birth},
-          {"sex", p.sex},
-          {"affected_side", p.affected_side},
-          {"diagnosis", {{"tendon", p.diagnosis_tendon}, {"condition", p.diagnosis_condition}, {"surgery_date", or_null(p.surgery_date)}}},
-          {"notes", p.notes},
-          {"clinician_ids", p.clinician_ids},
-          {"archived", p.archived},
-          {"created_at", p.created_at},
-          {"updated_at", p.updated_at},
-          {"version", p.version}};
+void write_service_token(JsonWriter& w, const store::TokenRecord& t) {
+  w.begin_object()
+      .field("id", t.id)
+      .field("name", t.name)
+      .field("role", t.role)
+      .field("user_id", t.user_id)
+      .field("created_at", t.created_at)
+      .field("expires_at", t.expires_at)
+      .field("revoked_at", t.revoked_at)
+      .end_object();
 }
 
-json session_json(const store::SessionRecord& s) {
-  return {{"id", s.id},
-          {"patient_id", s.patient_id},
-          {"clinician_id", or_null(s.clinician_id)},
-          {"teleoperator_id", or_null(s.teleoperator_id)},
-          {"status", s.status},
-          {"protocol", s.protocol},
-          {"notes", s.notes},
-          {"scheduled_at", or_null(s.scheduled_at)},
-          {"started_at", or_null(s.started_at)},
-          {"finished_at", or_null(s.finished_at)},
-          {"archived", s.archived},
-          {"created_at", s.created_at},
-          {"updated_at", s.updated_at},
-          {"version", s.version}};
+void write(JsonWriter& w, const store::PatientRecord& p) {
+  w.begin_object()
+      .field("id", p.id)
+      .field("pseudonym", p.pseudonym)
+      .field("name", p.name)
+      .field("date_of_birth", p.date_of_birth)
+      .field("sex", p.sex)
+      .field("affected_side", p.affected_side);
+  w.key("diagnosis")
+      .begin_object()
+      .field("tendon", p.diagnosis_tendon)
+      .field("condition", p.diagnosis_condition)
+      .field("surgery_date", p.surgery_date)
+      .end_object();
+  w.field("notes", p.notes).key("clinician_ids").begin_array();
+  for (auto id : p.clinician_ids) w.value(id);
+  w.end_array()
+      .field("archived", p.archived)
+      .field("created_at", p.created_at)
+      .field("updated_at", p.updated_at)
+      .field("version", p.version)
+      .end_object();
 }
 
-json audit_json(const store::AuditRecord& a) {
-  json changes = json::parse(a.changes, nullptr, false);
-  if (changes.is_discarded()) changes = json::object();
-  return {{"id", a.id},
-          {"at", a.at},
-          {"actor_id", or_null(a.actor_id)},
-          {"actor_username", a.actor_username},
-          {"action", a.action},
-          {"target_type", a.target_type},
-          {"target_id", or_null(a.target_id)},
-          {"target_ref", a.target_ref},
-          {"changes", std::move(changes)}};
+void write(JsonWriter& w, const store::SessionRecord& s) {
+  w.begin_object()
+      .field("id", s.id)
+      .field("patient_id", s.patient_id)
+      .field("clinician_id", s.clinician_id)
+      .field("teleoperator_id", s.teleoperator_id)
+      .field("status", s.status)
+      .field("protocol", s.protocol)
+      .field("notes", s.notes)
+      .field("scheduled_at", s.scheduled_at)
+      .field("started_at", s.started_at)
+      .field("finished_at", s.finished_at)
+      .field("archived", s.archived)
+      .field("created_at", s.created_at)
+      .field("updated_at", s.updated_at)
+      .field("version", s.version)
+      .end_object();
+}
+
+void write(JsonWriter& w, const store::AuditRecord& a) {
+  w.begin_object()
+      .field("id", a.id)
+      .field("at", a.at)
+      .field("actor_id", a.actor_id)
+      .field("actor_username", a.actor_username)
+      .field("action", a.action)
+      .field("target_type", a.target_type)
+      .field("target_id", a.target_id)
+      .field("target_ref", a.target_ref);
+  w.key("changes").raw(a.changes.empty() ? std::string_view("{}") : std::string_view(a.changes));
+  w.end_object();
 }
 
 }  // namespace cuffwatch::server::api

@@ -25,7 +25,7 @@ void register_audit_routes(Router& r, App& app) {
     auto page = store::AuditRepository(*conn).list(f, after, ctx.query_limit());
     std::optional<std::string> next;
     if (page.next) next = api::encode_cursor(*page.next, "audit");
-    return json_response(http::status::ok, api::page_json(page.items, api::audit_json, next));
+    return api::page_response(page.items, [](api::JsonWriter& w, const store::AuditRecord& a) { api::write(w, a); }, next);
   });
 }
 

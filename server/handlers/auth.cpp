@@ -45,7 +45,7 @@ Response login(App& app, RequestContext& ctx) {
     throw Error(ErrorKind::unauthorized, "invalid_credentials", "wrong username or password");
   }
   if (user->disabled) {
-    audit(*conn, app, user->id, {"auth.login_failed", "user", user->id, user->username, {{"reason", "disabled"}}});
+    audit(*conn, app, user->id, {"auth.login_failed", "user", user->id, user->username, {{"reason", {{"to", "account_disabled"}}}}});
     tx.commit();
     throw Error(ErrorKind::forbidden, "account_disabled", "this account is disabled; ask an administrator");
   }
@@ -60,8 +60,12 @@ Response login(App& app, RequestContext& ctx) {
   store::TokenRepository(*conn).insert(t);
   audit(*conn, app, user->id, {"auth.login", "user", user->id, user->username, {}});
   tx.commit();
-  return json_response(http::status::ok,
-                       {{"token", token}, {"token_type", "Bearer"}, {"expires_at", *t.expires_at}, {"user", api::user_json(*user)}});
+  std::string out;
+  api::JsonWriter w(out);
+  w.begin_object().field("token", token).field("token_type", "Bearer").field("expires_at", *t.expires_at).key("user");
+  api::write(w, *user);
+  w.end_object();
+  return api::raw_json_response(http::status::ok, std::move(out));
 }
 
 Response logout(App& app, RequestContext& ctx) {
@@ -77,11 +81,20 @@ Response logout(App& app, RequestContext& ctx) {
 
 Response me(App&, RequestContext& ctx) {
   ctx.allow_query({});
-  auto j = api::user_json(ctx.who().user);
-  j["token"] = {{"kind", ctx.who().token_kind},
-                {"role", ctx.who().token_role},
-                {"expires_at", ctx.who().token_expires_at ? nlohmann::json(*ctx.who().token_expires_at) : nlohmann::json(nullptr)}};
-  return json_response(http::status::ok, j);
+  std::string out;
+  api::JsonWriter w(out);
+  api::write(w, ctx.who().user);
+  out.pop_back();  // reopen the user object to add the token's description
+  out += ',';
+  out += "\"token\":";
+  api::JsonWriter token_writer(out);
+  token_writer.begin_object()
+      .field("kind", ctx.who().token_kind)
+      .field("role", ctx.who().token_role)
+      .field("expires_at", ctx.who().token_expires_at)
+      .end_object();
+  out += '}';
+  return api::raw_json_response(http::status::ok, std::move(out));
 }
 
 Response change_password(App& app, RequestContext& ctx) {

@@ -9,9 +9,13 @@ void check_username(const std::string& field, const std::string& u) {
 }
 
 void check_password(const App& app, const std::string& field, const std::string& p) {
+  // The minimum counts characters (what people type), the maximum bytes (what the hash reads).
   const auto min = static_cast<std::size_t>(app.config().auth.min_password_length);
-  if (p.size() < min || p.size() > 1024)
-    throw common::invalid_field(field, "'" + field + "' must be " + std::to_string(min) + " to 1024 bytes long");
+  std::size_t chars = 0;
+  for (unsigned char c : p) chars += (c & 0xC0) != 0x80;
+  if (chars < min || p.size() > 1024)
+    throw common::invalid_field(field, "'" + field + "' must be at least " + std::to_string(min) +
+                                           " characters (and at most 1024 bytes) long");
 }
 
 }  // namespace cuffwatch::server

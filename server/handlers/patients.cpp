@@ -116,7 +116,7 @@ Response list_patients(App& app, RequestContext& ctx) {
   auto page = store::PatientRepository(*conn).list(q);
   std::optional<std::string> next;
   if (page.next) next = api::encode_cursor(*page.next, "patients:" + sort);
-  return json_response(http::status::ok, api::page_json(page.items, api::patient_json, next));
+  return api::page_response(page.items, [](api::JsonWriter& w, const store::PatientRecord& p) { api::write(w, p); }, next);
 }
 
 Response create_patient(App& app, RequestContext& ctx) {
@@ -139,14 +139,14 @@ Response create_patient(App& app, RequestContext& ctx) {
   p.id = store::PatientRepository(*conn).insert(p);
   audit(*conn, app, ctx.who().user.id, {"patient.create", "patient", p.id, p.pseudonym, diff(store::PatientRecord{}, p)});
   tx.commit();
-  return json_response(http::status::created, api::patient_json(p));
+  return api::record_response(http::status::created, p);
 }
 
 Response get_patient(App& app, RequestContext& ctx) {
   require(ctx, auth::kPatientsRead);
   ctx.allow_query({});
   auto conn = app.pool().acquire();
-  return json_response(http::status::ok, api::patient_json(visible_patient(*conn, ctx, ctx.param(0))));
+  return api::record_response(http::status::ok, visible_patient(*conn, ctx, ctx.param(0)));
 }
 
 Response write_patient(App& app, RequestContext& ctx, const char* action, std::optional<bool> archive) {
@@ -181,7 +181,7 @@ Response write_patient(App& app, RequestContext& ctx, const char* action, std::o
     audit(*conn, app, ctx.who().user.id, {action, "patient", p.id, p.pseudonym, changes});
   }
   tx.commit();
-  return json_response(http::status::ok, api::patient_json(p));
+  return api::record_response(http::status::ok, p);
 }
 
 }  // namespace

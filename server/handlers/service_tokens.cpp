@@ -46,9 +46,15 @@ Response create_token(App& app, RequestContext& ctx) {
   audit(*conn, app, ctx.who().user.id,
         {"service_token.create", "token", t.id, t.name, {{"role", {{"to", t.role}}}, {"user_id", {{"to", t.user_id}}}}});
   tx.commit();
-  auto j = api::service_token_json(t);
-  j["token"] = secret;
-  return json_response(http::status::created, j);
+  // The one response that carries the secret: the token object with "token" added.
+  std::string out;
+  api::JsonWriter w(out);
+  api::write_service_token(w, t);
+  out.pop_back();
+  out += ",\"token\":";
+  api::JsonWriter(out).value(secret);
+  out += '}';
+  return api::raw_json_response(http::status::created, std::move(out));
 }
 
 Response list_tokens(App& app, RequestContext& ctx) {
@@ -62,7 +68,7 @@ Response list_tokens(App& app, RequestContext& ctx) {
                                                          ctx.query_limit());
   std::optional<std::string> next;
   if (page.next) next = api::encode_cursor(*page.next, "service-tokens");
-  return json_response(http::status::ok, api::page_json(page.items, api::service_token_json, next));
+  return api::page_response(page.items, api::write_service_token, next);
 }
 
 Response revoke_token(App& app, RequestContext& ctx) {

@@ -84,7 +84,7 @@ Response list_sessions(App& app, RequestContext& ctx, std::optional<store::Id> p
   auto page = store::SessionRepository(*conn).list(q);
   std::optional<std::string> next;
   if (page.next) next = api::encode_cursor(*page.next, "sessions:" + sort);
-  return json_response(http::status::ok, api::page_json(page.items, api::session_json, next));
+  return api::page_response(page.items, [](api::JsonWriter& w, const store::SessionRecord& s) { api::write(w, s); }, next);
 }
 
 Response create_session(App& app, RequestContext& ctx) {
@@ -116,14 +116,14 @@ Response create_session(App& app, RequestContext& ctx) {
   auto p = store::PatientRepository(*conn).find(s.patient_id);
   audit(*conn, app, ctx.who().user.id, {"session.create", "session", s.id, p ? p->pseudonym : "", diff(store::SessionRecord{}, s)});
   tx.commit();
-  return json_response(http::status::created, api::session_json(s));
+  return api::record_response(http::status::created, s);
 }
 
 Response get_session(App& app, RequestContext& ctx) {
   require(ctx, auth::kSessionsRead);
   ctx.allow_query({});
   auto conn = app.pool().acquire();
-  return json_response(http::status::ok, api::session_json(visible_session(*conn, ctx, ctx.param(0))));
+  return api::record_response(http::status::ok, visible_session(*conn, ctx, ctx.param(0)));
 }
 
 // Edits (PATCH), status transitions and archiving share one write path.
@@ -177,7 +177,7 @@ Response write_session(App& app, RequestContext& ctx, Write what) {
     audit(*conn, app, ctx.who().user.id, {action, "session", s.id, p ? p->pseudonym : "", changes});
   }
   tx.commit();
-  return json_response(http::status::ok, api::session_json(s));
+  return api::record_response(http::status::ok, s);
 }
 
 }  // namespace

@@ -34,7 +34,7 @@ Response list_users(App& app, RequestContext& ctx) {
   auto page = store::UserRepository(*conn).list(f, after, ctx.query_limit());
   std::optional<std::string> next;
   if (page.next) next = api::encode_cursor(*page.next, "users");
-  return json_response(http::status::ok, api::page_json(page.items, api::user_json, next));
+  return api::page_response(page.items, [](api::JsonWriter& w, const store::UserRecord& u) { api::write(w, u); }, next);
 }
 
 Response create_user(App& app, RequestContext& ctx) {
@@ -58,14 +58,14 @@ Response create_user(App& app, RequestContext& ctx) {
   audit(*conn, app, ctx.who().user.id,
         {"user.create", "user", u.id, u.username, {{"role", {{"to", u.role}}}, {"display_name", {{"to", u.display_name}}}}});
   tx.commit();
-  return json_response(http::status::created, api::user_json(u));
+  return api::record_response(http::status::created, u);
 }
 
 Response get_user(App& app, RequestContext& ctx) {
   require(ctx, auth::kUsersAdmin);
   ctx.allow_query({});
   auto conn = app.pool().acquire();
-  return json_response(http::status::ok, api::user_json(load_user(*conn, ctx.param(0))));
+  return api::record_response(http::status::ok, load_user(*conn, ctx.param(0)));
 }
 
 Response update_user(App& app, RequestContext& ctx) {
@@ -95,7 +95,7 @@ Response update_user(App& app, RequestContext& ctx) {
     audit(*conn, app, ctx.who().user.id, {"user.update", "user", u.id, u.username, changes});
   }
   tx.commit();
-  return json_response(http::status::ok, api::user_json(u));
+  return api::record_response(http::status::ok, u);
 }
 
 Response reset_password(App& app, RequestContext& ctx) {

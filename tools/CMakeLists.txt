@@ -1,0 +1,4 @@
+# Command-line tools. cuffwatch-seed fills a database with synthetic records (benchmarks, demos).
+add_executable(cuffwatch-seed seed_main.cpp)
+target_link_libraries(cuffwatch-seed PRIVATE cuffwatch_core)
+set_target_properties(cuffwatch-seed PROPERTIES RUNTIME_OUTPUT_DIRECTORY "${CMAKE_BINARY_DIR}/tools")
