@@ -1,0 +1,23 @@
+#include "api/json_writer.hpp"
+
+#include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
+
+using cuffwatch::server::api::JsonWriter;
+
+// Whatever the writer produces must parse back to the same values, however odd the strings.
+TEST(JsonWriter, EscapesEverythingThatNeedsIt) {
+  const std::string nasty = "quote\" back\\slash \n\r\t \x01\x1f\x7f '; DROP TABLE patients; -- Zoë 🦾 漢字";
+  std::string out;
+  JsonWriter w(out);
+  w.begin_object().field("s", nasty).field("n", std::int64_t{-42}).field("b", true);
+  w.key("none").null().key("list").begin_array().value(1).value(2).end_array();
+  w.key("empty").begin_object().end_object().end_object();
+  const auto j = nlohmann::json::parse(out);
+  EXPECT_EQ(j["s"], nasty);
+  EXPECT_EQ(j["n"], -42);
+  EXPECT_EQ(j["b"], true);
+  EXPECT_TRUE(j["none"].is_null());
+  EXPECT_EQ(j["list"], nlohmann::json::array({1, 2}));
+  EXPECT_TRUE(j["empty"].is_object() && j["empty"].empty());
+}
