@@ -89,6 +89,8 @@ int main(int argc, char** argv) {
 
   try {
     server::auth::init_crypto();
+    // Everything the server creates (database, WAL, first-start secrets) is readable by its own user only.
+    ::umask(0077);
     const std::filesystem::path data_dir = std::filesystem::absolute(config.data_dir);
     std::filesystem::create_directories(data_dir);
     ::chmod(data_dir.c_str(), 0700);
