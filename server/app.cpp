@@ -131,6 +131,7 @@ Response App::handle(const Request& req, const RouteMatch& match) {
     res = error_response(http::status::internal_server_error, "internal", "the server failed to handle the request", {}, req.version());
   }
   res.version(req.version());
+  if (res.result() == http::status::unauthorized) res.set(http::field::www_authenticate, "Bearer realm=\"cuffwatch\"");
   add_security_headers(res, api);
   if (draining_) res.keep_alive(false);
   else res.keep_alive(req.keep_alive());

@@ -55,6 +55,9 @@ class JsonObjectReader {
   std::set<std::string> seen_;
 };
 
+// Strict UTF-8: no overlong forms, no surrogates, nothing past U+10FFFF.
+bool valid_utf8(std::string_view s);
+
 // Parses the body as a JSON object: malformed_json / invalid_field on failure.
 nlohmann::json parse_object(std::string_view body);
 

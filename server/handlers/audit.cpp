@@ -20,7 +20,7 @@ void register_audit_routes(Router& r, App& app) {
     f.from = ctx.query_time("from");
     f.to = ctx.query_time("to");
     std::optional<store::Keyset> after;
-    if (auto c = ctx.query_string("cursor")) after = api::decode_cursor(*c, "audit");
+    after = ctx.query_cursor("audit");
     auto conn = app.pool().acquire();
     auto page = store::AuditRepository(*conn).list(f, after, ctx.query_limit());
     std::optional<std::string> next;

@@ -110,7 +110,7 @@ Response list_patients(App& app, RequestContext& ctx) {
   else if (key == "name") q.sort = store::PatientSort::name;
   else if (key == "created_at") q.sort = store::PatientSort::created_at;
   else throw common::Error(common::ErrorKind::invalid_input, "invalid_query", "'sort' must be pseudonym, name or created_at, optionally with a leading '-'", "sort");
-  if (auto c = ctx.query_string("cursor")) q.after = api::decode_cursor(*c, "patients:" + sort);
+  q.after = ctx.query_cursor("patients:" + sort);
   q.limit = ctx.query_limit();
   auto conn = app.pool().acquire();
   auto page = store::PatientRepository(*conn).list(q);

@@ -61,7 +61,7 @@ Response list_tokens(App& app, RequestContext& ctx) {
   require(ctx, auth::kSelf);
   ctx.allow_query({"limit", "cursor"});
   std::optional<store::Keyset> after;
-  if (auto c = ctx.query_string("cursor")) after = api::decode_cursor(*c, "service-tokens");
+  after = ctx.query_cursor("service-tokens");
   auto conn = app.pool().acquire();
   const bool all = ctx.who().can(auth::kUsersAdmin);
   auto page = store::TokenRepository(*conn).list_service(all ? std::nullopt : std::optional(ctx.who().user.id), after,

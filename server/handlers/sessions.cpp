@@ -79,7 +79,7 @@ Response list_sessions(App& app, RequestContext& ctx, std::optional<store::Id> p
   if (key == "created_at") q.sort = store::SessionSort::created_at;
   else if (key == "scheduled_at") q.sort = store::SessionSort::scheduled_at;
   else throw common::Error(common::ErrorKind::invalid_input, "invalid_query", "'sort' must be created_at or scheduled_at, optionally with a leading '-'", "sort");
-  if (auto c = ctx.query_string("cursor")) q.after = api::decode_cursor(*c, "sessions:" + sort);
+  q.after = ctx.query_cursor("sessions:" + sort);
   q.limit = ctx.query_limit();
   auto page = store::SessionRepository(*conn).list(q);
   std::optional<std::string> next;

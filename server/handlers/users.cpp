@@ -29,7 +29,7 @@ Response list_users(App& app, RequestContext& ctx) {
     throw common::Error(common::ErrorKind::invalid_input, "invalid_query", "'role' must be admin, clinician, teleoperator or device", "role");
   f.disabled = ctx.query_bool("disabled");
   std::optional<store::Keyset> after;
-  if (auto c = ctx.query_string("cursor")) after = api::decode_cursor(*c, "users");
+  after = ctx.query_cursor("users");
   auto conn = app.pool().acquire();
   auto page = store::UserRepository(*conn).list(f, after, ctx.query_limit());
   std::optional<std::string> next;
@@ -117,13 +117,14 @@ Response reset_password(App& app, RequestContext& ctx) {
   u.password_hash = hash;
   u.updated_at = app.now();
   store::UserRepository(*conn).update(u);
-  store::TokenRepository(*conn).revoke_all_for_user(u.id, app.now(), "session");
+  store::TokenRepository(*conn).revoke_all_for_user(u.id, app.now());  // service tokens too
   audit(*conn, app, ctx.who().user.id, {"user.password_reset", "user", u.id, u.username, {{"password", {{"changed", true}}}}});
   tx.commit();
   return no_content();
 }
 
-Response list_clinicians(App& app, RequestContext& ctx) {
+// Active accounts of one role, for the pickers of the patient and session forms.
+Response list_staff(App& app, RequestContext& ctx, const char* role) {
   require(ctx, auth::kCliniciansList);
   ctx.allow_query({});
   auto conn = app.pool().acquire();
@@ -131,7 +132,7 @@ Response list_clinicians(App& app, RequestContext& ctx) {
   nlohmann::json items = nlohmann::json::array();
   std::optional<store::Keyset> after;
   do {
-    auto page = users.list({"clinician", false}, after, 200);
+    auto page = users.list({role, false}, after, 200);
     for (const auto& u : page.items) items.push_back({{"id", u.id}, {"username", u.username}, {"display_name", u.display_name}});
     after = page.next;
   } while (after);
@@ -146,7 +147,8 @@ void register_user_routes(Router& r, App& app) {
   r.add(http::verb::get, "/api/v1/users/{id}", [&app](RequestContext& c) { return get_user(app, c); });
   r.add(http::verb::patch, "/api/v1/users/{id}", [&app](RequestContext& c) { return update_user(app, c); });
   r.add(http::verb::post, "/api/v1/users/{id}/password", [&app](RequestContext& c) { return reset_password(app, c); }).blocking = true;
-  r.add(http::verb::get, "/api/v1/clinicians", [&app](RequestContext& c) { return list_clinicians(app, c); });
+  r.add(http::verb::get, "/api/v1/clinicians", [&app](RequestContext& c) { return list_staff(app, c, "clinician"); });
+  r.add(http::verb::get, "/api/v1/teleoperators", [&app](RequestContext& c) { return list_staff(app, c, "teleoperator"); });
 }
 
 }  // namespace cuffwatch::server

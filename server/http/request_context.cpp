@@ -2,6 +2,7 @@
 
 #include <charconv>
 
+#include "api/cursor.hpp"
 #include "cuffwatch/common/error.hpp"
 #include "cuffwatch/common/time_format.hpp"
 
@@ -25,11 +26,17 @@ void RequestContext::allow_query(std::initializer_list<const char*> allowed) con
   }
 }
 
-std::optional<std::string> RequestContext::query_string(const std::string& name) const {
+std::optional<std::string> RequestContext::query_string(const std::string& name, std::size_t max_length) const {
   auto it = query.find(name);
   if (it == query.end()) return std::nullopt;
-  if (it->second.size() > 200) throw bad_query(name, "query parameter '" + name + "' is too long");
+  if (it->second.size() > max_length) throw bad_query(name, "query parameter '" + name + "' is too long");
   return it->second;
+}
+
+std::optional<store::Keyset> RequestContext::query_cursor(const std::string& sort) const {
+  auto it = query.find("cursor");
+  if (it == query.end()) return std::nullopt;
+  return api::decode_cursor(it->second, sort);
 }
 
 std::optional<std::int64_t> RequestContext::query_int(const std::string& name, std::int64_t min, std::int64_t max) const {

@@ -26,7 +26,9 @@ struct RequestContext {
 
   // Query parameters: each may appear once; anything not in `allowed` is an error (invalid_query).
   void allow_query(std::initializer_list<const char*> allowed) const;
-  std::optional<std::string> query_string(const std::string& name) const;
+  std::optional<std::string> query_string(const std::string& name, std::size_t max_length = 200) const;
+  // The `cursor` parameter decoded for a list sorted by `sort` (invalid_cursor when it does not fit).
+  std::optional<store::Keyset> query_cursor(const std::string& sort) const;
   std::optional<std::int64_t> query_int(const std::string& name, std::int64_t min, std::int64_t max) const;
   std::optional<bool> query_bool(const std::string& name) const;
   // ISO-8601 time parameter, normalised to the stored form.

@@ -6,6 +6,8 @@
 
 #include <nlohmann/json.hpp>
 
+#include "cuffwatch/common/text.hpp"
+
 namespace cuffwatch::store {
 namespace {
 
@@ -32,10 +34,7 @@ PatientRecord read_patient(const Statement& s) {
   return p;
 }
 
-std::string fold(std::string s) {
-  std::transform(s.begin(), s.end(), s.begin(), [](unsigned char ch) { return static_cast<char>(std::tolower(ch)); });
-  return s;
-}
+std::string fold(const std::string& s) { return common::fold_case(s); }
 
 std::string like_pattern(const std::string& needle) {
   std::string out = "%";

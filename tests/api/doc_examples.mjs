@@ -19,6 +19,7 @@ export const CONTRACT_ENDPOINTS = [
   ['PATCH', '/api/v1/users/{id}'],
   ['POST', '/api/v1/users/{id}/password'],
   ['GET', '/api/v1/clinicians'],
+  ['GET', '/api/v1/teleoperators'],
   ['POST', '/api/v1/service-tokens'],
   ['GET', '/api/v1/service-tokens'],
   ['DELETE', '/api/v1/service-tokens/{id}'],

@@ -21,3 +21,25 @@ TEST(JsonWriter, EscapesEverythingThatNeedsIt) {
   EXPECT_EQ(j["list"], nlohmann::json::array({1, 2}));
   EXPECT_TRUE(j["empty"].is_object() && j["empty"].empty());
 }
+
+#include "api/json_body.hpp"
+#include "cuffwatch/common/text.hpp"
+
+TEST(Text, FoldsEuropeanCapitals) {
+  using cuffwatch::common::fold_case;
+  EXPECT_EQ(fold_case("Jürgen ÖLMANN-Çelik"), "jürgen ölmann-çelik");
+  EXPECT_EQ(fold_case("ŁUKASZ ŻÓŁW"), "łukasz żółw");
+  EXPECT_EQ(fold_case("ΑΘΗΝΑ Иванов"), "αθηνα иванов");
+  EXPECT_EQ(fold_case("漢字 🦾 ×"), "漢字 🦾 ×");
+}
+
+TEST(Utf8, StrictValidation) {
+  using cuffwatch::server::api::valid_utf8;
+  EXPECT_TRUE(valid_utf8("plain ascii"));
+  EXPECT_TRUE(valid_utf8("Zoë 漢字 🦾"));
+  EXPECT_FALSE(valid_utf8("\xff"));
+  EXPECT_FALSE(valid_utf8("\xc3"));              // truncated
+  EXPECT_FALSE(valid_utf8("\xc0\xaf"));          // overlong '/'
+  EXPECT_FALSE(valid_utf8("\xed\xa0\x80"));      // surrogate
+  EXPECT_FALSE(valid_utf8("\xf4\x90\x80\x80"));  // beyond U+10FFFF
+}

@@ -2,17 +2,16 @@
 import { h, clear, field, select } from '../dom.js';
 import { get, post, patch } from '../api.js';
 import { errorBox, showError, clearErrors, isIgnorable, busy } from '../forms.js';
-import { currentUser, hasRole } from '../session.js';
+import { currentUser } from '../session.js';
 import { SESSION_STATUS, label } from '../vocab.js';
 import { localInputToIso, isoToLocalInput } from '../format.js';
 
 export const title = 'Session';
 
-/** Teleoperator accounts for the picker: only admins may list users, others see just the current choice. */
+/** Active teleoperator accounts for the picker. */
 async function teleoperators(signal) {
-  if (!hasRole('admin')) return [];
   try {
-    const res = await get('/users', { role: 'teleoperator', disabled: 'false', limit: 200 }, signal);
+    const res = await get('/teleoperators', {}, signal);
     return res.items || [];
   } catch (err) {
     if (isIgnorable(err)) throw err;
@@ -90,10 +89,9 @@ export async function render(ctx) {
     field('Scheduled for', scheduled, { hint: 'Your local time; leave empty if not scheduled yet.' }),
     h('div', { class: 'grid-2' },
       field('Responsible clinician', clinician),
-      field('Teleoperator', teleoperator, { hint: hasRole('admin') ? 'Optional.' : 'Optional; an administrator assigns teleoperators.' })),
+      field('Teleoperator', teleoperator, { hint: 'Optional: who runs the robot in this session.' })),
     field('Notes', notes),
     h('div', { class: 'form-actions' }, submit, h('a', { class: 'button', href: back }, 'Cancel')));
-  if (!hasRole('admin')) teleoperator.disabled = teleOptions.length === 0;
   clear(body, form);
 
   form.addEventListener('submit', async (ev) => {

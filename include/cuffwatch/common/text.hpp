@@ -1,0 +1,13 @@
+// Text helpers for UTF-8 strings people type: case folding for search and sorting of names.
+#pragma once
+
+#include <string>
+#include <string_view>
+
+namespace cuffwatch::common {
+
+// Lower-cases ASCII, Latin-1, Latin Extended-A, Greek and Cyrillic capitals (the scripts of the names a
+// European clinic records); other code points pass unchanged. Input is assumed valid UTF-8.
+std::string fold_case(std::string_view utf8);
+
+}  // namespace cuffwatch::common
