@@ -45,10 +45,7 @@ void HttpConnection::read_request() {
 void HttpConnection::on_read(beast::error_code ec) {
   if (ec == http::error::end_of_stream || ec == beast::error::timeout || ec == asio::error::operation_aborted ||
       ec == asio::error::connection_reset || ec == asio::error::eof) {
-    if (ec == beast::error::timeout && parser_ && parser_->got_some()) {
-      busy_ = true;
-      return send(app_.reject(nullptr, http::status::request_timeout, "timeout", "the request was not received in time"));
-    }
+    // On a timeout Beast has already closed the socket: a slow or idle client is dropped without an answer.
     return close();
   }
   if (ec) {
