@@ -10,6 +10,11 @@
 namespace cuffwatch::server::api {
 
 std::string encode_cursor(const store::Keyset& k, const std::string& sort);
+// The next_cursor of a page: absent when the page is the last one.
+inline std::optional<std::string> next_cursor(const std::optional<store::Keyset>& next, const std::string& sort) {
+  if (!next) return std::nullopt;
+  return encode_cursor(*next, sort);
+}
 // Throws invalid_cursor.
 store::Keyset decode_cursor(const std::string& cursor, const std::string& sort);
 

@@ -91,15 +91,7 @@ std::string JsonObjectReader::required_string(const std::string& name, std::size
 }
 
 Nullable<std::string> JsonObjectReader::nullable_string(const std::string& name, std::size_t min_len, std::size_t max_len) {
-  if (!obj_.contains(name)) {
-    seen_.insert(name);
-    return {};
-  }
-  if (obj_.at(name).is_null()) {
-    seen_.insert(name);
-    return {true, std::nullopt};
-  }
-  return {true, optional_string(name, min_len, max_len)};
+  return nullable<std::string>(name, [&] { return optional_string(name, min_len, max_len); });
 }
 
 std::optional<std::string> JsonObjectReader::optional_enum(const std::string& name, std::initializer_list<std::string_view> allowed) {
@@ -146,15 +138,7 @@ std::int64_t JsonObjectReader::required_int(const std::string& name, std::int64_
 }
 
 Nullable<std::int64_t> JsonObjectReader::nullable_int(const std::string& name, std::int64_t min, std::int64_t max) {
-  if (!obj_.contains(name)) {
-    seen_.insert(name);
-    return {};
-  }
-  if (obj_.at(name).is_null()) {
-    seen_.insert(name);
-    return {true, std::nullopt};
-  }
-  return {true, optional_int(name, min, max)};
+  return nullable<std::int64_t>(name, [&] { return optional_int(name, min, max); });
 }
 
 std::optional<std::vector<std::int64_t>> JsonObjectReader::optional_id_array(const std::string& name, std::size_t max_items) {

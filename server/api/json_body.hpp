@@ -50,6 +50,16 @@ class JsonObjectReader {
 
  private:
   const nlohmann::json* get(const std::string& name);
+  // Absent → not present; null → present and cleared; otherwise whatever `read` makes of the value.
+  template <class T, class Read>
+  Nullable<T> nullable(const std::string& name, Read&& read) {
+    auto it = obj_.find(name);
+    if (it == obj_.end() || it->is_null()) {
+      seen_.insert(name);
+      return {it != obj_.end(), std::nullopt};
+    }
+    return {true, read()};
+  }
   const nlohmann::json& obj_;
   std::string prefix_;
   std::set<std::string> seen_;

@@ -23,9 +23,7 @@ void register_audit_routes(Router& r, App& app) {
     after = ctx.query_cursor("audit");
     auto conn = app.pool().acquire();
     auto page = store::AuditRepository(*conn).list(f, after, ctx.query_limit());
-    std::optional<std::string> next;
-    if (page.next) next = api::encode_cursor(*page.next, "audit");
-    return api::page_response(page.items, [](api::JsonWriter& w, const store::AuditRecord& a) { api::write(w, a); }, next);
+    return api::page_response(page.items, [](api::JsonWriter& w, const store::AuditRecord& a) { api::write(w, a); }, api::next_cursor(page.next, "audit"));
   });
 }
 

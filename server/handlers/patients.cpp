@@ -114,9 +114,7 @@ Response list_patients(App& app, RequestContext& ctx) {
   q.limit = ctx.query_limit();
   auto conn = app.pool().acquire();
   auto page = store::PatientRepository(*conn).list(q);
-  std::optional<std::string> next;
-  if (page.next) next = api::encode_cursor(*page.next, "patients:" + sort);
-  return api::page_response(page.items, [](api::JsonWriter& w, const store::PatientRecord& p) { api::write(w, p); }, next);
+  return api::page_response(page.items, [](api::JsonWriter& w, const store::PatientRecord& p) { api::write(w, p); }, api::next_cursor(page.next, "patients:" + sort));
 }
 
 Response create_patient(App& app, RequestContext& ctx) {

@@ -66,9 +66,7 @@ Response list_tokens(App& app, RequestContext& ctx) {
   const bool all = ctx.who().can(auth::kUsersAdmin);
   auto page = store::TokenRepository(*conn).list_service(all ? std::nullopt : std::optional(ctx.who().user.id), after,
                                                          ctx.query_limit());
-  std::optional<std::string> next;
-  if (page.next) next = api::encode_cursor(*page.next, "service-tokens");
-  return api::page_response(page.items, api::write_service_token, next);
+  return api::page_response(page.items, api::write_service_token, api::next_cursor(page.next, "service-tokens"));
 }
 
 Response revoke_token(App& app, RequestContext& ctx) {

@@ -82,9 +82,7 @@ Response list_sessions(App& app, RequestContext& ctx, std::optional<store::Id> p
   q.after = ctx.query_cursor("sessions:" + sort);
   q.limit = ctx.query_limit();
   auto page = store::SessionRepository(*conn).list(q);
-  std::optional<std::string> next;
-  if (page.next) next = api::encode_cursor(*page.next, "sessions:" + sort);
-  return api::page_response(page.items, [](api::JsonWriter& w, const store::SessionRecord& s) { api::write(w, s); }, next);
+  return api::page_response(page.items, [](api::JsonWriter& w, const store::SessionRecord& s) { api::write(w, s); }, api::next_cursor(page.next, "sessions:" + sort));
 }
 
 Response create_session(App& app, RequestContext& ctx) {

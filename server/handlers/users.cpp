@@ -32,9 +32,7 @@ Response list_users(App& app, RequestContext& ctx) {
   after = ctx.query_cursor("users");
   auto conn = app.pool().acquire();
   auto page = store::UserRepository(*conn).list(f, after, ctx.query_limit());
-  std::optional<std::string> next;
-  if (page.next) next = api::encode_cursor(*page.next, "users");
-  return api::page_response(page.items, [](api::JsonWriter& w, const store::UserRecord& u) { api::write(w, u); }, next);
+  return api::page_response(page.items, [](api::JsonWriter& w, const store::UserRecord& u) { api::write(w, u); }, api::next_cursor(page.next, "users"));
 }
 
 Response create_user(App& app, RequestContext& ctx) {

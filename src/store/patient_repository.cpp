@@ -78,58 +78,63 @@ std::string PatientRepository::sort_key(const PatientRecord& p, PatientSort sort
   return p.pseudonym;
 }
 
-Id PatientRepository::insert(const PatientRecord& p) {
+namespace {
+
+// The writable columns in one order, shared by INSERT and UPDATE: binds parameters 1..12.
+constexpr const char* kWritable[] = {"pseudonym", "name", "name_folded", "date_of_birth", "sex", "affected_side",
+                                     "diagnosis_tendon", "diagnosis_condition", "surgery_date", "notes", "archived", "updated_at"};
+
+void bind_writable(Statement& st, const PatientRecord& p) {
+  st.bind(1, p.pseudonym)
+      .bind(2, p.name)
+      .bind(3, fold(p.name))
+      .bind(4, p.date_of_birth)
+      .bind(5, p.sex)
+      .bind(6, p.affected_side)
+      .bind(7, p.diagnosis_tendon)
+      .bind(8, p.diagnosis_condition)
+      .bind(9, p.surgery_date)
+      .bind(10, p.notes)
+      .bind(11, p.archived)
+      .bind(12, p.updated_at);
+}
+
+void run_unique(Query q, const PatientRecord& p) {
   try {
-    c_.prepare("INSERT INTO patients (pseudonym, name, name_folded, date_of_birth, sex, affected_side, diagnosis_tendon,"
-               " diagnosis_condition, surgery_date, notes, archived, created_at, updated_at, version)"
-               " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, 1)")
-        ->bind(1, p.pseudonym)
-        .bind(2, p.name)
-        .bind(3, fold(p.name))
-        .bind(4, p.date_of_birth)
-        .bind(5, p.sex)
-        .bind(6, p.affected_side)
-        .bind(7, p.diagnosis_tendon)
-        .bind(8, p.diagnosis_condition)
-        .bind(9, p.surgery_date)
-        .bind(10, p.notes)
-        .bind(11, p.archived)
-        .bind(12, p.created_at)
-        .bind(13, p.updated_at)
-        .run();
+    q->run();
   } catch (const DatabaseError& e) {
     if (e.is_unique_violation()) throw common::conflict("pseudonym '" + p.pseudonym + "' is already in use", "pseudonym");
     throw;
   }
+}
+
+}  // namespace
+
+Id PatientRepository::insert(const PatientRecord& p) {
+  static const std::string sql = [] {
+    std::string cols, params;
+    for (const char* c : kWritable) cols += std::string(cols.empty() ? "" : ", ") + c, params += params.empty() ? "?" : ", ?";
+    return "INSERT INTO patients (" + cols + ", created_at, version) VALUES (" + params + ", ?13, 1)";
+  }();
+  auto q = c_.prepare(sql);
+  bind_writable(*q, p);
+  q->bind(13, p.created_at);
+  run_unique(std::move(q), p);
   const Id id = c_.last_insert_id();
   write_assignments(id, p.clinician_ids);
   return id;
 }
 
 bool PatientRepository::update(const PatientRecord& p, std::int64_t expected_version) {
-  try {
-    c_.prepare("UPDATE patients SET pseudonym = ?, name = ?, name_folded = ?, date_of_birth = ?, sex = ?, affected_side = ?,"
-               " diagnosis_tendon = ?, diagnosis_condition = ?, surgery_date = ?, notes = ?, archived = ?, updated_at = ?,"
-               " version = version + 1 WHERE id = ? AND version = ?")
-        ->bind(1, p.pseudonym)
-        .bind(2, p.name)
-        .bind(3, fold(p.name))
-        .bind(4, p.date_of_birth)
-        .bind(5, p.sex)
-        .bind(6, p.affected_side)
-        .bind(7, p.diagnosis_tendon)
-        .bind(8, p.diagnosis_condition)
-        .bind(9, p.surgery_date)
-        .bind(10, p.notes)
-        .bind(11, p.archived)
-        .bind(12, p.updated_at)
-        .bind(13, p.id)
-        .bind(14, expected_version)
-        .run();
-  } catch (const DatabaseError& e) {
-    if (e.is_unique_violation()) throw common::conflict("pseudonym '" + p.pseudonym + "' is already in use", "pseudonym");
-    throw;
-  }
+  static const std::string sql = [] {
+    std::string set;
+    for (const char* c : kWritable) set += std::string(set.empty() ? "" : ", ") + c + " = ?";
+    return "UPDATE patients SET " + set + ", version = version + 1 WHERE id = ?13 AND version = ?14";
+  }();
+  auto q = c_.prepare(sql);
+  bind_writable(*q, p);
+  q->bind(13, p.id).bind(14, expected_version);
+  run_unique(std::move(q), p);
   if (c_.changes() == 0) return false;
   c_.prepare("DELETE FROM patient_clinicians WHERE patient_id = ?")->bind(1, p.id).run();
   write_assignments(p.id, p.clinician_ids);
@@ -198,13 +203,8 @@ Page<PatientRecord> PatientRepository::list(const PatientQuery& pq) {
     q->bind(7, pq.limit + 1);
     while (q->step()) rows.push_back(read_patient(*q));
   }
-  Page<PatientRecord> page;
-  if (static_cast<int>(rows.size()) > pq.limit) {
-    rows.pop_back();
-    page.next = Keyset{sort_key(rows.back(), pq.sort), rows.back().id};
-  }
-  load_assignments(rows);
-  page.items = std::move(rows);
+  auto page = make_page(std::move(rows), pq.limit, [&](const PatientRecord& p) { return sort_key(p, pq.sort); });
+  load_assignments(page.items);
   return page;
 }
 

@@ -108,13 +108,9 @@ Page<SessionRecord> SessionRepository::list(const SessionQuery& sq) {
   if (sq.archived) q->bind(6, *sq.archived);
   if (sq.after) q->bind(7, sq.after->key).bind(8, sq.after->id);
   q->bind(9, sq.limit + 1);
-  Page<SessionRecord> page;
-  while (q->step()) page.items.push_back(read_session(*q));
-  if (static_cast<int>(page.items.size()) > sq.limit) {
-    page.items.pop_back();
-    page.next = Keyset{sort_key(page.items.back(), sq.sort), page.items.back().id};
-  }
-  return page;
+  std::vector<SessionRecord> rows;
+  while (q->step()) rows.push_back(read_session(*q));
+  return make_page(std::move(rows), sq.limit, [&](const SessionRecord& s) { return sort_key(s, sq.sort); });
 }
 
 std::int64_t SessionRepository::count() {
@@ -147,7 +143,7 @@ Page<AuditRecord> AuditRepository::list(const Filter& f, const std::optional<Key
   q->bind(1, f.actor_id).bind(2, f.target_type).bind(3, f.target_id).bind(4, f.action).bind(5, f.from).bind(6, f.to);
   if (after) q->bind(7, after->id);
   q->bind(8, limit + 1);
-  Page<AuditRecord> page;
+  std::vector<AuditRecord> rows;
   while (q->step()) {
     AuditRecord a;
     a.id = q->int64(0);
@@ -159,13 +155,9 @@ Page<AuditRecord> AuditRepository::list(const Filter& f, const std::optional<Key
     a.target_id = q->optional_int64(6);
     a.target_ref = q->text(7);
     a.changes = q->text(8);
-    page.items.push_back(std::move(a));
+    rows.push_back(std::move(a));
   }
-  if (static_cast<int>(page.items.size()) > limit) {
-    page.items.pop_back();
-    page.next = Keyset{"", page.items.back().id};
-  }
-  return page;
+  return make_page(std::move(rows), limit, [](const AuditRecord&) { return std::string(); });
 }
 
 std::int64_t AuditRepository::count() {

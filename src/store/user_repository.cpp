@@ -88,13 +88,9 @@ Page<UserRecord> UserRepository::list(const Filter& f, const std::optional<Keyse
   if (f.disabled) q->bind(2, *f.disabled);
   if (after) q->bind(3, after->key);
   q->bind(4, limit + 1);
-  Page<UserRecord> page;
-  while (q->step()) page.items.push_back(read_user(*q));
-  if (static_cast<int>(page.items.size()) > limit) {
-    page.items.pop_back();
-    page.next = Keyset{page.items.back().username, page.items.back().id};
-  }
-  return page;
+  std::vector<UserRecord> rows;
+  while (q->step()) rows.push_back(read_user(*q));
+  return make_page(std::move(rows), limit, [](const UserRecord& u) { return u.username; });
 }
 
 std::int64_t UserRepository::count() {
@@ -154,13 +150,9 @@ Page<TokenRecord> TokenRepository::list_service(std::optional<Id> user_id, const
   q->bind(1, user_id);
   if (after) q->bind(2, after->id);
   q->bind(3, limit + 1);
-  Page<TokenRecord> page;
-  while (q->step()) page.items.push_back(read_token(*q));
-  if (static_cast<int>(page.items.size()) > limit) {
-    page.items.pop_back();
-    page.next = Keyset{"", page.items.back().id};
-  }
-  return page;
+  std::vector<TokenRecord> rows;
+  while (q->step()) rows.push_back(read_token(*q));
+  return make_page(std::move(rows), limit, [](const TokenRecord&) { return std::string(); });
 }
 
 }  // namespace cuffwatch::store

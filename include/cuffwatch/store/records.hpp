@@ -92,4 +92,16 @@ struct Page {
   std::optional<Keyset> next;   // present when there may be more rows
 };
 
+// Lists query one row more than they return: if it came, drop it and point the next page at the last row kept.
+template <class T, class KeyOf>
+Page<T> make_page(std::vector<T> rows, int limit, KeyOf&& key_of) {
+  Page<T> page;
+  if (static_cast<int>(rows.size()) > limit) {
+    rows.resize(static_cast<std::size_t>(limit));
+    page.next = Keyset{key_of(rows.back()), rows.back().id};
+  }
+  page.items = std::move(rows);
+  return page;
+}
+
 }  // namespace cuffwatch::store
