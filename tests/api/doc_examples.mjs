@@ -5,7 +5,7 @@ import { mkdtempSync, readFileSync, rmSync, existsSync } from 'node:fs';
 import { tmpdir } from 'node:os';
 import path from 'node:path';
 
-// Every endpoint of docs/api-contract.md, as (method, path template). The doc must have a successful (2xx)
+// Every endpoint of the API, as (method, path template). The doc must have a successful (2xx)
 // example for each.
 export const CONTRACT_ENDPOINTS = [
   ['GET', '/api/v1/health'],

@@ -1,7 +1,7 @@
 // Runs every curl example of docs/api.md, in document order, against a freshly started real server, and
 // checks each documented status, response shape and `check:` comment (conventions: docs/api.md, "How the
 // examples are checked"). Also checks that the doc has a successful example for every endpoint of the
-// contract (docs/api-contract.md).
+// API reference (the endpoint list in doc_examples.mjs).
 import { describe, test, before, after } from 'node:test';
 import assert from 'node:assert/strict';
 import { readFileSync, mkdirSync, writeFileSync } from 'node:fs';

@@ -1,4 +1,4 @@
-// Every endpoint of the REST API (docs/api-contract.md): the happy path and the access rules, against the
+// Every endpoint of the REST API (docs/api.md): the happy path and the access rules, against the
 // real server on loopback with a real SQLite file. The tests of one describe block run in order and build
 // on each other's records (users, patients, sessions); the audit checks at the end read what they did.
 import { test, describe, before, after } from 'node:test';

@@ -1,4 +1,4 @@
-// The API's enumerations with the labels the UI shows for them (values as in docs/api-contract.md).
+// The API's enumerations with the labels the UI shows for them (values as in docs/api.md).
 
 export const SEX = [['female', 'Female'], ['male', 'Male'], ['other', 'Other'], ['unknown', 'Unknown']];
 export const SIDE = [['left', 'Left'], ['right', 'Right'], ['both', 'Both']];
