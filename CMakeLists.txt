@@ -17,6 +17,8 @@ find_package(Threads REQUIRED)
 find_package(Boost 1.74 REQUIRED)
 find_package(nlohmann_json 3.10 REQUIRED)
 find_package(SQLite3 REQUIRED)
+find_package(Eigen3 3.3 REQUIRED NO_MODULE)
+find_package(pugixml REQUIRED)
 pkg_check_modules(SODIUM REQUIRED IMPORTED_TARGET libsodium)
 
 add_compile_options(-Wall -Wextra -Wpedantic -Wshadow -Wno-unused-parameter)
@@ -38,7 +40,8 @@ add_custom_command(OUTPUT "${CW_GENERATED}/embedded_migrations.cpp"
 file(GLOB_RECURSE CW_CORE_SOURCES CONFIGURE_DEPENDS src/*.cpp)
 add_library(cuffwatch_core STATIC ${CW_CORE_SOURCES} "${CW_GENERATED}/default_config.cpp" "${CW_GENERATED}/embedded_migrations.cpp")
 target_include_directories(cuffwatch_core PUBLIC include "${CW_GENERATED}")
-target_link_libraries(cuffwatch_core PUBLIC nlohmann_json::nlohmann_json SQLite::SQLite3 PkgConfig::SODIUM Threads::Threads)
+target_link_libraries(cuffwatch_core PUBLIC nlohmann_json::nlohmann_json SQLite::SQLite3 PkgConfig::SODIUM Threads::Threads
+  Eigen3::Eigen pugixml::pugixml)
 target_compile_definitions(cuffwatch_core PRIVATE CUFFWATCH_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
 
 # ---- the server ---------------------------------------------------------------------------------

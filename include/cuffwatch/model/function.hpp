@@ -1,0 +1,45 @@
+// Scalar functions of one variable as OpenSim models use them (joint couplings, moving path points):
+// Constant, LinearFunction, SimmSpline, NaturalCubicSpline, PolynomialFunction, PiecewiseLinearFunction
+// and MultiplierFunction, each with its exact first derivative.
+#pragma once
+
+#include <memory>
+#include <string>
+#include <variant>
+#include <vector>
+
+namespace cuffwatch::model {
+
+class Function {
+ public:
+  static Function constant(double value);
+  // value = slope·x + intercept (OpenSim's LinearFunction coefficients are [slope, intercept]).
+  static Function linear(double slope, double intercept);
+  // Cubic spline through (x, y) with SIMM's end conditions (OpenSim's SimmSpline).
+  static Function simm_spline(std::vector<double> x, std::vector<double> y);
+  // OpenSim's NaturalCubicSpline (computed exactly as SimmSpline is, as OpenSim does).
+  static Function natural_cubic_spline(std::vector<double> x, std::vector<double> y);
+  // coefficients from the highest power down, as OpenSim's PolynomialFunction stores them.
+  static Function polynomial(std::vector<double> coefficients_high_to_low);
+  static Function piecewise_linear(std::vector<double> x, std::vector<double> y);
+  static Function multiplier(double scale, Function inner);
+
+  double value(double x) const;
+  // y = x exactly (a LinearFunction with slope 1 and intercept 0).
+  bool is_identity() const;
+  double derivative(double x) const;
+
+ private:
+  struct Constant { double v; };
+  struct Linear { double slope, intercept; };
+  struct Spline { std::vector<double> x, a, b, c, d; };   // on [x_i, x_i+1]: a + b·t + c·t² + d·t³, t = x - x_i
+  struct Polynomial { std::vector<double> coefficients; };
+  struct Piecewise { std::vector<double> x, y; };
+  struct Multiplier { double scale; std::shared_ptr<const Function> inner; };
+  using Kind = std::variant<Constant, Linear, Spline, Polynomial, Piecewise, Multiplier>;
+
+  explicit Function(Kind k) : kind_(std::move(k)) {}
+  Kind kind_;
+};
+
+}  // namespace cuffwatch::model

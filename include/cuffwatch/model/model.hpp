@@ -1,0 +1,122 @@
+// The immutable musculoskeletal model (Pinocchio-style Model; per-thread state lives in model::Data):
+// bodies, joints with their frames and coordinate-driven transforms, coordinates, muscle paths, markers.
+// Loaded from OpenSim 3.x/4.x documents by osim_reader; all lengths in metres, angles in radians.
+#pragma once
+
+#include <array>
+#include <map>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <Eigen/Geometry>
+
+#include "cuffwatch/model/function.hpp"
+
+namespace cuffwatch::model {
+
+using Vec3 = Eigen::Vector3d;
+using Mat3 = Eigen::Matrix3d;
+using Transform = Eigen::Isometry3d;
+
+struct Body {
+  std::string name;
+  double mass = 0.0;
+  Vec3 mass_center = Vec3::Zero();
+  Mat3 inertia = Mat3::Zero();   // about the mass centre, in the body frame
+  int parent_joint = -1;         // the joint whose child this body is (-1 for ground)
+};
+
+enum class MotionType { rotational, translational, coupled };
+
+struct Coordinate {
+  std::string name;
+  MotionType motion_type = MotionType::rotational;
+  double default_value = 0.0;
+  double range_min = 0.0, range_max = 0.0;
+  bool clamped = false, locked = false;
+  int joint = -1;
+};
+
+// One axis of a CustomJoint's SpatialTransform: the amount f(q) along `axis`, f of one coordinate
+// (or a constant when no coordinate drives it).
+struct TransformAxis {
+  Vec3 axis = Vec3::UnitX();     // unit length
+  int coordinate = -1;           // -1: f is evaluated at 0 (a constant offset)
+  Function function = Function::constant(0.0);
+};
+
+enum class JointType { weld, pin, custom, free_of_kinematics /* reserved */ };
+
+struct Joint {
+  std::string name;
+  std::string type_name;         // the OpenSim element name (CustomJoint, PinJoint, ...)
+  JointType type = JointType::weld;
+  int parent_body = 0;
+  int child_body = 0;
+  Transform parent_offset = Transform::Identity();   // joint frame F in the parent body
+  Transform child_offset = Transform::Identity();    // joint frame M in the child body
+  std::vector<int> coordinates;
+  // CustomJoint: rotations 1..3 applied in order, each about its axis in the frame rotated so far;
+  // then translations 1..3 along their axes in the parent-side frame F.
+  std::array<TransformAxis, 3> rotations;
+  std::array<TransformAxis, 3> translations;
+};
+
+enum class PathPointKind { fixed, conditional, moving };
+
+struct PathPoint {
+  std::string name;
+  PathPointKind kind = PathPointKind::fixed;
+  int body = 0;
+  Vec3 location = Vec3::Zero();
+  // conditional: active while range_min <= q[coordinate] <= range_max
+  int coordinate = -1;
+  double range_min = 0.0, range_max = 0.0;
+  // moving: location components are functions of coordinates
+  std::array<std::optional<Function>, 3> moving_location;
+  std::array<int, 3> moving_coordinate{-1, -1, -1};
+  std::array<double, 3> moving_range_min{}, moving_range_max{};   // the coordinate's range (clamped to)
+};
+
+struct GeometryPath {
+  std::vector<PathPoint> points;
+};
+
+struct Muscle {
+  std::string name;
+  std::string type_name;                    // e.g. Millard2012EquilibriumMuscle
+  GeometryPath path;
+  std::map<std::string, double> properties; // scalar properties as read (max_isometric_force, ...)
+};
+
+struct Marker {
+  std::string name;
+  int body = 0;
+  Vec3 location = Vec3::Zero();
+};
+
+struct Model {
+  std::string name;
+  std::string source_file;
+  int version = 0;                 // OpenSimDocument Version
+  std::vector<Body> bodies;        // bodies[0] is ground
+  std::vector<Joint> joints;       // ordered so that a joint's parent body is placed before its child
+  std::vector<Coordinate> coordinates;
+  std::vector<Muscle> muscles;
+  std::vector<Marker> markers;
+  std::vector<std::string> warnings;  // components read but ignored (display-only, etc.)
+
+  int body_index(const std::string& name) const;        // -1 when absent
+  int coordinate_index(const std::string& name) const;  // -1 when absent
+  int muscle_index(const std::string& name) const;
+  Eigen::VectorXd default_coordinates() const;
+};
+
+// Per-thread mutable state for the algorithms: one Data per thread, created once.
+struct Data {
+  explicit Data(const Model& m) : body_pose(m.bodies.size(), Transform::Identity()) {}
+  std::vector<Transform> body_pose;   // ground ← body
+};
+
+}  // namespace cuffwatch::model
