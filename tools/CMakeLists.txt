@@ -2,3 +2,7 @@
 add_executable(cuffwatch-seed seed_main.cpp)
 target_link_libraries(cuffwatch-seed PRIVATE cuffwatch_core)
 set_target_properties(cuffwatch-seed PROPERTIES RUNTIME_OUTPUT_DIRECTORY "${CMAKE_BINARY_DIR}/tools")
+
+add_executable(cuffwatch-model model_main.cpp)
+target_link_libraries(cuffwatch-model PRIVATE cuffwatch_core)
+set_target_properties(cuffwatch-model PROPERTIES RUNTIME_OUTPUT_DIRECTORY "${CMAKE_BINARY_DIR}/tools")

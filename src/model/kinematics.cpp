@@ -2,6 +2,8 @@
 
 #include <algorithm>
 
+#include "cuffwatch/common/error.hpp"
+
 namespace cuffwatch::model {
 
 namespace {
@@ -61,7 +63,11 @@ Vec3 path_point_location(const PathPoint& p, const Eigen::VectorXd& q) {
   return r;
 }
 
-double path_length(const Model&, const Data& data, const GeometryPath& path, const Eigen::VectorXd& q) {
+double path_length(const Model& model, const Data& data, const GeometryPath& path, const Eigen::VectorXd& q) {
+  for (const auto& w : path.wraps)
+    if (model.wrap_objects[w.wrap_object].active)
+      throw common::Error(common::ErrorKind::invalid_input, "unsupported",
+                          "path wrapping (" + model.wrap_objects[w.wrap_object].name + ") is not implemented yet");
   double length = 0.0;
   bool have_previous = false;
   Vec3 previous;

@@ -95,6 +95,8 @@ class Reader {
   void read_joints_v4(const pugi::xml_node& model);
   void read_forces(const pugi::xml_node& model);
   void read_markers(const pugi::xml_node& model);
+  void read_wrap_objects(const pugi::xml_node& set, int body);
+  void read_constraints(const pugi::xml_node& model);
   GeometryPath read_path(const pugi::xml_node& path, const std::string& owner);
   int body_for(const pugi::xml_node& point) const;
   int coordinate_named(const pugi::xml_node& at, const std::string& name_or_path) const;
@@ -393,8 +395,21 @@ GeometryPath Reader::read_path(const pugi::xml_node& gp, const std::string& owne
     path.points.push_back(std::move(pt));
   }
   if (path.points.size() < 2) fail(gp, "the path of '" + owner + "' needs at least two points");
-  for (auto w : gp.child("PathWrapSet").child("objects").children())
-    if (w.type() == pugi::node_element) fail(w, "wrapping is not supported yet (muscle '" + owner + "')");
+  for (auto w : gp.child("PathWrapSet").child("objects").children("PathWrap")) {
+    PathWrap pw;
+    const std::string object = text(w, "wrap_object");
+    pw.wrap_object = m_.wrap_object_index(object);
+    if (pw.wrap_object < 0) fail(w, "names no wrap object: '" + object + "' (muscle '" + owner + "')");
+    pw.method = text(w, "method");
+    if (pw.method.empty()) pw.method = "hybrid";
+    if (pw.method != "hybrid" && pw.method != "midpoint" && pw.method != "axial")
+      fail(w.child("method"), "method must be hybrid, midpoint or axial");
+    if (w.child("range")) {
+      const auto r = numbers(w, "range", 2);
+      pw.range_begin = static_cast<int>(r[0]), pw.range_end = static_cast<int>(r[1]);
+    }
+    path.wraps.push_back(pw);
+  }
   return path;
 }
 
@@ -419,6 +434,62 @@ void Reader::read_forces(const pugi::xml_node& model) {
     }
     mu.path = read_path(gp, mu.name);
     m_.muscles.push_back(std::move(mu));
+  }
+}
+
+void Reader::read_wrap_objects(const pugi::xml_node& set, int body) {
+  for (auto w : set.child("objects").children()) {
+    if (w.type() != pugi::node_element) continue;
+    WrapObject o;
+    o.name = w.attribute("name").value();
+    o.body = body;
+    if (o.name.empty()) fail(w, "a wrap object needs a name");
+    if (m_.wrap_object_index(o.name) >= 0) fail(w, "duplicate wrap object name");
+    const std::string type = w.name();
+    if (type == "WrapSphere") {
+      o.shape = WrapShape::sphere;
+      o.radius = number(w, "radius", 0.0);
+    } else if (type == "WrapCylinder") {
+      o.shape = WrapShape::cylinder;
+      o.radius = number(w, "radius", 0.0);
+      o.length = number(w, "length", 1.0);
+    } else if (type == "WrapEllipsoid") {
+      o.shape = WrapShape::ellipsoid;
+      o.dimensions = vec3(w, "dimensions", Vec3::Zero());
+      if ((o.dimensions.array() <= 0).any()) fail(w.child("dimensions"), "semi-axes must be positive");
+    } else if (type == "WrapTorus") {
+      o.shape = WrapShape::torus;
+      o.radius = number(w, "inner_radius", 0.0);
+      o.outer_radius = number(w, "outer_radius", 0.0);
+    } else {
+      fail(w, "unsupported wrap object type");
+    }
+    if (o.shape != WrapShape::ellipsoid && o.radius <= 0) fail(w, "the radius must be positive");
+    o.pose = make_transform(vec3(w, "translation"), vec3(w, "xyz_body_rotation"));
+    o.active = boolean(w, "active", true);
+    const std::string q = text(w, "quadrant");
+    if (q.empty() || q == "all") {
+      o.quadrant_axis = -1;
+    } else {
+      o.quadrant_sign = q[0] == '-' ? -1 : 1;
+      const char axis = q.back();
+      if ((axis != 'x' && axis != 'y' && axis != 'z') || q.size() > 2 || (q.size() == 2 && q[0] != '-' && q[0] != '+'))
+        fail(w.child("quadrant"), "quadrant must be all, x, -x, y, -y, z or -z");
+      o.quadrant_axis = axis - 'x';
+    }
+    m_.wrap_objects.push_back(std::move(o));
+  }
+}
+
+void Reader::read_constraints(const pugi::xml_node& model) {
+  for (auto c : model.child("ConstraintSet").child("objects").children()) {
+    if (c.type() != pugi::node_element) continue;
+    const std::string type = c.name();
+    if (type != "PointConstraint" && type != "CoordinateCouplerConstraint" && type != "WeldConstraint")
+      fail(c, "unsupported constraint type");
+    bool enforced = boolean(c, "isEnforced", true);
+    if (c.child("isDisabled")) enforced = !boolean(c, "isDisabled", false);
+    m_.constraints.push_back({c.attribute("name").value(), type, enforced});
   }
 }
 
@@ -471,11 +542,15 @@ Model Reader::read() {
   if (m_.version < 40000) read_joints_v3(model_node_);
   else read_joints_v4(model_node_);
   order_joints();
+  // Wrap objects live in their bodies (and, in 4.x, in ground).
+  read_wrap_objects(model_node_.child("Ground").child("WrapObjectSet"), 0);
+  for (auto b : model_node_.child("BodySet").child("objects").children("Body")) {
+    const int index = m_.body_index(b.attribute("name").value());
+    read_wrap_objects(b.child("WrapObjectSet"), index < 0 ? 0 : index);
+  }
+  read_constraints(model_node_);
   read_forces(model_node_);
   read_markers(model_node_);
-  for (const char* c : {"ConstraintSet", "ContactGeometrySet"})
-    for (auto o : model_node_.child(c).child("objects").children())
-      if (o.type() == pugi::node_element) fail(o, "constraints and contact are not supported yet");
   return std::move(m_);
 }
 
@@ -489,6 +564,11 @@ int Model::body_index(const std::string& name) const {
 int Model::coordinate_index(const std::string& name) const {
   for (std::size_t i = 0; i < coordinates.size(); ++i)
     if (coordinates[i].name == name) return static_cast<int>(i);
+  return -1;
+}
+int Model::wrap_object_index(const std::string& name) const {
+  for (std::size_t i = 0; i < wrap_objects.size(); ++i)
+    if (wrap_objects[i].name == name) return static_cast<int>(i);
   return -1;
 }
 int Model::muscle_index(const std::string& name) const {

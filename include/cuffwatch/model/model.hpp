@@ -79,8 +79,33 @@ struct PathPoint {
   std::array<double, 3> moving_range_min{}, moving_range_max{};   // the coordinate's range (clamped to)
 };
 
+enum class WrapShape { sphere, cylinder, ellipsoid, torus };
+
+// A wrap surface fixed in a body (WrapSphere, WrapCylinder, WrapEllipsoid, WrapTorus).
+struct WrapObject {
+  std::string name;
+  WrapShape shape = WrapShape::sphere;
+  int body = 0;
+  Transform pose = Transform::Identity();   // surface frame in the body (xyz_body_rotation, translation)
+  double radius = 0.0;                      // sphere, cylinder; torus: inner radius
+  double length = 0.0;                      // cylinder
+  double outer_radius = 0.0;                // torus
+  Vec3 dimensions = Vec3::Zero();           // ellipsoid semi-axes
+  int quadrant_axis = -1;                   // -1: all; else 0, 1, 2 for x, y, z
+  int quadrant_sign = 1;                    // +1 or -1
+  bool active = true;
+};
+
+// One wrap of a path: the object, the method, and the range of path points it applies to (1-based, -1 = all).
+struct PathWrap {
+  int wrap_object = -1;
+  std::string method = "hybrid";
+  int range_begin = -1, range_end = -1;
+};
+
 struct GeometryPath {
   std::vector<PathPoint> points;
+  std::vector<PathWrap> wraps;   // in the order OpenSim resolves them
 };
 
 struct Muscle {
@@ -105,11 +130,18 @@ struct Model {
   std::vector<Coordinate> coordinates;
   std::vector<Muscle> muscles;
   std::vector<Marker> markers;
+  std::vector<WrapObject> wrap_objects;
+  struct Constraint {
+    std::string name, type_name;   // PointConstraint, CoordinateCouplerConstraint, ...
+    bool enforced = true;
+  };
+  std::vector<Constraint> constraints;
   std::vector<std::string> warnings;  // components read but ignored (display-only, etc.)
 
   int body_index(const std::string& name) const;        // -1 when absent
   int coordinate_index(const std::string& name) const;  // -1 when absent
   int muscle_index(const std::string& name) const;
+  int wrap_object_index(const std::string& name) const;
   Eigen::VectorXd default_coordinates() const;
 };
 

@@ -1,0 +1,143 @@
+// cuffwatch-model: the musculoskeletal model from the command line.
+//   cuffwatch-model info MODEL [--json]
+//   cuffwatch-model lengths MODEL --motion FILE --out FILE.sto
+// MODEL is an OpenSim .osim file (3.x or 4.x). Angles are shown in degrees, lengths in metres.
+#include <cstdio>
+#include <cstring>
+#include <numbers>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "cuffwatch/model/kinematics.hpp"
+#include "cuffwatch/model/motion.hpp"
+#include "cuffwatch/model/osim_reader.hpp"
+
+using namespace cuffwatch;
+using namespace cuffwatch::model;
+
+namespace {
+
+constexpr const char* kUsage =
+    "usage: cuffwatch-model info MODEL [--json]\n"
+    "       cuffwatch-model lengths MODEL --motion FILE --out FILE.sto\n";
+
+const char* motion_name(MotionType t) {
+  return t == MotionType::rotational ? "rotational" : t == MotionType::translational ? "translational" : "coupled";
+}
+const char* shape_name(WrapShape s) {
+  switch (s) {
+    case WrapShape::sphere: return "WrapSphere";
+    case WrapShape::cylinder: return "WrapCylinder";
+    case WrapShape::ellipsoid: return "WrapEllipsoid";
+    case WrapShape::torus: return "WrapTorus";
+  }
+  return "?";
+}
+double shown(const Coordinate& c, double v) { return c.motion_type == MotionType::translational ? v : v * 180.0 / std::numbers::pi; }
+
+nlohmann::json info_json(const Model& m) {
+  using nlohmann::json;
+  json j = {{"name", m.name}, {"file", m.source_file}, {"opensim_version", m.version}};
+  for (std::size_t b = 0; b < m.bodies.size(); ++b)
+    j["bodies"].push_back({{"name", m.bodies[b].name}, {"mass_kg", m.bodies[b].mass}});
+  for (const auto& jt : m.joints)
+    j["joints"].push_back({{"name", jt.name}, {"type", jt.type_name}, {"parent", m.bodies[jt.parent_body].name}, {"child", m.bodies[jt.child_body].name}});
+  for (const auto& c : m.coordinates) {
+    const bool rot = c.motion_type != MotionType::translational;
+    j["coordinates"].push_back({{"name", c.name}, {"joint", m.joints[c.joint].name}, {"motion_type", motion_name(c.motion_type)},
+                                {"unit", rot ? "deg" : "m"}, {"default", shown(c, c.default_value)},
+                                {"range", {shown(c, c.range_min), shown(c, c.range_max)}}, {"locked", c.locked}, {"clamped", c.clamped}});
+  }
+  for (const auto& mu : m.muscles) {
+    json wraps = json::array();
+    for (const auto& w : mu.path.wraps) wraps.push_back(m.wrap_objects[w.wrap_object].name);
+    j["muscles"].push_back({{"name", mu.name}, {"type", mu.type_name}, {"path_points", mu.path.points.size()}, {"wraps", wraps}});
+  }
+  for (const auto& w : m.wrap_objects)
+    j["wrap_objects"].push_back({{"name", w.name}, {"type", shape_name(w.shape)}, {"body", m.bodies[w.body].name}, {"active", w.active}});
+  for (const auto& mk : m.markers) j["markers"].push_back({{"name", mk.name}, {"body", m.bodies[mk.body].name}});
+  for (const auto& c : m.constraints) j["constraints"].push_back({{"name", c.name}, {"type", c.type_name}, {"enforced", c.enforced}});
+  return j;
+}
+
+void print_info(const Model& m) {
+  std::printf("model %s (%s, OpenSim document version %d)\n", m.name.c_str(), m.source_file.c_str(), m.version);
+  std::printf("\nbodies (%zu, incl. ground):\n", m.bodies.size());
+  for (const auto& b : m.bodies) std::printf("  %-24s %8.4f kg\n", b.name.c_str(), b.mass);
+  std::printf("\njoints (%zu):\n", m.joints.size());
+  for (const auto& j : m.joints)
+    std::printf("  %-24s %-22s %s -> %s\n", j.name.c_str(), j.type_name.c_str(), m.bodies[j.parent_body].name.c_str(),
+                m.bodies[j.child_body].name.c_str());
+  std::printf("\ncoordinates (%zu):\n", m.coordinates.size());
+  for (const auto& c : m.coordinates) {
+    const char* unit = c.motion_type == MotionType::translational ? "m" : "deg";
+    std::printf("  %-24s %-13s default %10.4f %-3s range [%10.4f, %10.4f]%s%s\n", c.name.c_str(), motion_name(c.motion_type),
+                shown(c, c.default_value), unit, shown(c, c.range_min), shown(c, c.range_max), c.locked ? " locked" : "",
+                c.clamped ? " clamped" : "");
+  }
+  std::printf("\nmuscles (%zu):\n", m.muscles.size());
+  for (const auto& mu : m.muscles) {
+    std::string wraps;
+    for (const auto& w : mu.path.wraps) wraps += (wraps.empty() ? " wraps: " : ", ") + m.wrap_objects[w.wrap_object].name;
+    std::printf("  %-24s %-32s %2zu points%s\n", mu.name.c_str(), mu.type_name.c_str(), mu.path.points.size(), wraps.c_str());
+  }
+  std::printf("\nwrap objects (%zu):\n", m.wrap_objects.size());
+  for (const auto& w : m.wrap_objects) std::printf("  %-24s %-14s on %s\n", w.name.c_str(), shape_name(w.shape), m.bodies[w.body].name.c_str());
+  std::printf("\nmarkers (%zu):\n", m.markers.size());
+  for (const auto& mk : m.markers) std::printf("  %-24s on %s\n", mk.name.c_str(), m.bodies[mk.body].name.c_str());
+  std::printf("\nconstraints (%zu):\n", m.constraints.size());
+  for (const auto& c : m.constraints) std::printf("  %-24s %s%s\n", c.name.c_str(), c.type_name.c_str(), c.enforced ? "" : " (not enforced)");
+}
+
+int lengths(const Model& m, const std::string& motion_file, const std::string& out) {
+  const MotionTable motion = read_motion_file(motion_file);
+  std::vector<std::string> missing;
+  const Eigen::MatrixXd q = coordinates_from_motion(m, motion, &missing);
+  for (const auto& c : missing) std::fprintf(stderr, "cuffwatch-model: note: %s is not in the motion; using its default value\n", c.c_str());
+  Eigen::MatrixXd l(q.rows(), static_cast<Eigen::Index>(m.muscles.size()));
+  Data data(m);
+  for (Eigen::Index f = 0; f < q.rows(); ++f) {
+    const Eigen::VectorXd qf = q.row(f).transpose();
+    forward_kinematics(m, data, qf);
+    for (std::size_t i = 0; i < m.muscles.size(); ++i) l(f, static_cast<Eigen::Index>(i)) = path_length(m, data, m.muscles[i].path, qf);
+  }
+  std::vector<std::string> columns;
+  for (const auto& mu : m.muscles) columns.push_back("/forceset/" + mu.name + "|length");
+  write_sto(out, "muscle_lengths", columns, motion.time, l);
+  std::printf("wrote %zu muscle lengths at %lld frames to %s\n", m.muscles.size(), static_cast<long long>(q.rows()), out.c_str());
+  return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  if (argc < 3) return std::fputs(kUsage, stderr), 2;
+  const std::string command = argv[1], model_file = argv[2];
+  std::string motion, out;
+  bool json = false;
+  for (int i = 3; i < argc; ++i) {
+    const std::string a = argv[i];
+    if (a == "--json") json = true;
+    else if (a == "--motion" && i + 1 < argc) motion = argv[++i];
+    else if (a == "--out" && i + 1 < argc) out = argv[++i];
+    else return std::fprintf(stderr, "cuffwatch-model: unknown option %s\n%s", a.c_str(), kUsage), 2;
+  }
+  try {
+    const Model m = read_osim_file(model_file);
+    if (command == "info") {
+      if (json) std::printf("%s\n", info_json(m).dump(2).c_str());
+      else print_info(m);
+      return 0;
+    }
+    if (command == "lengths") {
+      if (motion.empty() || out.empty()) return std::fputs(kUsage, stderr), 2;
+      return lengths(m, motion, out);
+    }
+    return std::fprintf(stderr, "cuffwatch-model: unknown command %s\n%s", command.c_str(), kUsage), 2;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "cuffwatch-model: %s\n", e.what());
+    return 1;
+  }
+}
