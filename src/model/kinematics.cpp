@@ -12,6 +12,15 @@ double axis_amount(const TransformAxis& a, const Eigen::VectorXd& q) {
   return a.function.value(a.coordinate >= 0 ? q[a.coordinate] : 0.0);
 }
 
+// The ellipsoid part's axes: R_e = Rot(ŷ, q0)·Rot(−x̂, q1)·Rot(ẑ, q2).
+const std::array<Vec3, 3> kScapulothoracicAxes = {Vec3::UnitY(), -Vec3::UnitX(), Vec3::UnitZ()};
+
+Mat3 scapulothoracic_rotation(double q0, double q1, double q2) {
+  return (Eigen::AngleAxisd(q0, kScapulothoracicAxes[0]) * Eigen::AngleAxisd(q1, kScapulothoracicAxes[1]) *
+          Eigen::AngleAxisd(q2, kScapulothoracicAxes[2]))
+      .toRotationMatrix();
+}
+
 }  // namespace
 
 Transform joint_transform(const Model&, const Joint& j, const Eigen::VectorXd& q) {
@@ -23,6 +32,14 @@ Transform joint_transform(const Model&, const Joint& j, const Eigen::VectorXd& q
     case JointType::pin:
       x.linear() = Eigen::AngleAxisd(q[j.coordinates.at(0)], Vec3::UnitZ()).toRotationMatrix();
       break;
+    case JointType::scapulothoracic: {
+      const auto& c = j.coordinates;
+      const Mat3 re = scapulothoracic_rotation(q[c[0]], q[c[1]], q[c[2]]);
+      const Mat3 rw = Eigen::AngleAxisd(q[c[3]], j.winging_axis).toRotationMatrix();
+      x.linear() = re * rw;
+      x.translation() = j.ellipsoid_radii.cwiseProduct(re.col(2)) + re * (j.winging_origin - rw * j.winging_origin);
+      break;
+    }
     case JointType::custom: {
       Mat3 r = Mat3::Identity();
       for (const auto& a : j.rotations) r = r * Eigen::AngleAxisd(axis_amount(a, q), a.axis).toRotationMatrix();
@@ -38,9 +55,106 @@ Transform joint_transform(const Model&, const Joint& j, const Eigen::VectorXd& q
 
 void forward_kinematics(const Model& model, Data& data, const Eigen::VectorXd& q) {
   data.body_pose[0] = Transform::Identity();
-  for (const auto& j : model.joints)
-    data.body_pose[j.child_body] =
-        data.body_pose[j.parent_body] * j.parent_offset * joint_transform(model, j, q) * j.child_offset.inverse();
+  for (std::size_t i = 0; i < model.joints.size(); ++i) {
+    const auto& j = model.joints[i];
+    data.joint_parent_frame[i] = data.body_pose[j.parent_body] * j.parent_offset;
+    data.joint_motion[i] = joint_transform(model, j, q);
+    data.body_pose[j.child_body] = data.joint_parent_frame[i] * data.joint_motion[i] * j.child_offset.inverse();
+  }
+}
+
+namespace {
+Mat3 skew(const Vec3& a) {
+  Mat3 s;
+  s << 0, -a.z(), a.y(), a.z(), 0, -a.x(), -a.y(), a.x(), 0;
+  return s;
+}
+}  // namespace
+
+Vec3 joint_point_derivative(const Joint& j, const Eigen::VectorXd& q, int c, const Vec3& y) {
+  switch (j.type) {
+    case JointType::weld:
+    case JointType::free_of_kinematics:
+      return Vec3::Zero();
+    case JointType::pin:
+      if (j.coordinates[0] != c) return Vec3::Zero();
+      return Eigen::AngleAxisd(q[c], Vec3::UnitZ()).toRotationMatrix() * Vec3::UnitZ().cross(y);
+    case JointType::scapulothoracic: {
+      const auto& cs = j.coordinates;
+      const Mat3 rw = Eigen::AngleAxisd(q[cs[3]], j.winging_axis).toRotationMatrix();
+      const Vec3 z = rw * (y - j.winging_origin) + j.winging_origin;   // F-position = R_e·z + r ⊙ R_e·ẑ
+      if (c == cs[3]) return scapulothoracic_rotation(q[cs[0]], q[cs[1]], q[cs[2]]) * j.winging_axis.cross(rw * (y - j.winging_origin));
+      for (int i = 0; i < 3; ++i) {
+        if (c != cs[i]) continue;
+        std::array<Mat3, 3> r;
+        for (int k = 0; k < 3; ++k) r[k] = Eigen::AngleAxisd(q[cs[k]], kScapulothoracicAxes[k]).toRotationMatrix();
+        Mat3 before = Mat3::Identity(), after = Mat3::Identity();
+        for (int k = 0; k < i; ++k) before = before * r[k];
+        for (int k = i; k < 3; ++k) after = after * r[k];
+        const Mat3 d = before * skew(kScapulothoracicAxes[i]) * after;
+        return d * z + j.ellipsoid_radii.cwiseProduct(d.col(2));
+      }
+      return Vec3::Zero();
+    }
+    case JointType::custom: {
+      // R = R1·R2·R3 with R_i = Rot(a_i, f_i): dR/dq = Σ_i R1..R_{i-1} · f_i' [a_i]x · R_i..R3; dp/dq = Σ f_k' a_k.
+      std::array<Mat3, 3> r;
+      for (int i = 0; i < 3; ++i) r[i] = Eigen::AngleAxisd(axis_amount(j.rotations[i], q), j.rotations[i].axis).toRotationMatrix();
+      Vec3 v = Vec3::Zero();
+      for (int i = 0; i < 3; ++i) {
+        const auto& a = j.rotations[i];
+        if (a.coordinate != c) continue;
+        Mat3 before = Mat3::Identity(), after = Mat3::Identity();
+        for (int k = 0; k < i; ++k) before = before * r[k];
+        for (int k = i; k < 3; ++k) after = after * r[k];
+        v += a.function.derivative(q[c]) * (before * skew(a.axis) * after * y);
+      }
+      for (const auto& a : j.translations)
+        if (a.coordinate == c) v += a.function.derivative(q[c]) * a.axis;
+      return v;
+    }
+  }
+  return Vec3::Zero();
+}
+
+double path_length_derivative(const Model& model, const Data& data, const GeometryPath& path, const Eigen::VectorXd& q,
+                              Eigen::Ref<Eigen::VectorXd> dl_dq) {
+  const double length = path_length(model, data, path, q);
+  dl_dq.setZero();
+  // Ground-frame positions of the active points and, per coordinate, their derivatives.
+  const auto n = static_cast<Eigen::Index>(model.coordinates.size());
+  std::vector<Vec3> g;
+  std::vector<Eigen::Matrix<double, 3, Eigen::Dynamic>> dg;
+  for (const auto& p : path.points) {
+    if (!path_point_active(p, q)) continue;
+    const Vec3 local = path_point_location(p, q);
+    const Vec3 pg = data.body_pose[p.body] * local;
+    Eigen::Matrix<double, 3, Eigen::Dynamic> d = Eigen::Matrix<double, 3, Eigen::Dynamic>::Zero(3, n);
+    // Joints from the point's body up to ground.
+    for (int b = p.body; b != 0;) {
+      const int ji = model.bodies[b].parent_joint;
+      const Joint& j = model.joints[ji];
+      const Transform& ground_f = data.joint_parent_frame[ji];
+      const Vec3 y = (ground_f * data.joint_motion[ji]).inverse() * pg;   // the point in this joint's M frame
+      for (int c : j.coordinates) d.col(c) += ground_f.linear() * joint_point_derivative(j, q, c, y);
+      b = j.parent_body;
+    }
+    if (p.kind == PathPointKind::moving)
+      for (int k = 0; k < 3; ++k) {
+        const int c = p.moving_coordinate[k];
+        if (!p.moving_location[k] || c < 0 || q[c] < p.moving_range_min[k] || q[c] > p.moving_range_max[k]) continue;  // clamped: flat
+        d.col(c) += data.body_pose[p.body].linear().col(k) * p.moving_location[k]->derivative(q[c]);
+      }
+    g.push_back(pg);
+    dg.push_back(std::move(d));
+  }
+  for (std::size_t k = 0; k + 1 < g.size(); ++k) {
+    const Vec3 seg = g[k + 1] - g[k];
+    const double len = seg.norm();
+    if (len < 1e-15) continue;
+    dl_dq += ((dg[k + 1] - dg[k]).transpose() * (seg / len));
+  }
+  return length;
 }
 
 bool path_point_active(const PathPoint& p, const Eigen::VectorXd& q) {

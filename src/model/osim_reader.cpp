@@ -250,8 +250,18 @@ void Reader::read_joint(const pugi::xml_node& j, int parent_body, int child_body
     };
     for (int i = 0; i < 3; ++i) read_axis("rotation" + std::to_string(i + 1), joint.rotations[i]);
     for (int i = 0; i < 3; ++i) read_axis("translation" + std::to_string(i + 1), joint.translations[i]);
+  } else if (type == "ScapulothoracicJoint") {
+    joint.type = JointType::scapulothoracic;
+    if (joint.coordinates.size() != 4) fail(j, "a ScapulothoracicJoint has four coordinates (abduction, elevation, upward rotation, winging)");
+    joint.ellipsoid_radii = vec3(j, "thoracic_ellipsoid_radii_x_y_z", Vec3::Ones());
+    if ((joint.ellipsoid_radii.array() <= 0).any()) fail(j.child("thoracic_ellipsoid_radii_x_y_z"), "radii must be positive");
+    const auto origin = j.child("scapula_winging_axis_origin") ? numbers(j, "scapula_winging_axis_origin", 2) : std::vector<double>{0, 0};
+    joint.winging_origin = Vec3(origin[0], origin[1], 0.0);
+    const double d = number(j, "scapula_winging_axis_direction", 0.0);
+    joint.winging_axis = Vec3(-std::sin(d), std::cos(d), 0.0);
+    for (int c : joint.coordinates) m_.coordinates[c].motion_type = MotionType::rotational;
   } else {
-    fail(j, "unsupported joint type (supported now: WeldJoint, PinJoint, CustomJoint)");
+    fail(j, "unsupported joint type (supported: WeldJoint, PinJoint, CustomJoint, ScapulothoracicJoint)");
   }
   // As OpenSim 4 does, the motion type follows from the joint, not from the file: a pin rotates; a CustomJoint
   // coordinate that drives a rotation axis one-to-one is rotational (even if it also drives translations

@@ -22,4 +22,13 @@ Vec3 path_point_location(const PathPoint& p, const Eigen::VectorXd& q);
 // Path length at q; `data` must hold forward_kinematics(q).
 double path_length(const Model& model, const Data& data, const GeometryPath& path, const Eigen::VectorXd& q);
 
+// Path length and its exact derivative dl/dq (chain rule through the joints' transforms and the moving
+// points' functions; no finite differences). The moment arm about coordinate i is -dl_dq[i] (OpenSim's sign).
+// `dl_dq` must have one entry per coordinate.
+double path_length_derivative(const Model& model, const Data& data, const GeometryPath& path, const Eigen::VectorXd& q,
+                              Eigen::Ref<Eigen::VectorXd> dl_dq);
+
+// d(X_FM)/dq_c applied to a point y given in M: the velocity of y in F per unit rate of coordinate c.
+Vec3 joint_point_derivative(const Joint& joint, const Eigen::VectorXd& q, int coordinate, const Vec3& y_in_m);
+
 }  // namespace cuffwatch::model

@@ -46,7 +46,7 @@ struct TransformAxis {
   Function function = Function::constant(0.0);
 };
 
-enum class JointType { weld, pin, custom, free_of_kinematics /* reserved */ };
+enum class JointType { weld, pin, custom, scapulothoracic, free_of_kinematics /* reserved */ };
 
 struct Joint {
   std::string name;
@@ -61,6 +61,16 @@ struct Joint {
   // then translations 1..3 along their axes in the parent-side frame F.
   std::array<TransformAxis, 3> rotations;
   std::array<TransformAxis, 3> translations;
+  // ScapulothoracicJoint (coordinates: abduction, elevation, upward rotation, winging): the scapula frame M
+  // slides on the thoracic ellipsoid (Simbody's ellipsoid mobilizer, whose origin is at r ⊙ n for the rotated
+  // z axis n — not the nearest surface point) and wings about an axis in the xy-plane. In F:
+  //   R_e = Ry(q0)·Rx(−q1)·Rz(q2), p_e = r ⊙ R_e·ẑ, R_w = Rot(u, q3), u = (−sin d, cos d, 0), o = (o_x, o_y, 0),
+  //   X_FM = (R_e·R_w, p_e + R_e·(o − R_w·o)).
+  // (OpenSim builds this from an ellipsoid mobilizer with radii (r_y, r_x, r_z) between frames turned +π/2 about
+  // z, then a pin; the conjugations cancel into the form above.)
+  Vec3 ellipsoid_radii = Vec3::Ones();
+  Vec3 winging_origin = Vec3::Zero();
+  Vec3 winging_axis = Vec3::UnitY();
 };
 
 enum class PathPointKind { fixed, conditional, moving };
@@ -147,8 +157,12 @@ struct Model {
 
 // Per-thread mutable state for the algorithms: one Data per thread, created once.
 struct Data {
-  explicit Data(const Model& m) : body_pose(m.bodies.size(), Transform::Identity()) {}
-  std::vector<Transform> body_pose;   // ground ← body
+  explicit Data(const Model& m)
+      : body_pose(m.bodies.size(), Transform::Identity()), joint_parent_frame(m.joints.size(), Transform::Identity()),
+        joint_motion(m.joints.size(), Transform::Identity()) {}
+  std::vector<Transform> body_pose;            // ground ← body
+  std::vector<Transform> joint_parent_frame;   // ground ← F (each joint's parent-side frame)
+  std::vector<Transform> joint_motion;         // F ← M (each joint's mobilizer transform)
 };
 
 }  // namespace cuffwatch::model
