@@ -1,6 +1,7 @@
 // cuffwatch-model: the musculoskeletal model from the command line.
 //   cuffwatch-model info MODEL [--json]
 //   cuffwatch-model lengths MODEL --motion FILE --out FILE.sto
+//   cuffwatch-model moment-arms MODEL --motion FILE --out FILE.sto   (m/rad or m/m; r = -dl/dq, exact)
 // MODEL is an OpenSim .osim file (3.x or 4.x). Angles are shown in degrees, lengths in metres.
 #include <cstdio>
 #include <cstring>
@@ -21,7 +22,8 @@ namespace {
 
 constexpr const char* kUsage =
     "usage: cuffwatch-model info MODEL [--json]\n"
-    "       cuffwatch-model lengths MODEL --motion FILE --out FILE.sto\n";
+    "       cuffwatch-model lengths MODEL --motion FILE --out FILE.sto\n"
+    "       cuffwatch-model moment-arms MODEL --motion FILE --out FILE.sto\n";
 
 const char* motion_name(MotionType t) {
   return t == MotionType::rotational ? "rotational" : t == MotionType::translational ? "translational" : "coupled";
@@ -110,6 +112,38 @@ int lengths(const Model& m, const std::string& motion_file, const std::string& o
   return 0;
 }
 
+// One column per (muscle, coordinate) pair that is not identically zero over the motion.
+int moment_arms(const Model& m, const std::string& motion_file, const std::string& out) {
+  const MotionTable motion = read_motion_file(motion_file);
+  const Eigen::MatrixXd q = coordinates_from_motion(m, motion);
+  const auto nc = static_cast<Eigen::Index>(m.coordinates.size());
+  Eigen::MatrixXd all(q.rows(), static_cast<Eigen::Index>(m.muscles.size()) * nc);
+  Data data(m);
+  Eigen::VectorXd dl(nc);
+  for (Eigen::Index f = 0; f < q.rows(); ++f) {
+    const Eigen::VectorXd qf = q.row(f).transpose();
+    forward_kinematics(m, data, qf);
+    for (std::size_t i = 0; i < m.muscles.size(); ++i) {
+      path_length_derivative(m, data, m.muscles[i].path, qf, dl);
+      all.row(f).segment(static_cast<Eigen::Index>(i) * nc, nc) = -dl.transpose();
+    }
+  }
+  std::vector<std::string> columns;
+  std::vector<Eigen::Index> keep;
+  for (std::size_t i = 0; i < m.muscles.size(); ++i)
+    for (Eigen::Index c = 0; c < nc; ++c) {
+      const Eigen::Index col = static_cast<Eigen::Index>(i) * nc + c;
+      if (all.col(col).cwiseAbs().maxCoeff() == 0.0) continue;
+      keep.push_back(col);
+      columns.push_back("/forceset/" + m.muscles[i].name + "|moment_arm_" + m.coordinates[static_cast<std::size_t>(c)].name);
+    }
+  Eigen::MatrixXd kept(q.rows(), static_cast<Eigen::Index>(keep.size()));
+  for (std::size_t k = 0; k < keep.size(); ++k) kept.col(static_cast<Eigen::Index>(k)) = all.col(keep[k]);
+  write_sto(out, "moment_arms", columns, motion.time, kept);
+  std::printf("wrote %zu moment-arm columns at %lld frames to %s\n", keep.size(), static_cast<long long>(q.rows()), out.c_str());
+  return 0;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -134,6 +168,10 @@ int main(int argc, char** argv) {
     if (command == "lengths") {
       if (motion.empty() || out.empty()) return std::fputs(kUsage, stderr), 2;
       return lengths(m, motion, out);
+    }
+    if (command == "moment-arms") {
+      if (motion.empty() || out.empty()) return std::fputs(kUsage, stderr), 2;
+      return moment_arms(m, motion, out);
     }
     return std::fprintf(stderr, "cuffwatch-model: unknown command %s\n%s", command.c_str(), kUsage), 2;
   } catch (const std::exception& e) {
