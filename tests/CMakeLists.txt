@@ -20,3 +20,17 @@ foreach(kind integration api e2e)
       ENVIRONMENT "CUFFWATCH_BIN=$<TARGET_FILE:cuffwatch>" TIMEOUT 600 LABELS ${kind})
   endforeach()
 endforeach()
+
+# Fuzz corpus replay: every committed input of bench/fuzz/corpus/<kind>/ goes through the fuzz entry point
+# (bench/fuzz/<target>_fuzz.cpp), built with the normal compiler, on every CTest run. The real libFuzzer
+# targets (clang only) are in bench/CMakeLists.txt. Built along with the unit tests.
+foreach(fuzz osim_reader:osim motion_reader:motion)
+  string(REPLACE ":" ";" fuzz ${fuzz})
+  list(GET fuzz 0 target)
+  list(GET fuzz 1 corpus)
+  add_executable(${target}_replay ${CMAKE_SOURCE_DIR}/bench/fuzz/${target}_fuzz.cpp ${CMAKE_SOURCE_DIR}/bench/fuzz/replay_main.cpp)
+  target_link_libraries(${target}_replay PRIVATE cuffwatch_core)
+  add_test(NAME fuzz.${target}.replay COMMAND ${target}_replay ${CMAKE_SOURCE_DIR}/bench/fuzz/corpus/${corpus})
+  set_tests_properties(fuzz.${target}.replay PROPERTIES TIMEOUT 120 LABELS fuzz)
+  add_dependencies(cuffwatch_unit_tests ${target}_replay)
+endforeach()

@@ -112,7 +112,7 @@ int lengths(const Model& m, const std::string& motion_file, const std::string& o
   return 0;
 }
 
-// One column per (muscle, coordinate) pair that is not identically zero over the motion.
+// One column per (muscle, coordinate) pair whose moment arm is not zero over the whole motion.
 int moment_arms(const Model& m, const std::string& motion_file, const std::string& out) {
   const MotionTable motion = read_motion_file(motion_file);
   const Eigen::MatrixXd q = coordinates_from_motion(m, motion);
@@ -133,7 +133,7 @@ int moment_arms(const Model& m, const std::string& motion_file, const std::strin
   for (std::size_t i = 0; i < m.muscles.size(); ++i)
     for (Eigen::Index c = 0; c < nc; ++c) {
       const Eigen::Index col = static_cast<Eigen::Index>(i) * nc + c;
-      if (all.col(col).cwiseAbs().maxCoeff() == 0.0) continue;
+      if (all.col(col).cwiseAbs().maxCoeff() < 1e-12) continue;  // rounding only: the coordinate moves the whole path rigidly
       keep.push_back(col);
       columns.push_back("/forceset/" + m.muscles[i].name + "|moment_arm_" + m.coordinates[static_cast<std::size_t>(c)].name);
     }
