@@ -117,44 +117,44 @@ Vec3 joint_point_derivative(const Joint& j, const Eigen::VectorXd& q, int c, con
   return Vec3::Zero();
 }
 
-double path_length_derivative(const Model& model, const Data& data, const GeometryPath& path, const Eigen::VectorXd& q,
+double path_length_derivative(const Model& model, Data& data, const GeometryPath& path, const Eigen::VectorXd& q,
                               Eigen::Ref<Eigen::VectorXd> dl_dq) {
-  const double length = path_length(model, data, path, q);
+  auto& nodes = data.path_nodes;
+  compute_path(model, data, path, q, nodes);
   dl_dq.setZero();
-  // Ground-frame positions of the active points and, per coordinate, their derivatives.
   const auto n = static_cast<Eigen::Index>(model.coordinates.size());
-  std::vector<Vec3> g;
-  std::vector<Eigen::Matrix<double, 3, Eigen::Dynamic>> dg;
-  for (const auto& p : path.points) {
-    if (!path_point_active(p, q)) continue;
-    const Vec3 local = path_point_location(p, q);
-    const Vec3 pg = data.body_pose[p.body] * local;
-    Eigen::Matrix<double, 3, Eigen::Dynamic> d = Eigen::Matrix<double, 3, Eigen::Dynamic>::Zero(3, n);
-    // Joints from the point's body up to ground.
-    for (int b = p.body; b != 0;) {
+  // d(ground position)/dq of one node: the joints from its body up to ground, plus a moving point's own motion.
+  auto node_jacobian = [&](const PathNode& node, Eigen::Matrix<double, 3, Eigen::Dynamic>& d) {
+    d.setZero(3, n);
+    for (int b = node.body; b != 0;) {
       const int ji = model.bodies[b].parent_joint;
       const Joint& j = model.joints[ji];
       const Transform& ground_f = data.joint_parent_frame[ji];
-      const Vec3 y = (ground_f * data.joint_motion[ji]).inverse() * pg;   // the point in this joint's M frame
+      const Vec3 y = (ground_f * data.joint_motion[ji]).inverse() * node.ground;   // the point in this joint's M frame
       for (int c : j.coordinates) d.col(c) += ground_f.linear() * joint_point_derivative(j, q, c, y);
       b = j.parent_body;
     }
-    if (p.kind == PathPointKind::moving)
-      for (int k = 0; k < 3; ++k) {
-        const int c = p.moving_coordinate[k];
-        if (!p.moving_location[k] || c < 0 || q[c] < p.moving_range_min[k] || q[c] > p.moving_range_max[k]) continue;  // clamped: flat
-        d.col(c) += data.body_pose[p.body].linear().col(k) * p.moving_location[k]->derivative(q[c]);
-      }
-    g.push_back(pg);
-    dg.push_back(std::move(d));
-  }
-  for (std::size_t k = 0; k + 1 < g.size(); ++k) {
-    const Vec3 seg = g[k + 1] - g[k];
+    if (node.point < 0) return;
+    const PathPoint& p = path.points[static_cast<std::size_t>(node.point)];
+    if (p.kind != PathPointKind::moving) return;
+    for (int k = 0; k < 3; ++k) {
+      const int c = p.moving_coordinate[k];
+      if (!p.moving_location[k] || c < 0 || q[c] < p.moving_range_min[k] || q[c] > p.moving_range_max[k]) continue;  // clamped: flat
+      d.col(c) += data.body_pose[p.body].linear().col(k) * p.moving_location[k]->derivative(q[c]);
+    }
+  };
+  Eigen::Matrix<double, 3, Eigen::Dynamic> d_prev(3, n), d_next(3, n);
+  for (std::size_t k = 0; k + 1 < nodes.size(); ++k) {
+    const PathNode &a = nodes[k], &b = nodes[k + 1];
+    if (a.wrap_object >= 0 && a.wrap_object == b.wrap_object) continue;   // on the surface: fixed in the wrap body
+    const Vec3 seg = b.ground - a.ground;
     const double len = seg.norm();
     if (len < 1e-15) continue;
-    dl_dq += ((dg[k + 1] - dg[k]).transpose() * (seg / len));
+    node_jacobian(a, d_prev);
+    node_jacobian(b, d_next);
+    dl_dq += (d_next - d_prev).transpose() * (seg / len);
   }
-  return length;
+  return path_nodes_length(nodes);
 }
 
 bool path_point_active(const PathPoint& p, const Eigen::VectorXd& q) {
@@ -177,22 +177,9 @@ Vec3 path_point_location(const PathPoint& p, const Eigen::VectorXd& q) {
   return r;
 }
 
-double path_length(const Model& model, const Data& data, const GeometryPath& path, const Eigen::VectorXd& q) {
-  for (const auto& w : path.wraps)
-    if (model.wrap_objects[w.wrap_object].active)
-      throw common::Error(common::ErrorKind::invalid_input, "unsupported",
-                          "path wrapping (" + model.wrap_objects[w.wrap_object].name + ") is not implemented yet");
-  double length = 0.0;
-  bool have_previous = false;
-  Vec3 previous;
-  for (const auto& p : path.points) {
-    if (!path_point_active(p, q)) continue;
-    const Vec3 g = data.body_pose[p.body] * path_point_location(p, q);
-    if (have_previous) length += (g - previous).norm();
-    previous = g;
-    have_previous = true;
-  }
-  return length;
+double path_length(const Model& model, Data& data, const GeometryPath& path, const Eigen::VectorXd& q) {
+  compute_path(model, data, path, q, data.path_nodes);
+  return path_nodes_length(data.path_nodes);
 }
 
 }  // namespace cuffwatch::model

@@ -203,6 +203,7 @@ void Reader::read_joint(const pugi::xml_node& j, int parent_body, int child_body
     co.default_value = number(c, "default_value", 0.0);
     if (c.child("range")) {
       const auto r = numbers(c, "range", 2);
+      if (r[0] > r[1]) fail(c.child("range"), "the range's minimum is above its maximum");
       co.range_min = r[0], co.range_max = r[1];
     }
     co.clamped = boolean(c, "clamped", false);
@@ -241,9 +242,15 @@ void Reader::read_joint(const pugi::xml_node& j, int parent_body, int child_body
       // A driven axis without a function moves one-to-one with its coordinate; an undriven one not at all.
       if (a.child("function")) out.function = function(a.child("function"));
       else {
+        // 3.x files may write the function element directly inside the axis.
         pugi::xml_node inline_fn;
-        for (auto c : a.children())
-          if (c.type() == pugi::node_element && kFunctionNames.contains(c.name())) inline_fn = c;
+        for (auto c : a.children()) {
+          if (c.type() != pugi::node_element) continue;
+          const std::string tag = c.name();
+          if (tag == "coordinates" || tag == "axis") continue;
+          if (!kFunctionNames.contains(tag)) function_element(c);   // fails, naming the unsupported type
+          inline_fn = c;
+        }
         if (inline_fn) out.function = function_element(inline_fn);
         else out.function = out.coordinate >= 0 ? Function::linear(1.0, 0.0) : Function::constant(0.0);
       }

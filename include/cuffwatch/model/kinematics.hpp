@@ -19,13 +19,25 @@ bool path_point_active(const PathPoint& p, const Eigen::VectorXd& q);
 // The point's location in its body frame at q (moving points follow their functions).
 Vec3 path_point_location(const PathPoint& p, const Eigen::VectorXd& q);
 
+// The path at q as OpenSim builds it: the active points, then each PathWrap applied in turn (its range of
+// points, the first segment that must wrap or else the candidate that lengthens the path least), repeated
+// until the length changes by less than 0.5 mm (at most 8 passes; one when there is a single wrap).
+// `data` must hold forward_kinematics(q); the result is written to `nodes`.
+void compute_path(const Model& model, const Data& data, const GeometryPath& path, const Eigen::VectorXd& q,
+                  std::vector<PathNode>& nodes);
+// Straight distances between consecutive nodes, and the surface length between a wrap's two tangent points.
+double path_nodes_length(const std::vector<PathNode>& nodes);
+
 // Path length at q; `data` must hold forward_kinematics(q).
-double path_length(const Model& model, const Data& data, const GeometryPath& path, const Eigen::VectorXd& q);
+double path_length(const Model& model, Data& data, const GeometryPath& path, const Eigen::VectorXd& q);
 
 // Path length and its exact derivative dl/dq (chain rule through the joints' transforms and the moving
 // points' functions; no finite differences). The moment arm about coordinate i is -dl_dq[i] (OpenSim's sign).
 // `dl_dq` must have one entry per coordinate.
-double path_length_derivative(const Model& model, const Data& data, const GeometryPath& path, const Eigen::VectorXd& q,
+// With wrapping, the tangent points are held fixed on their wrap body (OpenSim's moment-arm solver does the
+// same): exact for a geodesic wrap, since sliding a tangent point along the surface does not change the length
+// to first order.
+double path_length_derivative(const Model& model, Data& data, const GeometryPath& path, const Eigen::VectorXd& q,
                               Eigen::Ref<Eigen::VectorXd> dl_dq);
 
 // d(X_FM)/dq_c applied to a point y given in M: the velocity of y in F per unit rate of coordinate c.

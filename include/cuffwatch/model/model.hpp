@@ -155,6 +155,18 @@ struct Model {
   Eigen::VectorXd default_coordinates() const;
 };
 
+// One point of a path as computed at a pose: an active path point, or a tangent point a wrap inserted
+// (fixed, for derivatives, in the wrap object's body — OpenSim's PathWrapPoint).
+struct PathNode {
+  int body = 0;
+  Vec3 local = Vec3::Zero();       // in the body frame
+  Vec3 ground = Vec3::Zero();
+  int point = -1;                  // index into GeometryPath::points, or -1 for a tangent point
+  int wrap = -1;                   // index into GeometryPath::wraps for tangent points
+  int wrap_object = -1;            // index into Model::wrap_objects for tangent points
+  double wrap_length = 0.0;        // on the second tangent point: the length on the surface from the first
+};
+
 // Per-thread mutable state for the algorithms: one Data per thread, created once.
 struct Data {
   explicit Data(const Model& m)
@@ -163,6 +175,7 @@ struct Data {
   std::vector<Transform> body_pose;            // ground ← body
   std::vector<Transform> joint_parent_frame;   // ground ← F (each joint's parent-side frame)
   std::vector<Transform> joint_motion;         // F ← M (each joint's mobilizer transform)
+  std::vector<PathNode> path_nodes;            // workspace of compute_path
 };
 
 }  // namespace cuffwatch::model
