@@ -18,6 +18,8 @@ if(CMAKE_CXX_COMPILER_ID MATCHES Clang)
   add_library(cuffwatch_model_fuzz STATIC EXCLUDE_FROM_ALL ${CW_FUZZ_MODEL_SOURCES})
   target_include_directories(cuffwatch_model_fuzz PUBLIC ${CMAKE_SOURCE_DIR}/include)
   target_link_libraries(cuffwatch_model_fuzz PUBLIC Eigen3::Eigen pugixml::pugixml)
+  # libstdc++'s precondition checks (operator[] bounds, std::clamp's lo <= hi, ...) turn quiet UB into findings.
+  target_compile_definitions(cuffwatch_model_fuzz PUBLIC _GLIBCXX_ASSERTIONS)
   target_compile_options(cuffwatch_model_fuzz PUBLIC -fsanitize=fuzzer-no-link,${CUFFWATCH_FUZZ_SANITIZERS} -fno-omit-frame-pointer)
   target_link_options(cuffwatch_model_fuzz PUBLIC -fsanitize=${CUFFWATCH_FUZZ_SANITIZERS})
   foreach(name osim_reader motion_reader)

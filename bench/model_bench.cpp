@@ -1,8 +1,9 @@
-// Musculoskeletal core hot paths: forward kinematics, and lengths + exact moment arms of every muscle of a
-// model at one pose. Targets (issue: model core 1/2): all 22 muscles of the scaled shoulder model ≤ 20 µs,
-// the 8 rotator-cuff elements of the generic model ≤ 10 µs — both need wrapping, not built yet; until then
-// the gait1018 figure (18 muscles, no wrapping) is what is measured. Run: build/bench/model_bench
+// Musculoskeletal core hot paths: forward kinematics, and lengths + moment arms of muscles at one pose.
+// Targets (issue: model core 1/2): all 22 muscles of the scaled shoulder model ≤ 20 µs; the 8 rotator-cuff
+// elements of the generic model ≤ 10 µs. Run: build/bench/model_bench
 #include <benchmark/benchmark.h>
+
+#include <map>
 
 #include "cuffwatch/model/kinematics.hpp"
 #include "cuffwatch/model/osim_reader.hpp"
@@ -41,6 +42,71 @@ void BM_Gait1018LengthsAndMomentArms(benchmark::State& state) {
   state.counters["muscles"] = static_cast<double>(m.muscles.size());
 }
 BENCHMARK(BM_Gait1018LengthsAndMomentArms)->Unit(benchmark::kMicrosecond);
+
+const Model& shoulder(const char* file) {
+  static std::map<std::string, Model> cache;
+  auto it = cache.find(file);
+  if (it == cache.end()) it = cache.emplace(file, read_osim_file(std::string(CUFFWATCH_SOURCE_DIR) + "/../shared/models/" + file)).first;
+  return it->second;
+}
+
+Eigen::VectorXd abducted(const Model& m) {
+  Eigen::VectorXd q = m.default_coordinates();
+  q[m.coordinate_index("plane_elv")] = 0.5;
+  q[m.coordinate_index("shoulder_elv")] = 0.9;
+  q[m.coordinate_index("axial_rot")] = 0.2;
+  return q;
+}
+
+void BM_ScaledShoulder22LengthsAndMomentArms(benchmark::State& state) {
+  const Model& m = shoulder("right_arm_GH_full_scaled_preservingMass_muscles.osim");
+  Data d(m);
+  const Eigen::VectorXd q = abducted(m);
+  Eigen::VectorXd dl(q.size());
+  for (auto _ : state) {
+    forward_kinematics(m, d, q);
+    double total = 0;
+    for (const auto& mu : m.muscles) total += path_length_derivative(m, d, mu.path, q, dl);
+    benchmark::DoNotOptimize(total);
+  }
+  state.counters["muscles"] = static_cast<double>(m.muscles.size());
+}
+BENCHMARK(BM_ScaledShoulder22LengthsAndMomentArms)->Unit(benchmark::kMicrosecond);
+
+void BM_GenericRotatorCuff8LengthsAndMomentArms(benchmark::State& state) {
+  const Model& m = shoulder("ThoracoscapularShoulderModel.osim");
+  Data d(m);
+  const Eigen::VectorXd q = abducted(m);
+  Eigen::VectorXd dl(q.size());
+  std::vector<int> cuff;
+  for (const char* n : {"Supraspinatus_A", "Supraspinatus_P", "Infraspinatus_S", "Infraspinatus_I", "TeresMinor", "Subscapularis_S",
+                        "Subscapularis_M", "Subscapularis_I"})
+    cuff.push_back(m.muscle_index(n));
+  for (auto _ : state) {
+    forward_kinematics(m, d, q);
+    double total = 0;
+    for (int i : cuff) total += path_length_derivative(m, d, m.muscles[static_cast<std::size_t>(i)].path, q, dl);
+    benchmark::DoNotOptimize(total);
+  }
+}
+BENCHMARK(BM_GenericRotatorCuff8LengthsAndMomentArms)->Unit(benchmark::kMicrosecond);
+
+void BM_GenericRotatorCuff8LengthsOnly(benchmark::State& state) {
+  const Model& m = shoulder("ThoracoscapularShoulderModel.osim");
+  Data d(m);
+  const Eigen::VectorXd q = abducted(m);
+  std::vector<int> cuff;
+  for (const char* n : {"Supraspinatus_A", "Supraspinatus_P", "Infraspinatus_S", "Infraspinatus_I", "TeresMinor", "Subscapularis_S",
+                        "Subscapularis_M", "Subscapularis_I"})
+    cuff.push_back(m.muscle_index(n));
+  for (auto _ : state) {
+    forward_kinematics(m, d, q);
+    double total = 0;
+    for (int i : cuff) total += path_length(m, d, m.muscles[static_cast<std::size_t>(i)].path, q);
+    benchmark::DoNotOptimize(total);
+  }
+}
+BENCHMARK(BM_GenericRotatorCuff8LengthsOnly)->Unit(benchmark::kMicrosecond);
 
 }  // namespace
 

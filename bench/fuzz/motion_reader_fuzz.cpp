@@ -7,7 +7,7 @@
 //
 // The real fuzzer (clang, libFuzzer + AddressSanitizer), from the source root:
 //   cmake -S . -B build-fuzz -DCMAKE_CXX_COMPILER=clang++ && cmake --build build-fuzz --target motion_reader_fuzz
-//   build-fuzz/bench/motion_reader_fuzz bench/fuzz/corpus/motion -max_total_time=60
+//   build-fuzz/bench/motion_reader_fuzz bench/fuzz/corpus/motion -dict=bench/fuzz/motion.dict -max_total_time=60
 // (give it a scratch corpus directory first to keep new inputs out of the committed one:
 //   mkdir -p /tmp/motion-corpus && build-fuzz/bench/motion_reader_fuzz /tmp/motion-corpus bench/fuzz/corpus/motion ...).
 // The source name alternates between a .mot and a .sto name (the first byte decides) so that both unit

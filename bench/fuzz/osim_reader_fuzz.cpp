@@ -9,7 +9,7 @@
 //
 // The real fuzzer (clang, libFuzzer + AddressSanitizer), from the source root:
 //   cmake -S . -B build-fuzz -DCMAKE_CXX_COMPILER=clang++ && cmake --build build-fuzz --target osim_reader_fuzz
-//   build-fuzz/bench/osim_reader_fuzz bench/fuzz/corpus/osim -max_total_time=60
+//   build-fuzz/bench/osim_reader_fuzz bench/fuzz/corpus/osim -dict=bench/fuzz/osim.dict -max_total_time=60
 // (give it a scratch corpus directory first to keep new inputs out of the committed one:
 //   mkdir -p /tmp/osim-corpus && build-fuzz/bench/osim_reader_fuzz /tmp/osim-corpus bench/fuzz/corpus/osim ...).
 // A crash leaves crash-<sha1> in the working directory: minimise it with -minimize_crash=1 -runs=10000 and,
