@@ -439,6 +439,17 @@ void Reader::read_forces(const pugi::xml_node& model) {
     mu.name = f.attribute("name").value();
     mu.type_name = f.name();
     if (m_.muscle_index(mu.name) >= 0) fail(f, "duplicate muscle name");
+    // Muscle curves' own properties (e.g. ActiveForceLengthCurve.minimum_value) are kept as "Curve.property".
+    for (const char* curve : {"ActiveForceLengthCurve", "FiberForceLengthCurve", "TendonForceLengthCurve", "ForceVelocityCurve"})
+      for (auto p : f.child(curve).children()) {
+        if (p.type() != pugi::node_element) continue;
+        const std::string t = text(f.child(curve), p.name());
+        char* end = nullptr;
+        const double v = std::strtod(t.c_str(), &end);
+        if (t.empty() || *end != '\0') continue;
+        if (!std::isfinite(v)) fail(p, "is not a finite number");
+        mu.properties[std::string(curve) + "." + p.name()] = v;
+      }
     for (auto c : f.children()) {
       if (c.type() != pugi::node_element || c.first_child().type() != pugi::node_pcdata) continue;
       char* end = nullptr;
