@@ -5,11 +5,14 @@
 // Replay (every CTest run): the corpus bench/fuzz/corpus/motion/ goes through this function in the
 // `motion_reader_replay` program, test fuzz.motion_reader.replay (`ctest -R fuzz`).
 //
-// The real fuzzer (clang, libFuzzer + AddressSanitizer), from the source root:
+// The real fuzzer (clang, libFuzzer + AddressSanitizer + libstdc++ assertions), from the source root:
 //   cmake -S . -B build-fuzz -DCMAKE_CXX_COMPILER=clang++ && cmake --build build-fuzz --target motion_reader_fuzz
-//   build-fuzz/bench/motion_reader_fuzz bench/fuzz/corpus/motion -dict=bench/fuzz/motion.dict -max_total_time=60
-// (give it a scratch corpus directory first to keep new inputs out of the committed one:
-//   mkdir -p /tmp/motion-corpus && build-fuzz/bench/motion_reader_fuzz /tmp/motion-corpus bench/fuzz/corpus/motion ...).
+//   mkdir -p /tmp/motion-corpus   # new inputs go to the first directory: keep them out of the committed one
+//   build-fuzz/bench/motion_reader_fuzz /tmp/motion-corpus bench/fuzz/corpus/motion -dict=bench/fuzz/motion.dict -max_total_time=60
+// Add -DCUFFWATCH_FUZZ_SANITIZERS=address,undefined (and -DCMAKE_CXX_FLAGS=-fno-sanitize-recover=undefined) for UBSan.
+// A crash leaves crash-<sha1> in the working directory: minimise it with
+//   build-fuzz/bench/motion_reader_fuzz -minimize_crash=1 -runs=20000 -exact_artifact_path=min crash-<sha1>
+// and add it to bench/fuzz/corpus/motion/ as crash-<what>.mot (the replay then keeps it fixed).
 // The source name alternates between a .mot and a .sto name (the first byte decides) so that both unit
 // rules (legacy SIMM .mot in degrees) are reached.
 #include <cstddef>

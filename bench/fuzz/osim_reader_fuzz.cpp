@@ -7,13 +7,14 @@
 // Replay (every CTest run): the corpus bench/fuzz/corpus/osim/ goes through this function in the
 // `osim_reader_replay` program, test fuzz.osim_reader.replay (`ctest -R fuzz`).
 //
-// The real fuzzer (clang, libFuzzer + AddressSanitizer), from the source root:
+// The real fuzzer (clang, libFuzzer + AddressSanitizer + libstdc++ assertions), from the source root:
 //   cmake -S . -B build-fuzz -DCMAKE_CXX_COMPILER=clang++ && cmake --build build-fuzz --target osim_reader_fuzz
-//   build-fuzz/bench/osim_reader_fuzz bench/fuzz/corpus/osim -dict=bench/fuzz/osim.dict -max_total_time=60
-// (give it a scratch corpus directory first to keep new inputs out of the committed one:
-//   mkdir -p /tmp/osim-corpus && build-fuzz/bench/osim_reader_fuzz /tmp/osim-corpus bench/fuzz/corpus/osim ...).
-// A crash leaves crash-<sha1> in the working directory: minimise it with -minimize_crash=1 -runs=10000 and,
-// once fixed, add it to bench/fuzz/corpus/osim/ as crash-<what>.osim.
+//   mkdir -p /tmp/osim-corpus   # new inputs go to the first directory: keep them out of the committed one
+//   build-fuzz/bench/osim_reader_fuzz /tmp/osim-corpus bench/fuzz/corpus/osim -dict=bench/fuzz/osim.dict -max_total_time=60
+// Add -DCUFFWATCH_FUZZ_SANITIZERS=address,undefined (and -DCMAKE_CXX_FLAGS=-fno-sanitize-recover=undefined) for UBSan.
+// A crash leaves crash-<sha1> in the working directory: minimise it with
+//   build-fuzz/bench/osim_reader_fuzz -minimize_crash=1 -runs=20000 -exact_artifact_path=min crash-<sha1>
+// and add it to bench/fuzz/corpus/osim/ as crash-<what>.osim (the replay then keeps it fixed).
 #include <cstddef>
 #include <cstdint>
 #include <string>

@@ -85,7 +85,7 @@ class Reader {
   }
 
   Function function(const pugi::xml_node& holder) const;
-  Function function_element(const pugi::xml_node& f) const;
+  Function function_element(const pugi::xml_node& f, int depth = 0) const;
 
   // ---- model parts ---------------------------------------------------------------------------
   void read_bodies(const pugi::xml_node& model);
@@ -115,8 +115,9 @@ class Reader {
 const std::set<std::string> kFunctionNames = {"Constant", "LinearFunction", "SimmSpline", "NaturalCubicSpline",
                                               "PolynomialFunction", "PiecewiseLinearFunction", "MultiplierFunction"};
 
-Function Reader::function_element(const pugi::xml_node& f) const {
+Function Reader::function_element(const pugi::xml_node& f, int depth) const {
   const std::string type = f.name();
+  if (depth > 16) fail(f, "functions nested more than 16 deep");
   try {
     if (type == "Constant") return Function::constant(number(f, "value", 0.0));
     if (type == "LinearFunction") {
@@ -138,7 +139,7 @@ Function Reader::function_element(const pugi::xml_node& f) const {
           if (c.type() == pugi::node_element && kFunctionNames.contains(c.name())) target = c;
       }
       if (!target) fail(f, "has no inner function");
-      return Function::multiplier(number(f, "scale", 1.0), function_element(target));
+      return Function::multiplier(number(f, "scale", 1.0), function_element(target, depth + 1));
     }
   } catch (const std::invalid_argument& e) {
     fail(f, e.what());
@@ -423,6 +424,10 @@ GeometryPath Reader::read_path(const pugi::xml_node& gp, const std::string& owne
       fail(w.child("method"), "method must be hybrid, midpoint or axial");
     if (w.child("range")) {
       const auto r = numbers(w, "range", 2);
+      const double limit = static_cast<double>(path.points.size());
+      for (double v : r)
+        if (v != std::floor(v) || v < -1 || v > limit)
+          fail(w.child("range"), "the range must name path points 1.." + std::to_string(path.points.size()) + " (or -1 for all)");
       pw.range_begin = static_cast<int>(r[0]), pw.range_end = static_cast<int>(r[1]);
     }
     path.wraps.push_back(pw);

@@ -752,3 +752,15 @@ TEST(MotionReader, NoHeaderOrEmptyIsAnError) {
   EXPECT_CONTAINS(motion_error("version=1\nendheader\n", "nolabels.sto"), "'time'");
   EXPECT_THROW(read_motion_file(testing::TempDir() + "/cw_reader_test_no_such.mot"), ModelError);
 }
+
+// Found by fuzzing: tens of thousands of nested MultiplierFunctions overflowed the stack. Now refused.
+TEST(ModelReader, DeeplyNestedFunctionsAreRefused) {
+  std::string nested;
+  for (int i = 0; i < 40; ++i) nested += "<MultiplierFunction><scale>1</scale><function>";
+  nested += "<Constant><value>0</value></Constant>";
+  for (int i = 0; i < 40; ++i) nested += "</function></MultiplierFunction>";
+  const std::string xml = replaced(kMini3, "<LinearFunction>", nested + "<LinearFunction>");
+  ASSERT_NE(xml, kMini3);
+  const std::string msg = model_error(xml);
+  EXPECT_NE(msg.find("nested"), std::string::npos) << msg;
+}
