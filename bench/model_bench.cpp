@@ -58,6 +58,15 @@ Eigen::VectorXd abducted(const Model& m) {
   return q;
 }
 
+// The eight rotator-cuff elements, in the vocabulary of the strain maps.
+std::vector<int> rotator_cuff(const Model& m) {
+  std::vector<int> cuff;
+  for (const char* n : {"Supraspinatus_A", "Supraspinatus_P", "Infraspinatus_S", "Infraspinatus_I", "TeresMinor", "Subscapularis_S",
+                        "Subscapularis_M", "Subscapularis_I"})
+    cuff.push_back(m.muscle_index(n));
+  return cuff;
+}
+
 void BM_ScaledShoulder22LengthsAndMomentArms(benchmark::State& state) {
   const Model& m = shoulder("right_arm_GH_full_scaled_preservingMass_muscles.osim");
   Data d(m);
@@ -78,10 +87,7 @@ void BM_GenericRotatorCuff8LengthsAndMomentArms(benchmark::State& state) {
   Data d(m);
   const Eigen::VectorXd q = abducted(m);
   Eigen::VectorXd dl(q.size());
-  std::vector<int> cuff;
-  for (const char* n : {"Supraspinatus_A", "Supraspinatus_P", "Infraspinatus_S", "Infraspinatus_I", "TeresMinor", "Subscapularis_S",
-                        "Subscapularis_M", "Subscapularis_I"})
-    cuff.push_back(m.muscle_index(n));
+  const std::vector<int> cuff = rotator_cuff(m);
   for (auto _ : state) {
     forward_kinematics(m, d, q);
     double total = 0;
@@ -95,10 +101,7 @@ void BM_GenericRotatorCuff8LengthsOnly(benchmark::State& state) {
   const Model& m = shoulder("ThoracoscapularShoulderModel.osim");
   Data d(m);
   const Eigen::VectorXd q = abducted(m);
-  std::vector<int> cuff;
-  for (const char* n : {"Supraspinatus_A", "Supraspinatus_P", "Infraspinatus_S", "Infraspinatus_I", "TeresMinor", "Subscapularis_S",
-                        "Subscapularis_M", "Subscapularis_I"})
-    cuff.push_back(m.muscle_index(n));
+  const std::vector<int> cuff = rotator_cuff(m);
   for (auto _ : state) {
     forward_kinematics(m, d, q);
     double total = 0;

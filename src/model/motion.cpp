@@ -111,13 +111,7 @@ MotionTable read_motion_string(const std::string& text, const std::string& sourc
   return t;
 }
 
-MotionTable read_motion_file(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw ModelError(path + ": cannot read the file");
-  std::ostringstream ss;
-  ss << in.rdbuf();
-  return read_motion_string(ss.str(), path);
-}
+MotionTable read_motion_file(const std::string& path) { return read_motion_string(read_text_file(path), path); }
 
 Eigen::MatrixXd coordinates_from_motion(const Model& model, const MotionTable& motion, std::vector<std::string>* missing) {
   const auto frames = static_cast<Eigen::Index>(motion.time.size());

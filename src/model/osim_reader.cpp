@@ -589,40 +589,16 @@ Model Reader::read() {
 
 }  // namespace
 
-int Model::body_index(const std::string& name) const {
-  for (std::size_t i = 0; i < bodies.size(); ++i)
-    if (bodies[i].name == name) return static_cast<int>(i);
-  return -1;
-}
-int Model::coordinate_index(const std::string& name) const {
-  for (std::size_t i = 0; i < coordinates.size(); ++i)
-    if (coordinates[i].name == name) return static_cast<int>(i);
-  return -1;
-}
-int Model::wrap_object_index(const std::string& name) const {
-  for (std::size_t i = 0; i < wrap_objects.size(); ++i)
-    if (wrap_objects[i].name == name) return static_cast<int>(i);
-  return -1;
-}
-int Model::muscle_index(const std::string& name) const {
-  for (std::size_t i = 0; i < muscles.size(); ++i)
-    if (muscles[i].name == name) return static_cast<int>(i);
-  return -1;
-}
-Eigen::VectorXd Model::default_coordinates() const {
-  Eigen::VectorXd q(coordinates.size());
-  for (std::size_t i = 0; i < coordinates.size(); ++i) q[static_cast<Eigen::Index>(i)] = coordinates[i].default_value;
-  return q;
-}
-
 Model read_osim_string(const std::string& xml, const std::string& source_name) { return Reader(xml, source_name).read(); }
 
-Model read_osim_file(const std::string& path) {
+std::string read_text_file(const std::string& path) {
   std::ifstream in(path, std::ios::binary);
   if (!in) throw ModelError(path + ": cannot read the file");
   std::ostringstream ss;
   ss << in.rdbuf();
-  return read_osim_string(ss.str(), path);
+  return ss.str();
 }
+
+Model read_osim_file(const std::string& path) { return read_osim_string(read_text_file(path), path); }
 
 }  // namespace cuffwatch::model

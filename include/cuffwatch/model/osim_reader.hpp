@@ -17,6 +17,8 @@ class ModelError : public common::Error {
 };
 
 Model read_osim_file(const std::string& path);
+// The whole file as text; ModelError when it cannot be read.
+std::string read_text_file(const std::string& path);
 // `source_name` names the document in error messages.
 Model read_osim_string(const std::string& xml, const std::string& source_name);
 

@@ -1,0 +1,25 @@
+#include "cuffwatch/model/model.hpp"
+
+namespace cuffwatch::model {
+
+namespace {
+template <class T>
+int index_by_name(const std::vector<T>& items, const std::string& name) {
+  for (std::size_t i = 0; i < items.size(); ++i)
+    if (items[i].name == name) return static_cast<int>(i);
+  return -1;
+}
+}  // namespace
+
+int Model::body_index(const std::string& name) const { return index_by_name(bodies, name); }
+int Model::coordinate_index(const std::string& name) const { return index_by_name(coordinates, name); }
+int Model::muscle_index(const std::string& name) const { return index_by_name(muscles, name); }
+int Model::wrap_object_index(const std::string& name) const { return index_by_name(wrap_objects, name); }
+
+Eigen::VectorXd Model::default_coordinates() const {
+  Eigen::VectorXd q(static_cast<Eigen::Index>(coordinates.size()));
+  for (std::size_t i = 0; i < coordinates.size(); ++i) q[static_cast<Eigen::Index>(i)] = coordinates[i].default_value;
+  return q;
+}
+
+}  // namespace cuffwatch::model
