@@ -117,14 +117,13 @@ Response App::handle(const Request& req, const RouteMatch& match) {
       if (!req.body().empty()) {
         const auto type = req[http::field::content_type];
         if (type.substr(0, type.find(';')) != "application/json")
-          throw Error(ErrorKind::invalid_input, "unsupported_media_type", "request bodies must be application/json");
+          throw Error(ErrorKind::unsupported_media_type, "unsupported_media_type", "request bodies must be application/json");
       }
       if (match.route->access == Access::authenticated) ctx->principal = authenticate(req, ctx->bearer);
       res = match.route->handler(*ctx);
     }
   } catch (const Error& e) {
     res = error_response(e, req.version());
-    if (e.code() == "unsupported_media_type") res.result(http::status::unsupported_media_type);
     if (e.kind() == ErrorKind::internal) common::log_error("request failed", {{"path", std::string(req.target().substr(0, req.target().find('?')))}, {"error", e.what()}});
   } catch (const std::exception& e) {
     common::log_error("request failed", {{"path", std::string(req.target().substr(0, req.target().find('?')))}, {"error", e.what()}});

@@ -43,6 +43,7 @@ http::status status_of(common::ErrorKind kind) {
     case ErrorKind::not_found: return http::status::not_found;
     case ErrorKind::conflict: return http::status::conflict;
     case ErrorKind::too_large: return http::status::payload_too_large;
+    case ErrorKind::unsupported_media_type: return http::status::unsupported_media_type;
     case ErrorKind::unavailable: return http::status::service_unavailable;
     case ErrorKind::internal: return http::status::internal_server_error;
   }

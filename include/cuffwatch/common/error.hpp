@@ -14,6 +14,7 @@ enum class ErrorKind {
   not_found,       // no such resource (404)
   conflict,        // clashes with the current state (409)
   too_large,       // over a size limit (413)
+  unsupported_media_type,  // a body in a format the endpoint does not take (415)
   unavailable,     // temporarily cannot serve (503)
   internal,        // a bug or an unexpected failure (500)
 };
