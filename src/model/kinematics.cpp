@@ -59,7 +59,9 @@ void forward_kinematics(const Model& model, Data& data, const Eigen::VectorXd& q
     const auto& j = model.joints[i];
     data.joint_parent_frame[i] = data.body_pose[j.parent_body] * j.parent_offset;
     data.joint_motion[i] = joint_transform(model, j, q);
-    data.body_pose[j.child_body] = data.joint_parent_frame[i] * data.joint_motion[i] * j.child_offset.inverse();
+    const Transform ground_m = data.joint_parent_frame[i] * data.joint_motion[i];
+    data.joint_frame_inverse[i] = ground_m.inverse();
+    data.body_pose[j.child_body] = ground_m * j.child_offset.inverse();
   }
 }
 
@@ -122,15 +124,14 @@ double path_length_derivative(const Model& model, Data& data, const GeometryPath
   auto& nodes = data.path_nodes;
   compute_path(model, data, path, q, nodes);
   dl_dq.setZero();
-  const auto n = static_cast<Eigen::Index>(model.coordinates.size());
   // d(ground position)/dq of one node: the joints from its body up to ground, plus a moving point's own motion.
   auto node_jacobian = [&](const PathNode& node, Eigen::Matrix<double, 3, Eigen::Dynamic>& d) {
-    d.setZero(3, n);
+    d.setZero();
     for (int b = node.body; b != 0;) {
       const int ji = model.bodies[b].parent_joint;
       const Joint& j = model.joints[ji];
       const Transform& ground_f = data.joint_parent_frame[ji];
-      const Vec3 y = (ground_f * data.joint_motion[ji]).inverse() * node.ground;   // the point in this joint's M frame
+      const Vec3 y = data.joint_frame_inverse[ji] * node.ground;   // the point in this joint's M frame
       for (int c : j.coordinates) d.col(c) += ground_f.linear() * joint_point_derivative(j, q, c, y);
       b = j.parent_body;
     }
@@ -143,7 +144,8 @@ double path_length_derivative(const Model& model, Data& data, const GeometryPath
       d.col(c) += data.body_pose[p.body].linear().col(k) * p.moving_location[k]->derivative(q[c]);
     }
   };
-  Eigen::Matrix<double, 3, Eigen::Dynamic> d_prev(3, n), d_next(3, n);
+  auto& d_prev = data.point_jacobian_a;
+  auto& d_next = data.point_jacobian_b;
   for (std::size_t k = 0; k + 1 < nodes.size(); ++k) {
     const PathNode &a = nodes[k], &b = nodes[k + 1];
     if (a.wrap_object >= 0 && a.wrap_object == b.wrap_object) continue;   // on the surface: fixed in the wrap body

@@ -11,10 +11,10 @@ int index_by_name(const std::vector<T>& items, const std::string& name) {
 }
 }  // namespace
 
-int Model::body_index(const std::string& name) const { return index_by_name(bodies, name); }
-int Model::coordinate_index(const std::string& name) const { return index_by_name(coordinates, name); }
-int Model::muscle_index(const std::string& name) const { return index_by_name(muscles, name); }
-int Model::wrap_object_index(const std::string& name) const { return index_by_name(wrap_objects, name); }
+int Model::body_index(const std::string& wanted) const { return index_by_name(bodies, wanted); }
+int Model::coordinate_index(const std::string& wanted) const { return index_by_name(coordinates, wanted); }
+int Model::muscle_index(const std::string& wanted) const { return index_by_name(muscles, wanted); }
+int Model::wrap_object_index(const std::string& wanted) const { return index_by_name(wrap_objects, wanted); }
 
 Eigen::VectorXd Model::default_coordinates() const {
   Eigen::VectorXd q(static_cast<Eigen::Index>(coordinates.size()));

@@ -171,11 +171,15 @@ struct PathNode {
 struct Data {
   explicit Data(const Model& m)
       : body_pose(m.bodies.size(), Transform::Identity()), joint_parent_frame(m.joints.size(), Transform::Identity()),
-        joint_motion(m.joints.size(), Transform::Identity()) {}
+        joint_motion(m.joints.size(), Transform::Identity()), joint_frame_inverse(m.joints.size(), Transform::Identity()),
+        point_jacobian_a(3, static_cast<Eigen::Index>(m.coordinates.size())),
+        point_jacobian_b(3, static_cast<Eigen::Index>(m.coordinates.size())) {}
   std::vector<Transform> body_pose;            // ground ← body
   std::vector<Transform> joint_parent_frame;   // ground ← F (each joint's parent-side frame)
   std::vector<Transform> joint_motion;         // F ← M (each joint's mobilizer transform)
+  std::vector<Transform> joint_frame_inverse;  // M ← ground (for the moment-arm chain rule)
   std::vector<PathNode> path_nodes;            // workspace of compute_path
+  Eigen::Matrix<double, 3, Eigen::Dynamic> point_jacobian_a, point_jacobian_b;   // workspace of path_length_derivative
 };
 
 }  // namespace cuffwatch::model
