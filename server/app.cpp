@@ -115,8 +115,11 @@ Response App::handle(const Request& req, const RouteMatch& match) {
     } else {
       ctx.emplace(RequestContext{req, target->path, std::move(target->query), match.params, std::nullopt, {}});
       if (!req.body().empty()) {
-        const auto type = req[http::field::content_type];
-        if (type.substr(0, type.find(';')) != "application/json")
+        // Media types compare case-insensitively; parameters (charset) and spaces around them are allowed.
+        std::string type(req[http::field::content_type].substr(0, req[http::field::content_type].find(';')));
+        while (!type.empty() && (type.back() == ' ' || type.back() == '\t')) type.pop_back();
+        for (auto& ch : type) ch = static_cast<char>(std::tolower(static_cast<unsigned char>(ch)));
+        if (type != "application/json")
           throw Error(ErrorKind::unsupported_media_type, "unsupported_media_type", "request bodies must be application/json");
       }
       if (match.route->access == Access::authenticated) ctx->principal = authenticate(req, ctx->bearer);

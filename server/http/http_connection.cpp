@@ -28,8 +28,13 @@ void HttpConnection::refuse() {
 }
 
 void HttpConnection::close_if_idle() {
+  // Cancelling the pending read lets on_read close the connection, once (a second read on the stream would be
+  // a second pending operation of the same kind, which Beast does not allow).
   asio::post(stream_.get_executor(), [self = shared_from_this()] {
-    if (!self->busy_) self->close();
+    if (!self->busy_ && !self->closing_) {
+      beast::error_code ec;
+      self->stream_.socket().cancel(ec);
+    }
   });
 }
 
@@ -91,6 +96,8 @@ void HttpConnection::on_write(beast::error_code ec, bool keep_alive) {
 }
 
 void HttpConnection::close() {
+  if (closing_) return;
+  closing_ = true;
   // Lingering close: stop sending, then read and discard what the client still sends (e.g. the rest of a
   // refused oversized body) for a moment, so the client reads our response instead of a connection reset.
   beast::error_code ec;

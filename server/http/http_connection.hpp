@@ -47,6 +47,7 @@ class HttpConnection : public std::enable_shared_from_this<HttpConnection> {
   boost::asio::thread_pool& blocking_;
   std::array<char, 16384> discard_{};
   bool busy_ = false;   // between a complete request and the end of its response (strand-confined)
+  bool closing_ = false;  // close() has started (strand-confined)
 };
 
 }  // namespace cuffwatch::server

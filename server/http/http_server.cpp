@@ -28,7 +28,7 @@ void ConnectionTracker::close_idle() {
 }
 
 HttpServer::HttpServer(App& app, int io_threads, int blocking_threads)
-    : app_(app), ioc_(io_threads), blocking_(static_cast<std::size_t>(blocking_threads)), acceptor_(ioc_), signals_(ioc_, SIGINT, SIGTERM),
+    : app_(app), tracker_(), ioc_(io_threads), blocking_(static_cast<std::size_t>(blocking_threads)), acceptor_(ioc_), signals_(ioc_, SIGINT, SIGTERM),
       io_threads_(io_threads) {}
 
 HttpServer::~HttpServer() { blocking_.join(); }
@@ -51,6 +51,12 @@ void HttpServer::accept_next() {
     if (ec) {
       if (!acceptor_.is_open()) return;
       common::log_warn("accept failed", {{"error", ec.message()}});
+      // Out of file descriptors (or similar): back off instead of spinning on the failing accept.
+      auto timer = std::make_shared<asio::steady_timer>(ioc_, std::chrono::milliseconds(100));
+      timer->async_wait([this, timer](beast::error_code) {
+        if (acceptor_.is_open()) accept_next();
+      });
+      return;
     } else {
       auto conn = std::make_shared<HttpConnection>(std::move(socket), app_, tracker_, blocking_);
       const bool full = tracker_.count() >= static_cast<std::size_t>(app_.config().server.max_connections);

@@ -51,11 +51,12 @@ class HttpServer {
   void begin_shutdown();
 
   App& app_;
+  // Declared before the io_context: connections destroyed with its pending handlers still report to it.
+  ConnectionTracker tracker_;
   boost::asio::io_context ioc_;
   boost::asio::thread_pool blocking_;
   boost::asio::ip::tcp::acceptor acceptor_;
   boost::asio::signal_set signals_;
-  ConnectionTracker tracker_;
   int io_threads_;
   std::atomic<bool> stopping_{false};
 };

@@ -154,7 +154,9 @@ double path_length_derivative(const Model& model, Data& data, const GeometryPath
     if (len < 1e-15) continue;
     node_jacobian(a, d_prev);
     node_jacobian(b, d_next);
-    dl_dq += (d_next - d_prev).transpose() * (seg / len);
+    const Vec3 u = seg / len;
+    dl_dq.noalias() += d_next.transpose() * u;
+    dl_dq.noalias() -= d_prev.transpose() * u;
   }
   return path_nodes_length(nodes);
 }

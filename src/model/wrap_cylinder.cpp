@@ -86,7 +86,8 @@ WrapResult wrap_cylinder(const WrapObject& o, const Vec3& p1, const Vec3& p2, bo
     out.code = WrapCode::inside_radius;
     return out;
   }
-  Vec3 near12, near00;
+  // NaN when the path is parallel to the axis (no closest approach): then nothing below counts as a hit.
+  Vec3 near12 = Vec3::Constant(std::numeric_limits<double>::quiet_NaN()), near00 = near12;
   double t12 = 0, t00 = 0;
   const bool crosses = intersect_lines(p1, p2, Vec3(0, 0, -half), Vec3(0, 0, half), near12, t12, near00, t00);
   const bool hit = crosses && (near12 - near00).squaredNorm() < R * R && t12 > 0 && t12 < 1;
@@ -177,7 +178,7 @@ WrapResult wrap_cylinder(const WrapObject& o, const Vec3& p1, const Vec3& p2, bo
       if ((qq - p22).squaredNorm() < (p11 - p22).squaredNorm()) r1 = *r1p;
     }
     if (r2p) {
-      const Vec3 qq = closest_on_line(*r2p, p22, p11);
+      const Vec3 qq = closest_on_line(*r2p, p11, p22);   // OpenSim uses the same line for both points
       if ((qq - p11).squaredNorm() < (p22 - p11).squaredNorm()) r2 = *r2p;
     }
   }
