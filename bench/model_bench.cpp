@@ -28,18 +28,32 @@ void BM_Gait1018ForwardKinematics(benchmark::State& state) {
 }
 BENCHMARK(BM_Gait1018ForwardKinematics)->Unit(benchmark::kMicrosecond);
 
-void BM_Gait1018LengthsAndMomentArms(benchmark::State& state) {
-  const Model& m = gait1018();
+// The timed loop every path benchmark shares: kinematics once, then each listed muscle's length (and, when
+// asked, its moment arms) at pose q.
+void time_paths(benchmark::State& state, const Model& m, const Eigen::VectorXd& q, const std::vector<int>& muscles, bool moment_arms) {
   Data d(m);
-  const Eigen::VectorXd q = m.default_coordinates().array() + 0.1;
   Eigen::VectorXd dl(q.size());
   for (auto _ : state) {
     forward_kinematics(m, d, q);
     double total = 0;
-    for (const auto& mu : m.muscles) total += path_length_derivative(m, d, mu.path, q, dl);
+    for (int i : muscles) {
+      const auto& path = m.muscles[static_cast<std::size_t>(i)].path;
+      total += moment_arms ? path_length_derivative(m, d, path, q, dl) : path_length(m, d, path, q);
+    }
     benchmark::DoNotOptimize(total);
   }
-  state.counters["muscles"] = static_cast<double>(m.muscles.size());
+  state.counters["muscles"] = static_cast<double>(muscles.size());
+}
+
+std::vector<int> all_muscles(const Model& m) {
+  std::vector<int> all(m.muscles.size());
+  for (std::size_t i = 0; i < all.size(); ++i) all[i] = static_cast<int>(i);
+  return all;
+}
+
+void BM_Gait1018LengthsAndMomentArms(benchmark::State& state) {
+  const Model& m = gait1018();
+  time_paths(state, m, m.default_coordinates().array() + 0.1, all_muscles(m), true);
 }
 BENCHMARK(BM_Gait1018LengthsAndMomentArms)->Unit(benchmark::kMicrosecond);
 
@@ -69,45 +83,19 @@ std::vector<int> rotator_cuff(const Model& m) {
 
 void BM_ScaledShoulder22LengthsAndMomentArms(benchmark::State& state) {
   const Model& m = shoulder("right_arm_GH_full_scaled_preservingMass_muscles.osim");
-  Data d(m);
-  const Eigen::VectorXd q = abducted(m);
-  Eigen::VectorXd dl(q.size());
-  for (auto _ : state) {
-    forward_kinematics(m, d, q);
-    double total = 0;
-    for (const auto& mu : m.muscles) total += path_length_derivative(m, d, mu.path, q, dl);
-    benchmark::DoNotOptimize(total);
-  }
-  state.counters["muscles"] = static_cast<double>(m.muscles.size());
+  time_paths(state, m, abducted(m), all_muscles(m), true);
 }
 BENCHMARK(BM_ScaledShoulder22LengthsAndMomentArms)->Unit(benchmark::kMicrosecond);
 
 void BM_GenericRotatorCuff8LengthsAndMomentArms(benchmark::State& state) {
   const Model& m = shoulder("ThoracoscapularShoulderModel.osim");
-  Data d(m);
-  const Eigen::VectorXd q = abducted(m);
-  Eigen::VectorXd dl(q.size());
-  const std::vector<int> cuff = rotator_cuff(m);
-  for (auto _ : state) {
-    forward_kinematics(m, d, q);
-    double total = 0;
-    for (int i : cuff) total += path_length_derivative(m, d, m.muscles[static_cast<std::size_t>(i)].path, q, dl);
-    benchmark::DoNotOptimize(total);
-  }
+  time_paths(state, m, abducted(m), rotator_cuff(m), true);
 }
 BENCHMARK(BM_GenericRotatorCuff8LengthsAndMomentArms)->Unit(benchmark::kMicrosecond);
 
 void BM_GenericRotatorCuff8LengthsOnly(benchmark::State& state) {
   const Model& m = shoulder("ThoracoscapularShoulderModel.osim");
-  Data d(m);
-  const Eigen::VectorXd q = abducted(m);
-  const std::vector<int> cuff = rotator_cuff(m);
-  for (auto _ : state) {
-    forward_kinematics(m, d, q);
-    double total = 0;
-    for (int i : cuff) total += path_length(m, d, m.muscles[static_cast<std::size_t>(i)].path, q);
-    benchmark::DoNotOptimize(total);
-  }
+  time_paths(state, m, abducted(m), rotator_cuff(m), false);
 }
 BENCHMARK(BM_GenericRotatorCuff8LengthsOnly)->Unit(benchmark::kMicrosecond);
 
