@@ -57,6 +57,10 @@ nlohmann::json info_json(const Model& m) {
     for (const auto& w : mu.path.wraps) wraps.push_back(m.wrap_objects[w.wrap_object].name);
     j["muscles"].push_back({{"name", mu.name}, {"type", mu.type_name}, {"path_points", mu.path.points.size()}, {"wraps", wraps}});
   }
+  j["actuators"] = json::array();
+  for (const auto& a : m.actuators)
+    j["actuators"].push_back({{"name", a.name}, {"coordinate", m.coordinates[a.coordinate].name}, {"optimal_force", a.optimal_force}});
+  j["gravity"] = {m.gravity.x(), m.gravity.y(), m.gravity.z()};
   for (const auto& w : m.wrap_objects)
     j["wrap_objects"].push_back({{"name", w.name}, {"type", shape_name(w.shape)}, {"body", m.bodies[w.body].name}, {"active", w.active}});
   for (const auto& mk : m.markers) j["markers"].push_back({{"name", mk.name}, {"body", m.bodies[mk.body].name}});
@@ -84,6 +88,11 @@ void print_info(const Model& m) {
     std::string wraps;
     for (const auto& w : mu.path.wraps) wraps += (wraps.empty() ? " wraps: " : ", ") + m.wrap_objects[w.wrap_object].name;
     std::printf("  %-24s %-32s %2zu points%s\n", mu.name.c_str(), mu.type_name.c_str(), mu.path.points.size(), wraps.c_str());
+  }
+  if (!m.actuators.empty()) {
+    std::printf("\ncoordinate actuators (%zu):\n", m.actuators.size());
+    for (const auto& a : m.actuators)
+      std::printf("  %-24s on %-16s optimal force %g\n", a.name.c_str(), m.coordinates[a.coordinate].name.c_str(), a.optimal_force);
   }
   std::printf("\nwrap objects (%zu):\n", m.wrap_objects.size());
   for (const auto& w : m.wrap_objects) std::printf("  %-24s %-14s on %s\n", w.name.c_str(), shape_name(w.shape), m.bodies[w.body].name.c_str());

@@ -8,6 +8,7 @@
 #include <functional>
 #include <set>
 #include <sstream>
+#include <string_view>
 
 namespace cuffwatch::model {
 namespace {
@@ -89,6 +90,8 @@ class Reader {
 
   // ---- model parts ---------------------------------------------------------------------------
   void read_bodies(const pugi::xml_node& model);
+  void read_coordinate_actuator(const pugi::xml_node& f);
+  double control_bound(const pugi::xml_node& parent, const char* name, double fallback) const;
   void read_joint(const pugi::xml_node& joint, int parent_body, int child_body, const Transform& parent_offset,
                   const Transform& child_offset);
   void read_joints_v3(const pugi::xml_node& model);
@@ -438,8 +441,12 @@ GeometryPath Reader::read_path(const pugi::xml_node& gp, const std::string& owne
 void Reader::read_forces(const pugi::xml_node& model) {
   for (auto f : model.child("ForceSet").child("objects").children()) {
     if (f.type() != pugi::node_element) continue;
+    if (std::string_view(f.name()) == "CoordinateActuator") {
+      read_coordinate_actuator(f);
+      continue;
+    }
     auto gp = f.child("GeometryPath");
-    if (!gp) continue;  // actuators without a path (CoordinateActuator, ...) join with the dynamics
+    if (!gp) continue;  // other forces without a path (springs, bushings) are not modelled
     Muscle mu;
     mu.name = f.attribute("name").value();
     mu.type_name = f.name();
@@ -468,6 +475,30 @@ void Reader::read_forces(const pugi::xml_node& model) {
     mu.path = read_path(gp, mu.name);
     m_.muscles.push_back(std::move(mu));
   }
+}
+
+// min_control/max_control may be written as -Inf/Inf (no bound), which the finite-number reader refuses.
+double Reader::control_bound(const pugi::xml_node& parent, const char* name, double fallback) const {
+  const std::string t = text(parent, name);
+  if (t.empty()) return fallback;
+  if (t == "Inf" || t == "inf" || t == "+Inf") return std::numeric_limits<double>::infinity();
+  if (t == "-Inf" || t == "-inf") return -std::numeric_limits<double>::infinity();
+  return number(parent, name, fallback);
+}
+
+void Reader::read_coordinate_actuator(const pugi::xml_node& f) {
+  CoordinateActuator a;
+  a.name = f.attribute("name").value();
+  const std::string coordinate = text(f, "coordinate");
+  a.coordinate = m_.coordinate_index(coordinate);
+  if (a.coordinate < 0) fail(f.child("coordinate") ? f.child("coordinate") : f, "names no coordinate of the model: '" + coordinate + "'");
+  a.optimal_force = number(f, "optimal_force", 1.0);
+  a.min_control = control_bound(f, "min_control", a.min_control);
+  a.max_control = control_bound(f, "max_control", a.max_control);
+  if (a.min_control > a.max_control) fail(f, "min_control exceeds max_control");
+  a.applies_force = boolean(f, "appliesForce", true);
+  if (f.child("isDisabled")) a.applies_force = !boolean(f, "isDisabled", false);
+  m_.actuators.push_back(std::move(a));
 }
 
 void Reader::read_wrap_objects(const pugi::xml_node& set, int body) {
@@ -571,6 +602,7 @@ Model Reader::read() {
   if (!model_node_) fail(root, "contains no <Model>");
   m_.name = model_node_.attribute("name").value();
   m_.source_file = source_;
+  m_.gravity = vec3(model_node_, "gravity", m_.gravity);
   read_bodies(model_node_);
   if (m_.version < 40000) read_joints_v3(model_node_);
   else read_joints_v4(model_node_);

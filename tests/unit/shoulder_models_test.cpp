@@ -2,6 +2,8 @@
 // model's glenohumeral kinematics put the arm where a clinician expects it (issue: model core 1/2, item 2).
 #include <gtest/gtest.h>
 
+#include <cmath>
+
 #include <numbers>
 
 #include "cuffwatch/model/kinematics.hpp"
@@ -54,6 +56,13 @@ TEST(ShoulderModels, ScaledModelsLoad) {
     for (const auto& mk : with.markers) found |= mk.name == marker;
     EXPECT_TRUE(found) << marker;
   }
+  // Its three CoordinateActuators (reserves for RMR) with optimal force 1 and unbounded controls ("-Inf"/"Inf").
+  ASSERT_EQ(with.actuators.size(), 3u);
+  EXPECT_EQ(with.coordinates[with.actuators[0].coordinate].name, "plane_elv");
+  EXPECT_EQ(with.actuators[2].name, "axial_rot_actuator");
+  EXPECT_EQ(with.actuators[1].optimal_force, 1.0);
+  EXPECT_TRUE(std::isinf(with.actuators[0].min_control) && with.actuators[0].min_control < 0);
+  EXPECT_NEAR(with.gravity.y(), -9.80665, 1e-12);   // <gravity>0 -9.8066499999999994 0</gravity>
   const Model skeleton = read_osim_file(kModels + "right_arm_GH_full_scaled_preservingMass.osim");
   EXPECT_TRUE(skeleton.muscles.empty());
   EXPECT_GE(skeleton.coordinate_index("shoulder_elv"), 0);

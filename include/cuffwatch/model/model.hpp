@@ -4,6 +4,7 @@
 #pragma once
 
 #include <array>
+#include <limits>
 #include <map>
 #include <optional>
 #include <string>
@@ -125,6 +126,16 @@ struct Muscle {
   std::map<std::string, double> properties; // scalar properties as read (max_isometric_force, ...)
 };
 
+// A CoordinateActuator: a generalised force optimal_force·control on one coordinate (reserves, residuals).
+struct CoordinateActuator {
+  std::string name;
+  int coordinate = -1;
+  double optimal_force = 1.0;
+  double min_control = -std::numeric_limits<double>::infinity();
+  double max_control = std::numeric_limits<double>::infinity();
+  bool applies_force = true;
+};
+
 struct Marker {
   std::string name;
   int body = 0;
@@ -139,7 +150,9 @@ struct Model {
   std::vector<Joint> joints;       // ordered so that a joint's parent body is placed before its child
   std::vector<Coordinate> coordinates;
   std::vector<Muscle> muscles;
+  std::vector<CoordinateActuator> actuators;
   std::vector<Marker> markers;
+  Vec3 gravity = Vec3(0, -9.80665, 0);   // in ground (OpenSim's default when the file gives none)
   std::vector<WrapObject> wrap_objects;
   struct Constraint {
     std::string name, type_name;   // PointConstraint, CoordinateCouplerConstraint, ...
