@@ -20,6 +20,8 @@ find_package(SQLite3 REQUIRED)
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(pugixml REQUIRED)
 pkg_check_modules(SODIUM REQUIRED IMPORTED_TARGET libsodium)
+# Ipopt 3.11 + MUMPS (coinor-libipopt-dev): the opt area's NLP solver; its headers stay private to src/opt.
+pkg_check_modules(IPOPT REQUIRED IMPORTED_TARGET ipopt)
 
 add_compile_options(-Wall -Wextra -Wpedantic -Wshadow -Wno-unused-parameter)
 
@@ -42,6 +44,7 @@ add_library(cuffwatch_core STATIC ${CW_CORE_SOURCES} "${CW_GENERATED}/default_co
 target_include_directories(cuffwatch_core PUBLIC include "${CW_GENERATED}")
 target_link_libraries(cuffwatch_core PUBLIC nlohmann_json::nlohmann_json SQLite::SQLite3 PkgConfig::SODIUM Threads::Threads
   Eigen3::Eigen pugixml::pugixml)
+target_link_libraries(cuffwatch_core PRIVATE PkgConfig::IPOPT)
 target_compile_definitions(cuffwatch_core PRIVATE CUFFWATCH_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
 
 # ---- the server ---------------------------------------------------------------------------------
