@@ -4,6 +4,7 @@
 
 #include <time.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdarg>
@@ -422,6 +423,26 @@ std::optional<SolveResult::DerivativeCheck> derivative_check(const std::string& 
   return check;
 }
 
+// Ipopt 3.11 removes fixed variables (x_lower == x_upper; fixed_variable_treatment = make_parameter) and
+// reports 0 for both of their bound multipliers. Their net multiplier follows from stationarity,
+// z_lower − z_upper = ∇f + Jᵀλ in that entry, so the result satisfies the KKT conditions of nlp.hpp for them
+// too. One gradient and one Jacobian evaluation, only when the problem has fixed variables.
+void fixed_variable_multipliers(Nlp& nlp, const Prepared& p, SolveResult& r) {
+  if (r.x.size() != p.n || r.lambda.size() != p.m) return;
+  const Bounds& b = p.bounds;
+  if (!(b.x_lower.array() == b.x_upper.array()).any()) return;
+  nlp.new_point(r.x);
+  Vector residual(p.n), jac(p.jacobian.nonzeros());
+  nlp.gradient(r.x, residual);
+  nlp.jacobian_values(r.x, jac);
+  for (int k = 0; k < p.jacobian.nonzeros(); ++k) residual[p.jacobian.cols[k]] += jac[k] * r.lambda[p.jacobian.rows[k]];
+  for (int i = 0; i < p.n; ++i) {
+    if (b.x_lower[i] != b.x_upper[i]) continue;
+    r.z_lower[i] = std::max(residual[i], 0.0);
+    r.z_upper[i] = std::max(-residual[i], 0.0);
+  }
+}
+
 }  // namespace
 
 SolveResult solve_with_ipopt(Nlp& problem, const IpoptOptions& options) {
@@ -496,6 +517,7 @@ SolveResult solve_with_ipopt(Nlp& problem, const IpoptOptions& options) {
     thrown = adapter->exception;
   }
   if (thrown) std::rethrow_exception(thrown);
+  fixed_variable_multipliers(problem, prepared, r);
   return finish(std::move(r));
 }
 

@@ -2,6 +2,7 @@
 // solution and multipliers are known in closed form (the KKT signs stated in nlp.hpp), infeasibility,
 // iteration and time limits, warm starts, the derivative checker, concurrency, and malformed problems.
 #include <gtest/gtest.h>
+#include <time.h>
 
 #include <cmath>
 #include <chrono>
@@ -169,6 +170,25 @@ TEST(IpoptSolver, BoundQpMatchesClosedFormSolutionAndMultiplierSigns) {
   EXPECT_LT(kkt_residual(p, r).cwiseAbs().maxCoeff(), 1e-7);
 }
 
+// Fixing x3 at 0 (x_lower = x_upper) keeps the solution; Ipopt 3.11 drops fixed variables from its
+// iterate, and the wrapper restores their multiplier from stationarity: still z_lower,3 = 2.5.
+TEST(IpoptSolver, FixedVariableGetsItsMultiplier) {
+  struct Fixed : BoundQp {
+    Bounds bounds() const override {
+      Bounds b = BoundQp::bounds();
+      b.x_upper[2] = 0;
+      return b;
+    }
+  } p;
+  const SolveResult r = solve_with_ipopt(p);
+  ASSERT_EQ(r.status, SolveStatus::solved) << r.message;
+  EXPECT_EQ(r.x[2], 0.0);
+  EXPECT_NEAR(r.objective, 4.25, 1e-7);
+  EXPECT_NEAR(r.z_lower[2], 2.5, 1e-6);
+  EXPECT_EQ(r.z_upper[2], 0.0);
+  EXPECT_LT(kkt_residual(p, r).cwiseAbs().maxCoeff(), 1e-7);
+}
+
 TEST(IpoptSolver, ReportsInfeasibleProblem) {
   Infeasible p;
   const SolveResult r = solve_with_ipopt(p);
@@ -311,6 +331,30 @@ TEST(IpoptSolver, StopsAtTheWallClockLimit) {
   EXPECT_LT(r.wall_time, 5.0);   // stopped within a few iterations of the limit, not after a full solve
   EXPECT_EQ(r.x.size(), 4);
   EXPECT_LT(r.cpu_time, r.wall_time);   // sleeping is not CPU
+}
+
+// The CPU limit counts this thread's CPU only (a busy objective burns it; sleeping would not).
+TEST(IpoptSolver, StopsAtTheCpuTimeLimit) {
+  struct Busy : Hs071 {
+    double objective(const ConstVectorRef& x) override {
+      const double until = cpu_now() + 0.01;
+      volatile double sink = 0;
+      while (cpu_now() < until) sink = sink + 1;
+      return Hs071::objective(x);
+    }
+    static double cpu_now() {
+      timespec ts{};
+      clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+      return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
+    }
+  } p;
+  IpoptOptions o;
+  o.max_cpu_time = 0.05;
+  const SolveResult r = solve_with_ipopt(p, o);
+  EXPECT_EQ(r.status, SolveStatus::time_limit) << r.message;
+  EXPECT_NE(r.message.find("max_cpu_time"), std::string::npos) << r.message;
+  EXPECT_GE(r.cpu_time, 0.05);
+  EXPECT_LT(r.iterations, 8);   // HS071 needs 8 iterations; the limit stopped it before
 }
 
 TEST(IpoptSolver, NanFromACallbackIsInvalidNumberNamingTheEntry) {
