@@ -160,4 +160,29 @@ double Function::derivative(double t) const {
   return std::visit(D{t}, kind_);
 }
 
+double Function::second_derivative(double t) const {
+  struct D2 {
+    double t;
+    double operator()(const Constant&) const { return 0.0; }
+    double operator()(const Linear&) const { return 0.0; }
+    double operator()(const Spline& s) const {
+      if (t <= s.x.front() || t >= s.x.back()) return 0.0;   // the straight extrapolation, as value() has it
+      const std::size_t k = segment(s.x, t);
+      return 2.0 * s.c[k] + 6.0 * s.d[k] * (t - s.x[k]);
+    }
+    double operator()(const Polynomial& p) const {
+      double v = 0.0;
+      const std::size_t n = p.coefficients.size();
+      for (std::size_t i = 0; i + 2 < n; ++i) {
+        const double power = static_cast<double>(n - 1 - i);
+        v = v * t + p.coefficients[i] * power * (power - 1.0);
+      }
+      return v;
+    }
+    double operator()(const Piecewise&) const { return 0.0; }
+    double operator()(const Multiplier& m) const { return m.scale * m.inner->second_derivative(t); }
+  };
+  return std::visit(D2{t}, kind_);
+}
+
 }  // namespace cuffwatch::model

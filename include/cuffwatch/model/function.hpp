@@ -28,6 +28,9 @@ class Function {
   // y = x exactly (a LinearFunction with slope 1 and intercept 0).
   bool is_identity() const;
   double derivative(double x) const;
+  // d²f/dx², exact (the joints' velocity-product terms need it); 0 where f is linear, including a spline's
+  // straight extrapolation (from its end knots outwards); at an interior knot, that of the segment starting there.
+  double second_derivative(double x) const;
 
  private:
   struct Constant { double v; };

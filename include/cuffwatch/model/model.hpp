@@ -180,19 +180,43 @@ struct PathNode {
   double wrap_length = 0.0;        // on the second tangent point: the length on the surface from the first
 };
 
+using Vec6 = Eigen::Matrix<double, 6, 1>;
+using Mat6 = Eigen::Matrix<double, 6, 6>;
+
+// Workspaces of the rigid-body dynamics (dynamics.hpp), sized once so that its hot paths do not allocate.
+// Spatial vectors are in ground coordinates, (angular; linear) with the linear part taken at the ground origin.
+struct DynamicsWorkspace {
+  explicit DynamicsWorkspace(const Model& m)
+      : axis(6, static_cast<Eigen::Index>(m.coordinates.size())), velocity(m.bodies.size(), Vec6::Zero()),
+        acceleration(m.bodies.size(), Vec6::Zero()), force(m.bodies.size(), Vec6::Zero()),
+        inertia(m.bodies.size(), Mat6::Zero()), composite(m.bodies.size(), Mat6::Zero()),
+        mass_matrix(static_cast<Eigen::Index>(m.coordinates.size()), static_cast<Eigen::Index>(m.coordinates.size())),
+        reduced(mass_matrix.rows(), mass_matrix.cols()), tau(mass_matrix.rows()), qddot(mass_matrix.rows()),
+        rhs(mass_matrix.rows()), holding(mass_matrix.rows()), free_index(m.coordinates.size(), 0) {}
+  Eigen::Matrix<double, 6, Eigen::Dynamic> axis;   // per coordinate: its joint's motion axis (twist per unit rate)
+  std::vector<Vec6> velocity, acceleration;        // per body: twist, and its time derivative (gravity as base acceleration)
+  std::vector<Vec6> force;                         // per body: the wrench its inboard joint transmits (last inverse dynamics)
+  std::vector<Mat6> inertia, composite;            // per body: spatial inertia; that of its subtree (mass matrix)
+  Eigen::MatrixXd mass_matrix, reduced;            // M, and the free coordinates' block of it (forward dynamics)
+  Eigen::VectorXd tau, qddot, rhs;                 // scratch of forward dynamics
+  Eigen::VectorXd holding;                         // after forward dynamics: generalised forces the locks/prescriptions supply
+  std::vector<int> free_index;
+};
+
 // Per-thread mutable state for the algorithms: one Data per thread, created once.
 struct Data {
   explicit Data(const Model& m)
       : body_pose(m.bodies.size(), Transform::Identity()), joint_parent_frame(m.joints.size(), Transform::Identity()),
         joint_motion(m.joints.size(), Transform::Identity()), joint_frame_inverse(m.joints.size(), Transform::Identity()),
         point_jacobian_a(3, static_cast<Eigen::Index>(m.coordinates.size())),
-        point_jacobian_b(3, static_cast<Eigen::Index>(m.coordinates.size())) {}
+        point_jacobian_b(3, static_cast<Eigen::Index>(m.coordinates.size())), dynamics(m) {}
   std::vector<Transform> body_pose;            // ground ← body
   std::vector<Transform> joint_parent_frame;   // ground ← F (each joint's parent-side frame)
   std::vector<Transform> joint_motion;         // F ← M (each joint's mobilizer transform)
   std::vector<Transform> joint_frame_inverse;  // M ← ground (for the moment-arm chain rule)
   std::vector<PathNode> path_nodes;            // workspace of compute_path
   Eigen::Matrix<double, 3, Eigen::Dynamic> point_jacobian_a, point_jacobian_b;   // workspace of path_length_derivative
+  DynamicsWorkspace dynamics;                  // workspace of dynamics.hpp
 };
 
 }  // namespace cuffwatch::model
