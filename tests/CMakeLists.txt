@@ -24,7 +24,7 @@ endforeach()
 # Fuzz corpus replay: every committed input of bench/fuzz/corpus/<kind>/ goes through the fuzz entry point
 # (bench/fuzz/<target>_fuzz.cpp), built with the normal compiler, on every CTest run. The real libFuzzer
 # targets (clang only) are in bench/CMakeLists.txt. Built along with the unit tests.
-foreach(fuzz osim_reader:osim motion_reader:motion)
+foreach(fuzz osim_reader:osim motion_reader:motion model_file:model_file)
   string(REPLACE ":" ";" fuzz ${fuzz})
   list(GET fuzz 0 target)
   list(GET fuzz 1 corpus)

@@ -2,7 +2,9 @@
 //   cuffwatch-model info MODEL [--json]
 //   cuffwatch-model lengths MODEL --motion FILE --out FILE.sto
 //   cuffwatch-model moment-arms MODEL --motion FILE --out FILE.sto   (m/rad or m/m; r = -dl/dq, exact)
-// MODEL is an OpenSim .osim file (3.x or 4.x). Angles are shown in degrees, lengths in metres.
+//   cuffwatch-model convert MODEL.osim --out FILE --licence TEXT --attribution TEXT
+// MODEL is an OpenSim .osim file (3.x or 4.x) or one of the product's model files (data/models/*.cwmodel.json,
+// written by `convert`); the content decides which. Angles are shown in degrees, lengths in metres.
 #include <cstdio>
 #include <cstring>
 #include <numbers>
@@ -12,6 +14,7 @@
 #include <nlohmann/json.hpp>
 
 #include "cuffwatch/model/kinematics.hpp"
+#include "cuffwatch/model/model_file.hpp"
 #include "cuffwatch/model/motion.hpp"
 #include "cuffwatch/model/osim_reader.hpp"
 
@@ -23,7 +26,9 @@ namespace {
 constexpr const char* kUsage =
     "usage: cuffwatch-model info MODEL [--json]\n"
     "       cuffwatch-model lengths MODEL --motion FILE --out FILE.sto\n"
-    "       cuffwatch-model moment-arms MODEL --motion FILE --out FILE.sto\n";
+    "       cuffwatch-model moment-arms MODEL --motion FILE --out FILE.sto\n"
+    "       cuffwatch-model convert MODEL.osim --out FILE --licence TEXT --attribution TEXT\n"
+    "MODEL: an OpenSim .osim file or a cuffwatch model file (data/models/*.cwmodel.json)\n";
 
 const char* motion_name(MotionType t) {
   return t == MotionType::rotational ? "rotational" : t == MotionType::translational ? "translational" : "coupled";
@@ -158,20 +163,39 @@ int moment_arms(const Model& m, const std::string& motion_file, const std::strin
 int main(int argc, char** argv) {
   if (argc < 3) return std::fputs(kUsage, stderr), 2;
   const std::string command = argv[1], model_file = argv[2];
-  std::string motion, out;
+  std::string motion, out, licence, attribution;
   bool json = false;
   for (int i = 3; i < argc; ++i) {
     const std::string a = argv[i];
     if (a == "--json") json = true;
     else if (a == "--motion" && i + 1 < argc) motion = argv[++i];
     else if (a == "--out" && i + 1 < argc) out = argv[++i];
+    else if (a == "--licence" && i + 1 < argc) licence = argv[++i];
+    else if (a == "--attribution" && i + 1 < argc) attribution = argv[++i];
     else return std::fprintf(stderr, "cuffwatch-model: unknown option %s\n%s", a.c_str(), kUsage), 2;
   }
   try {
-    const Model m = read_osim_file(model_file);
+    if (command == "convert") {
+      if (out.empty() || licence.empty() || attribution.empty()) return std::fputs(kUsage, stderr), 2;
+      const ModelFile converted = convert_osim_file(model_file, licence, attribution);
+      write_model_file(out, converted.model, *converted.header);
+      std::printf("wrote %s (%s, %s, sha256 %s)\n", out.c_str(), converted.header->source_file.c_str(), licence.c_str(),
+                  converted.header->source_sha256.c_str());
+      return 0;
+    }
+    const ModelFile file = load_model_file(model_file);   // read_model_file, keeping a product file's header
+    const Model& m = file.model;
     if (command == "info") {
-      if (json) std::printf("%s\n", info_json(m).dump(2).c_str());
-      else print_info(m);
+      const auto& h = file.header;
+      if (json) {
+        nlohmann::json j = info_json(m);
+        if (h) j["source"] = {{"file", h->source_file}, {"sha256", h->source_sha256}, {"licence", h->licence}, {"attribution", h->attribution}, {"converter", h->converter}};
+        std::printf("%s\n", j.dump(2).c_str());
+      } else {
+        print_info(m);
+        if (h) std::printf("\nconverted from %s (sha256 %s) by %s\nlicence: %s\nattribution: %s\n", h->source_file.c_str(), h->source_sha256.c_str(),
+                           h->converter.c_str(), h->licence.c_str(), h->attribution.c_str());
+      }
       return 0;
     }
     if (command == "lengths") {

@@ -33,7 +33,7 @@ Function Function::linear(double slope, double intercept) { return Function(Line
 Function Function::simm_spline(std::vector<double> x, std::vector<double> y) {
   check_xy(x, y, "SimmSpline");
   const std::size_t n = x.size();
-  Spline s{x, y, std::vector<double>(n), std::vector<double>(n), std::vector<double>(n)};
+  Spline s{x, y, std::vector<double>(n), std::vector<double>(n), std::vector<double>(n), false};
   auto h = [&](std::size_t i, std::size_t j) { return std::max(kTinyInterval, x[i] - x[j]); };
   if (n == 2) {
     s.b[0] = s.b[1] = (y[1] - y[0]) / h(1, 0);
@@ -83,7 +83,9 @@ Function Function::simm_spline(std::vector<double> x, std::vector<double> y) {
 // rows match third divided differences; despite the name, the ends are not "natural"): reproduce that.
 Function Function::natural_cubic_spline(std::vector<double> x, std::vector<double> y) {
   check_xy(x, y, "NaturalCubicSpline");
-  return simm_spline(std::move(x), std::move(y));
+  Function f = simm_spline(std::move(x), std::move(y));
+  std::get<Spline>(f.kind_).natural = true;   // same numbers; the name is kept for writing the function out
+  return f;
 }
 
 Function Function::polynomial(std::vector<double> c) {
@@ -183,6 +185,43 @@ double Function::second_derivative(double t) const {
     double operator()(const Multiplier& m) const { return m.scale * m.inner->second_derivative(t); }
   };
   return std::visit(D2{t}, kind_);
+}
+
+Function::Description Function::describe() const {
+  Description d;
+  struct W {
+    Description& d;
+    void operator()(const Constant& f) const { d.type = "Constant", d.coefficients = {f.v}; }
+    void operator()(const Linear& f) const { d.type = "LinearFunction", d.coefficients = {f.slope, f.intercept}; }
+    void operator()(const Spline& s) const { d.type = s.natural ? "NaturalCubicSpline" : "SimmSpline", d.x = s.x, d.y = s.a; }
+    void operator()(const Polynomial& p) const { d.type = "PolynomialFunction", d.coefficients = p.coefficients; }
+    void operator()(const Piecewise& p) const { d.type = "PiecewiseLinearFunction", d.x = p.x, d.y = p.y; }
+    void operator()(const Multiplier& m) const {
+      d.type = "MultiplierFunction", d.scale = m.scale, d.inner = std::make_shared<const Description>(m.inner->describe());
+    }
+  };
+  std::visit(W{d}, kind_);
+  return d;
+}
+
+Function Function::from_description(const Description& d) {
+  // The coefficients checked to number n; returns them.
+  auto coefficients = [&](std::size_t n) -> const std::vector<double>& {
+    if (d.coefficients.size() != n)
+      throw std::invalid_argument(d.type + ": expected " + std::to_string(n) + " coefficients, found " + std::to_string(d.coefficients.size()));
+    return d.coefficients;
+  };
+  if (d.type == "Constant") return constant(coefficients(1)[0]);
+  if (d.type == "LinearFunction") return linear(coefficients(2)[0], coefficients(2)[1]);
+  if (d.type == "SimmSpline") return simm_spline(d.x, d.y);
+  if (d.type == "NaturalCubicSpline") return natural_cubic_spline(d.x, d.y);
+  if (d.type == "PolynomialFunction") return polynomial(d.coefficients);
+  if (d.type == "PiecewiseLinearFunction") return piecewise_linear(d.x, d.y);
+  if (d.type == "MultiplierFunction") {
+    if (!d.inner) throw std::invalid_argument("MultiplierFunction: no inner function");
+    return multiplier(d.scale, from_description(*d.inner));
+  }
+  throw std::invalid_argument("unknown function type '" + d.type + "'");
 }
 
 }  // namespace cuffwatch::model

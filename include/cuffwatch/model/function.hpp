@@ -32,10 +32,25 @@ class Function {
   // straight extrapolation (from its end knots outwards); at an interior knot, that of the segment starting there.
   double second_derivative(double x) const;
 
+  // A function's defining data, for writing it out (the product's model files) and building it again:
+  // from_description(f.describe()) evaluates bit-identically to f (splines are refitted from their points by
+  // the same code, so their coefficients come out the same).
+  struct Description {
+    std::string type;                   // the OpenSim name: Constant, LinearFunction, SimmSpline, ...
+    std::vector<double> x, y;           // SimmSpline, NaturalCubicSpline, PiecewiseLinearFunction
+    std::vector<double> coefficients;   // Constant {value}; LinearFunction {slope, intercept}; PolynomialFunction high to low
+    double scale = 1.0;                 // MultiplierFunction
+    std::shared_ptr<const Description> inner;   // MultiplierFunction
+  };
+  Description describe() const;
+  // std::invalid_argument when the data make no function of that type (as the factories above say).
+  static Function from_description(const Description& d);
+
  private:
   struct Constant { double v; };
   struct Linear { double slope, intercept; };
-  struct Spline { std::vector<double> x, a, b, c, d; };   // on [x_i, x_i+1]: a + b·t + c·t² + d·t³, t = x - x_i
+  // On [x_i, x_i+1]: a + b·t + c·t² + d·t³, t = x - x_i; `natural`: built as NaturalCubicSpline (same numbers).
+  struct Spline { std::vector<double> x, a, b, c, d; bool natural = false; };
   struct Polynomial { std::vector<double> coefficients; };
   struct Piecewise { std::vector<double> x, y; };
   struct Multiplier { double scale; std::shared_ptr<const Function> inner; };
