@@ -39,6 +39,9 @@ std::timed_mutex& ipopt_mutex() {
   static std::timed_mutex m;
   return m;
 }
+// Set while this thread holds the lock: a callback that starts a nested solve would otherwise lock a
+// mutex its own thread owns (undefined behaviour).
+thread_local bool solving = false;
 
 std::string num(double v) {
   std::ostringstream s;
@@ -464,6 +467,9 @@ SolveResult solve_with_ipopt(Nlp& problem, const IpoptOptions& options) {
   Prepared prepared;
   if (auto e = prepare(problem, options, prepared); !e.empty()) return refuse(SolveStatus::invalid_problem, e);
 
+  if (solving)
+    return refuse(SolveStatus::invalid_problem, "solve_with_ipopt was called from a callback of another Ipopt solve on the same thread; "
+                                                "Ipopt solves cannot nest (they are serialised by one lock)");
   SolveResult r;
   std::exception_ptr thrown;
   {
@@ -472,6 +478,10 @@ SolveResult solve_with_ipopt(Nlp& problem, const IpoptOptions& options) {
       return refuse(SolveStatus::time_limit, "could not start within max_wall_time = " + num(options.max_wall_time) +
                                                  " s: another Ipopt solve held the process-wide lock (Ipopt 3.11 + MUMPS is not thread-safe)");
 
+    solving = true;
+    struct Unmark {
+      ~Unmark() { solving = false; }
+    } unmark;
     // The application, its journals and the adapter live and die inside the lock: destroying them
     // releases MUMPS's instance.
     Ipopt::SmartPtr<Ipopt::IpoptApplication> app = new Ipopt::IpoptApplication(/*create_console_out=*/false);

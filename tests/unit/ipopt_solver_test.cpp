@@ -465,6 +465,23 @@ TEST(IpoptSolver, InvalidInputIsRefusedWithoutCallingIpopt) {
   }
 }
 
+TEST(IpoptSolver, RefusesASolveNestedInACallback) {
+  struct Nesting : Hs071 {
+    SolveResult inner;
+    double objective(const ConstVectorRef& x) override {
+      if (inner.message.empty()) {
+        Hs071 other;
+        inner = solve_with_ipopt(other);
+      }
+      return Hs071::objective(x);
+    }
+  } p;
+  const SolveResult outer = solve_with_ipopt(p);
+  EXPECT_EQ(outer.status, SolveStatus::solved) << outer.message;
+  EXPECT_EQ(p.inner.status, SolveStatus::invalid_problem);
+  EXPECT_NE(p.inner.message.find("cannot nest"), std::string::npos) << p.inner.message;
+}
+
 TEST(IpoptSolver, ConcurrentSolvesFromTwoThreadsBothSucceed) {
   std::vector<SolveResult> results(4);
   std::vector<std::thread> threads;

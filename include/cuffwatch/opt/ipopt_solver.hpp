@@ -89,7 +89,8 @@ struct IpoptOptions {
 // (MUMPS keeps global state; Ipopt 3.14 added its own MUMPS mutex for that reason, 3.11 has none). This
 // wrapper therefore serialises every solve in the process with one mutex: concurrent calls are safe but
 // run one after the other. A call that cannot get the mutex within max_wall_time returns time_limit
-// without running. The callbacks run on the calling thread, inside the lock.
+// without running. The callbacks run on the calling thread, inside the lock; a callback that calls
+// solve_with_ipopt gets invalid_problem (solves cannot nest).
 SolveResult solve_with_ipopt(Nlp& problem, const IpoptOptions& options = {});
 
 }  // namespace cuffwatch::opt
