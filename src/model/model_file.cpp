@@ -246,10 +246,13 @@ class DomBuilder : public nlohmann::json_sax<Json> {
   bool string(string_t& v) override { return add(std::move(v)); }
   bool binary(binary_t& v) override { return add(Json::binary(std::move(v))); }
   bool start_object(std::size_t) override { return open(Json::object()); }
-  bool key(string_t& k) override { return key_ = std::move(k), true; }
-  bool end_object() override { return stack_.pop_back(), true; }
+  bool key(string_t& k) override {
+    key_ = std::move(k);
+    return true;
+  }
+  bool end_object() override { return close(); }
   bool start_array(std::size_t) override { return open(Json::array()); }
-  bool end_array() override { return stack_.pop_back(), true; }
+  bool end_array() override { return close(); }
   bool parse_error(std::size_t position, const std::string&, const Json::exception& e) override {
     error_position = position;
     error = e.what();
@@ -263,11 +266,24 @@ class DomBuilder : public nlohmann::json_sax<Json> {
   Json* place(Json v) {
     if (stack_.empty()) return &(root_ = std::move(v));
     Json& parent = *stack_.back();
-    if (parent.is_array()) return parent.push_back(std::move(v)), &parent.back();
+    if (parent.is_array()) {
+      parent.push_back(std::move(v));
+      return &parent.back();
+    }
     return &(parent[key_] = std::move(v));
   }
-  bool add(Json v) { return place(std::move(v)), true; }
-  bool open(Json v) { return stack_.push_back(place(std::move(v))), true; }
+  bool add(Json v) {
+    place(std::move(v));
+    return true;
+  }
+  bool open(Json v) {
+    stack_.push_back(place(std::move(v)));
+    return true;
+  }
+  bool close() {
+    stack_.pop_back();
+    return true;
+  }
 
   Json& root_;
   std::vector<Json*> stack_;   // the open arrays and objects, innermost last (only the innermost is modified)
@@ -663,9 +679,9 @@ GeometryPath Reader::path(const Node& n) const {
     for (std::size_t k = 0; k < 2; ++k) {
       const Node e = item(r, k);
       expect(e, e.j.is_number_integer(), "an integer");
-      const auto points = path.points.size();
-      const bool ok = e.j.is_number_unsigned() ? e.j.get<std::uint64_t>() <= points
-                                               : e.j.get<std::int64_t>() >= -1 && e.j.get<std::int64_t>() <= static_cast<std::int64_t>(points);
+      const auto count = path.points.size();
+      const bool ok = e.j.is_number_unsigned() ? e.j.get<std::uint64_t>() <= count
+                                               : e.j.get<std::int64_t>() >= -1 && e.j.get<std::int64_t>() <= static_cast<std::int64_t>(count);
       if (!ok)
         fail(e, e.j.dump() + " names no path point (1.." + std::to_string(path.points.size()) + ", or -1 for the whole path)");
       *ends[k] = static_cast<int>(e.j.get<std::int64_t>());
