@@ -3,6 +3,8 @@
 //   cuffwatch-model lengths MODEL --motion FILE --out FILE.sto
 //   cuffwatch-model moment-arms MODEL --motion FILE --out FILE.sto   (m/rad or m/m; r = -dl/dq, exact)
 //   cuffwatch-model convert MODEL.osim --out FILE --licence TEXT --attribution TEXT
+//   cuffwatch-model inverse-dynamics MODEL --motion FILE [--lowpass HZ] [--start T] [--end T] --out FILE.sto
+//     (generalised forces as OpenSim's AnalyzeTool/InverseDynamics writes them: <coord>_moment, <coord>_force)
 // MODEL is an OpenSim .osim file (3.x or 4.x) or one of the product's model files (data/models/*.cwmodel.json,
 // written by `convert`); the content decides which. Angles are shown in degrees, lengths in metres.
 #include <cstdio>
@@ -16,6 +18,7 @@
 #include "cuffwatch/model/kinematics.hpp"
 #include "cuffwatch/model/model_file.hpp"
 #include "cuffwatch/model/motion.hpp"
+#include "cuffwatch/model/motion_dynamics.hpp"
 #include "cuffwatch/model/osim_reader.hpp"
 
 using namespace cuffwatch;
@@ -28,6 +31,7 @@ constexpr const char* kUsage =
     "       cuffwatch-model lengths MODEL --motion FILE --out FILE.sto\n"
     "       cuffwatch-model moment-arms MODEL --motion FILE --out FILE.sto\n"
     "       cuffwatch-model convert MODEL.osim --out FILE --licence TEXT --attribution TEXT\n"
+    "       cuffwatch-model inverse-dynamics MODEL --motion FILE [--lowpass HZ] [--start T] [--end T] --out FILE.sto\n"
     "MODEL: an OpenSim .osim file or a cuffwatch model file (data/models/*.cwmodel.json)\n";
 
 const char* motion_name(MotionType t) {
@@ -158,6 +162,30 @@ int moment_arms(const Model& m, const std::string& motion_file, const std::strin
   return 0;
 }
 
+// Gravity and the motion only (OpenSim's InverseDynamics analysis with use_model_force_set = false); coordinates
+// padded, low-pass filtered (--lowpass) and differentiated as the AnalyzeTool does.
+int inverse_dynamics_cmd(const Model& m, const std::string& motion_file, const std::string& out, const InverseDynamicsRun& run) {
+  const MotionTable motion = read_motion_file(motion_file);
+  std::vector<std::string> missing;
+  const GeneralizedForceTable tau = inverse_dynamics_over_motion(m, motion, run, &missing);
+  for (const auto& c : missing) std::fprintf(stderr, "cuffwatch-model: note: %s is not in the motion; using its default value\n", c.c_str());
+  write_sto(out, "Inverse Dynamics", tau.columns, tau.time, tau.values);
+  std::printf("wrote %zu generalised forces at %zu frames (t = %.6g .. %.6g s) to %s\n", tau.columns.size(), tau.time.size(),
+              tau.time.front(), tau.time.back(), out.c_str());
+  return 0;
+}
+
+// A number given on the command line: the whole argument must parse.
+bool parse_number(const std::string& text, double& value) {
+  try {
+    std::size_t used = 0;
+    value = std::stod(text, &used);
+    return used == text.size();
+  } catch (const std::exception&) {
+    return false;
+  }
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -165,6 +193,7 @@ int main(int argc, char** argv) {
   const std::string command = argv[1], model_file = argv[2];
   std::string motion, out, licence, attribution;
   bool json = false;
+  InverseDynamicsRun run;
   for (int i = 3; i < argc; ++i) {
     const std::string a = argv[i];
     if (a == "--json") json = true;
@@ -172,6 +201,11 @@ int main(int argc, char** argv) {
     else if (a == "--out" && i + 1 < argc) out = argv[++i];
     else if (a == "--licence" && i + 1 < argc) licence = argv[++i];
     else if (a == "--attribution" && i + 1 < argc) attribution = argv[++i];
+    else if ((a == "--lowpass" || a == "--start" || a == "--end") && i + 1 < argc) {
+      double v = 0.0;
+      if (!parse_number(argv[++i], v)) return std::fprintf(stderr, "cuffwatch-model: %s needs a number, not '%s'\n", a.c_str(), argv[i]), 2;
+      (a == "--lowpass" ? run.preprocessing.lowpass_cutoff_hz : a == "--start" ? run.start_time : run.end_time) = v;
+    }
     else return std::fprintf(stderr, "cuffwatch-model: unknown option %s\n%s", a.c_str(), kUsage), 2;
   }
   try {
@@ -205,6 +239,10 @@ int main(int argc, char** argv) {
     if (command == "moment-arms") {
       if (motion.empty() || out.empty()) return std::fputs(kUsage, stderr), 2;
       return moment_arms(m, motion, out);
+    }
+    if (command == "inverse-dynamics") {
+      if (motion.empty() || out.empty()) return std::fputs(kUsage, stderr), 2;
+      return inverse_dynamics_cmd(m, motion, out, run);
     }
     return std::fprintf(stderr, "cuffwatch-model: unknown command %s\n%s", command.c_str(), kUsage), 2;
   } catch (const std::exception& e) {
