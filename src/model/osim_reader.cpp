@@ -470,6 +470,8 @@ void Reader::read_forces(const pugi::xml_node& model) {
       if (!t.empty() && *end == '\0') {
         if (!std::isfinite(v)) fail(c, "is not a finite number");
         mu.properties[c.name()] = v;
+      } else if (t == "true" || t == "false") {
+        mu.properties[c.name()] = t == "true" ? 1.0 : 0.0;   // flags such as ignore_tendon_compliance
       }
     }
     mu.path = read_path(gp, mu.name);

@@ -1,6 +1,6 @@
 // The Millard2012EquilibriumMuscle's curves as OpenSim builds them: smooth curves made of quintic Bézier
 // "corner" segments between knots with given values and slopes, evaluated by inverting x(u) on the segment,
-// extrapolated linearly outside their domain.
+// extrapolated linearly outside their domain. The force-velocity curve is built here too.
 #pragma once
 
 #include <array>
@@ -15,18 +15,29 @@ class SmoothCurve {
   };
   // A segment between consecutive knots for each pair; `curviness` in [0, 1] (OpenSim scales it to 0.1 + 0.8 c).
   SmoothCurve(const std::vector<Knot>& knots, double curviness);
+  // As above with one curviness per segment (the force-velocity curve bends differently on each side of 0).
+  SmoothCurve(const std::vector<Knot>& knots, const std::vector<double>& curviness);
 
   double value(double x) const;
   double derivative(double x) const;
+  double value(double x, double& dydx) const;   // both from one inversion of x(u): the equilibrium's inner loop
   double x_min() const { return segments_.front().x[0]; }
   double x_max() const { return segments_.back().x[5]; }
+  std::vector<double> knots() const;            // x of every knot, ends included: where segments join
 
  private:
+  // A quintic Bézier segment: control points of x(u) and y(u), and u sampled at evenly spaced x so that the
+  // inversion starts near its root (2.5–3 evaluations of x(u) per call instead of 4–6 from the chord).
+  static constexpr int kGuesses = 16;
   struct Segment {
     std::array<double, 6> x, y;
+    std::array<double, kGuesses + 1> u_at;   // u at x = x0 + k (x5 − x0) / kGuesses
   };
-  double solve_u(const Segment& s, double x) const;
+  const Segment& segment(double x) const;
+  static double solve_u(const Segment& s, double x, double guess);
+  static double guess_u(const Segment& s, double x);
   std::vector<Segment> segments_;
+  std::vector<double> knot_x_;
   double y0_, slope0_, y1_, slope1_;
 };
 
@@ -52,8 +63,25 @@ struct TendonForceLengthParams {
   double curviness = -1;                    // < 0: 0.5
 };
 
+// OpenSim's ForceVelocityCurve (4.x property names and defaults). The curve passes through (−1, 0),
+// (−0.9, ·), (0, 1), (0.9, ·), (1, fmaxE) of normalised fibre velocity v/(v_max·l_opt) (lengthening > 0)
+// and is linear beyond ±1 with the slopes "at vmax".
+struct ForceVelocityParams {
+  double concentric_slope_at_vmax = 0.0;
+  double concentric_slope_near_vmax = 0.25;
+  double isometric_slope = 5.0;
+  double eccentric_slope_at_vmax = 0.0;
+  double eccentric_slope_near_vmax = 0.15;
+  double max_eccentric_velocity_force_multiplier = 1.4;
+  double concentric_curviness = 0.6;
+  double eccentric_curviness = 0.9;
+};
+
 SmoothCurve active_force_length_curve(const ActiveForceLengthParams& p);
 SmoothCurve fiber_force_length_curve(const FiberForceLengthParams& p);
 SmoothCurve tendon_force_length_curve(const TendonForceLengthParams& p);
+// std::invalid_argument (naming the parameter) when the parameters break OpenSim's checks in
+// SmoothSegmentedFunctionFactory::createFiberForceVelocityCurve.
+SmoothCurve force_velocity_curve(const ForceVelocityParams& p);
 
 }  // namespace cuffwatch::model
