@@ -32,8 +32,47 @@ double path_nodes_length(const std::vector<PathNode>& nodes) {
   return length;
 }
 
-void compute_path(const Model& model, const Data& data, const GeometryPath& path, const Eigen::VectorXd& q,
-                  std::vector<PathNode>& nodes) {
+namespace {
+
+using Jacobian = Eigen::Matrix<double, 3, Eigen::Dynamic>;
+
+// Derivative mode: the wrap chosen for a segment is evaluated once more with dual numbers seeded on its six
+// inputs (p1, p2 in the wrap frame), and the chain rule carries d/dq from the segment's end nodes through the
+// wrap to the tangent points and the surface length. A tangent point moves with its wrap body and with the wrap's
+// inputs: J_t = J_fixed(t) + R·∂t/∂p·dp/dq, with dp/dq = Rᵀ(J_node − J_fixed(node)) for each end node.
+void differentiate_wrap(const Model& model, Data& d, const WrapObject& wo, const PathWrap& pw, const Transform& ground_wrap,
+                        const PathNode& n1, const PathNode& n2, bool single_wrap, const Eigen::VectorXd& q, PathNode& t1,
+                        PathNode& t2, int wrap_index) {
+  const Transform wrap_ground = ground_wrap.inverse();
+  WrapVec3<WrapDual> p1, p2;
+  const Vec3 x1 = wrap_ground * n1.ground, x2 = wrap_ground * n2.ground;
+  for (int i = 0; i < 3; ++i) {
+    p1[i] = WrapDual(x1[i], 6, i);
+    p2[i] = WrapDual(x2[i], 6, 3 + i);
+  }
+  const BasicWrapResult<WrapDual> wr = wrap_segment<WrapDual>(wo, pw, p1, p2, single_wrap);
+  const Mat3 R = ground_wrap.linear();
+  const auto nq = static_cast<Eigen::Index>(q.size());
+  Eigen::Matrix<double, 6, Eigen::Dynamic> inputs(6, nq);
+  Jacobian& fixed = d.point_jacobian_a;
+  body_point_jacobian(model, d, wo.body, n1.ground, q, fixed);
+  inputs.topRows<3>() = R.transpose() * (d.node_jacobians[static_cast<std::size_t>(n1.slot)] - fixed);
+  body_point_jacobian(model, d, wo.body, n2.ground, q, fixed);
+  inputs.bottomRows<3>() = R.transpose() * (d.node_jacobians[static_cast<std::size_t>(n2.slot)] - fixed);
+  Eigen::Matrix<double, 3, 6> dr;
+  for (int i = 0; i < 3; ++i) dr.row(i) = wr.r1[i].derivatives().transpose();
+  Jacobian& j1 = d.node_jacobians[static_cast<std::size_t>(t1.slot)];
+  body_point_jacobian(model, d, wo.body, t1.ground, q, j1);
+  j1.noalias() += R * (dr * inputs);
+  for (int i = 0; i < 3; ++i) dr.row(i) = wr.r2[i].derivatives().transpose();
+  Jacobian& j2 = d.node_jacobians[static_cast<std::size_t>(t2.slot)];
+  body_point_jacobian(model, d, wo.body, t2.ground, q, j2);
+  j2.noalias() += R * (dr * inputs);
+  d.arc_gradients[static_cast<std::size_t>(wrap_index)].noalias() = wr.length.derivatives().transpose() * inputs;
+}
+
+int build_path(const Model& model, const Data& data, const GeometryPath& path, const Eigen::VectorXd& q,
+               std::vector<PathNode>& nodes, Data* derivatives) {
   nodes.clear();
   for (std::size_t i = 0; i < path.points.size(); ++i) {
     const PathPoint& p = path.points[i];
@@ -43,10 +82,16 @@ void compute_path(const Model& model, const Data& data, const GeometryPath& path
     n.local = path_point_location(p, q);
     n.ground = data.body_pose[p.body] * n.local;
     n.point = static_cast<int>(i);
+    if (derivatives) {
+      n.slot = static_cast<int>(i);
+      Jacobian& j = derivatives->node_jacobians[i];
+      body_point_jacobian(model, data, p.body, n.ground, q, j);
+      add_moving_point_jacobian(data, p, q, j);
+    }
     nodes.push_back(n);
   }
   const int wraps = static_cast<int>(path.wraps.size());
-  if (wraps == 0) return;
+  if (wraps == 0) return 0;
 
   std::vector<int> order(static_cast<std::size_t>(wraps));
   for (int i = 0; i < wraps; ++i) order[static_cast<std::size_t>(i)] = i;
@@ -73,7 +118,7 @@ void compute_path(const Model& model, const Data& data, const GeometryPath& path
         if (start < 0) start = n;
         end = n;
       }
-      if (start < 0 || end < 0) return;   // no active point in the range: OpenSim stops applying wraps here
+      if (start < 0 || end < 0) return pass + 1;   // no active point in the range: OpenSim stops applying wraps here
       const Transform ground_wrap = data.body_pose[static_cast<std::size_t>(wo.body)] * wo.pose;
       const Transform wrap_ground = ground_wrap.inverse();
       WrapResult best;
@@ -82,7 +127,7 @@ void compute_path(const Model& model, const Data& data, const GeometryPath& path
       for (int a = start; a < end; ++a) {
         const PathNode &n1 = nodes[static_cast<std::size_t>(a)], &n2 = nodes[static_cast<std::size_t>(a + 1)];
         if (n1.wrap_object >= 0 && n1.wrap_object == n2.wrap_object) continue;
-        const WrapResult wr = wrap_segment(wo, pw, wrap_ground * n1.ground, wrap_ground * n2.ground, wraps == 1);
+        const WrapResult wr = wrap_segment<double>(wo, pw, wrap_ground * n1.ground, wrap_ground * n2.ground, wraps == 1);
         result[static_cast<std::size_t>(i)] = wr.code;
         if (wr.code == WrapCode::mandatory && wr.valid) {
           best = wr, best_after = a;
@@ -104,10 +149,16 @@ void compute_path(const Model& model, const Data& data, const GeometryPath& path
       t1.wrap = t2.wrap = wi;
       t1.wrap_object = t2.wrap_object = pw.wrap_object;
       t2.wrap_length = best.length;
+      t2.wrap_discrete = best.discrete;
+      if (derivatives) {
+        t1.slot = points + 2 * wi, t2.slot = points + 2 * wi + 1;
+        differentiate_wrap(model, *derivatives, wo, pw, ground_wrap, nodes[static_cast<std::size_t>(best_after)],
+                           nodes[static_cast<std::size_t>(best_after + 1)], wraps == 1, q, t1, t2, wi);
+      }
       nodes.insert(nodes.begin() + best_after + 1, {t1, t2});
     }
     const double length = path_nodes_length(nodes);
-    if (std::abs(length - last) < 0.0005) break;
+    if (std::abs(length - last) < 0.0005) return pass + 1;
     last = length;
     // OpenSim's first-pass rule: if the first wrap missed and the second started inside its object, swap them.
     if (pass == 0 && wraps > 1 && result[0] == WrapCode::no_wrap && result[1] == WrapCode::inside_radius) {
@@ -115,16 +166,34 @@ void compute_path(const Model& model, const Data& data, const GeometryPath& path
       remove_wrap_nodes(nodes, 0);
     }
   }
+  return passes;
 }
 
-WrapResult wrap_segment(const WrapObject& object, const PathWrap& wrap, const Vec3& p1, const Vec3& p2, bool single_wrap) {
+}  // namespace
+
+int compute_path(const Model& model, const Data& data, const GeometryPath& path, const Eigen::VectorXd& q,
+                 std::vector<PathNode>& nodes) {
+  return build_path(model, data, path, q, nodes, nullptr);
+}
+
+int compute_path_with_jacobians(const Model& model, Data& data, const GeometryPath& path, const Eigen::VectorXd& q) {
+  return build_path(model, data, path, q, data.path_nodes, &data);
+}
+
+template <typename S>
+BasicWrapResult<S> wrap_segment(const WrapObject& object, const PathWrap& wrap, const WrapVec3<S>& p1, const WrapVec3<S>& p2,
+                                bool single_wrap) {
   switch (object.shape) {
-    case WrapShape::sphere: return wrap_sphere(object, p1, p2);
-    case WrapShape::cylinder: return wrap_cylinder(object, p1, p2, single_wrap);
-    case WrapShape::ellipsoid: return wrap_ellipsoid(object, wrap, p1, p2);
+    case WrapShape::sphere: return wrap_sphere<S>(object, p1, p2);
+    case WrapShape::cylinder: return wrap_cylinder<S>(object, p1, p2, single_wrap);
+    case WrapShape::ellipsoid: return wrap_ellipsoid<S>(object, wrap, p1, p2);
     case WrapShape::torus: break;
   }
   throw common::Error(common::ErrorKind::invalid_input, "unsupported", "WrapTorus (" + object.name + ") is not supported");
 }
+
+template BasicWrapResult<double> wrap_segment(const WrapObject&, const PathWrap&, const WrapVec3<double>&, const WrapVec3<double>&, bool);
+template BasicWrapResult<WrapDual> wrap_segment(const WrapObject&, const PathWrap&, const WrapVec3<WrapDual>&, const WrapVec3<WrapDual>&,
+                                                bool);
 
 }  // namespace cuffwatch::model

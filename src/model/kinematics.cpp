@@ -119,44 +119,47 @@ Vec3 joint_point_derivative(const Joint& j, const Eigen::VectorXd& q, int c, con
   return Vec3::Zero();
 }
 
+void body_point_jacobian(const Model& model, const Data& data, int body, const Vec3& ground_point, const Eigen::VectorXd& q,
+                         Eigen::Matrix<double, 3, Eigen::Dynamic>& out) {
+  out.setZero();
+  for (int b = body; b != 0;) {
+    const int ji = model.bodies[static_cast<std::size_t>(b)].parent_joint;
+    const Joint& j = model.joints[static_cast<std::size_t>(ji)];
+    const Transform& ground_f = data.joint_parent_frame[static_cast<std::size_t>(ji)];
+    const Vec3 y = data.joint_frame_inverse[static_cast<std::size_t>(ji)] * ground_point;   // the point in this joint's M frame
+    for (int c : j.coordinates) out.col(c) += ground_f.linear() * joint_point_derivative(j, q, c, y);
+    b = j.parent_body;
+  }
+}
+
+void add_moving_point_jacobian(const Data& data, const PathPoint& p, const Eigen::VectorXd& q, Eigen::Matrix<double, 3, Eigen::Dynamic>& out) {
+  if (p.kind != PathPointKind::moving) return;
+  for (int k = 0; k < 3; ++k) {
+    const int c = p.moving_coordinate[static_cast<std::size_t>(k)];
+    if (!p.moving_location[static_cast<std::size_t>(k)] || c < 0 || q[c] < p.moving_range_min[static_cast<std::size_t>(k)] ||
+        q[c] > p.moving_range_max[static_cast<std::size_t>(k)])
+      continue;   // clamped: flat
+    out.col(c) += data.body_pose[static_cast<std::size_t>(p.body)].linear().col(k) * p.moving_location[static_cast<std::size_t>(k)]->derivative(q[c]);
+  }
+}
+
 double path_length_derivative(const Model& model, Data& data, const GeometryPath& path, const Eigen::VectorXd& q,
                               Eigen::Ref<Eigen::VectorXd> dl_dq) {
-  auto& nodes = data.path_nodes;
-  compute_path(model, data, path, q, nodes);
+  compute_path_with_jacobians(model, data, path, q);
+  const auto& nodes = data.path_nodes;
   dl_dq.setZero();
-  // d(ground position)/dq of one node: the joints from its body up to ground, plus a moving point's own motion.
-  auto node_jacobian = [&](const PathNode& node, Eigen::Matrix<double, 3, Eigen::Dynamic>& d) {
-    d.setZero();
-    for (int b = node.body; b != 0;) {
-      const int ji = model.bodies[b].parent_joint;
-      const Joint& j = model.joints[ji];
-      const Transform& ground_f = data.joint_parent_frame[ji];
-      const Vec3 y = data.joint_frame_inverse[ji] * node.ground;   // the point in this joint's M frame
-      for (int c : j.coordinates) d.col(c) += ground_f.linear() * joint_point_derivative(j, q, c, y);
-      b = j.parent_body;
-    }
-    if (node.point < 0) return;
-    const PathPoint& p = path.points[static_cast<std::size_t>(node.point)];
-    if (p.kind != PathPointKind::moving) return;
-    for (int k = 0; k < 3; ++k) {
-      const int c = p.moving_coordinate[k];
-      if (!p.moving_location[k] || c < 0 || q[c] < p.moving_range_min[k] || q[c] > p.moving_range_max[k]) continue;  // clamped: flat
-      d.col(c) += data.body_pose[p.body].linear().col(k) * p.moving_location[k]->derivative(q[c]);
-    }
-  };
-  auto& d_prev = data.point_jacobian_a;
-  auto& d_next = data.point_jacobian_b;
   for (std::size_t k = 0; k + 1 < nodes.size(); ++k) {
     const PathNode &a = nodes[k], &b = nodes[k + 1];
-    if (a.wrap_object >= 0 && a.wrap_object == b.wrap_object) continue;   // on the surface: fixed in the wrap body
+    if (a.wrap_object >= 0 && a.wrap_object == b.wrap_object) {   // over the surface
+      dl_dq.noalias() += data.arc_gradients[static_cast<std::size_t>(b.wrap)].transpose();
+      continue;
+    }
     const Vec3 seg = b.ground - a.ground;
     const double len = seg.norm();
     if (len < 1e-15) continue;
-    node_jacobian(a, d_prev);
-    node_jacobian(b, d_next);
     const Vec3 u = seg / len;
-    dl_dq.noalias() += d_next.transpose() * u;
-    dl_dq.noalias() -= d_prev.transpose() * u;
+    dl_dq.noalias() += data.node_jacobians[static_cast<std::size_t>(b.slot)].transpose() * u;
+    dl_dq.noalias() -= data.node_jacobians[static_cast<std::size_t>(a.slot)].transpose() * u;
   }
   return path_nodes_length(nodes);
 }

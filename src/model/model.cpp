@@ -1,5 +1,7 @@
 #include "cuffwatch/model/model.hpp"
 
+#include <algorithm>
+
 namespace cuffwatch::model {
 
 namespace {
@@ -20,6 +22,18 @@ Eigen::VectorXd Model::default_coordinates() const {
   Eigen::VectorXd q(static_cast<Eigen::Index>(coordinates.size()));
   for (std::size_t i = 0; i < coordinates.size(); ++i) q[static_cast<Eigen::Index>(i)] = coordinates[i].default_value;
   return q;
+}
+
+void Data::size_path_workspaces(const Model& m) {
+  std::size_t slots = 0, wraps = 0;
+  for (const auto& mu : m.muscles) {
+    slots = std::max(slots, mu.path.points.size() + 2 * mu.path.wraps.size());
+    wraps = std::max(wraps, mu.path.wraps.size());
+  }
+  const auto nq = static_cast<Eigen::Index>(m.coordinates.size());
+  node_jacobians.assign(slots, Eigen::Matrix<double, 3, Eigen::Dynamic>::Zero(3, nq));
+  arc_gradients.assign(wraps, Eigen::RowVectorXd::Zero(nq));
+  path_nodes.reserve(slots);
 }
 
 }  // namespace cuffwatch::model

@@ -1,6 +1,9 @@
 // WrapCylinder with OpenSim's semantics: the axis is the wrap frame's z axis; tangent points in the plane
 // perpendicular to it, slid along the axis to the plane through both path points and an apex on the surface,
-// then a helix between them (iteratively adjusted when the path has several wraps). A quadrant-restricted
+// then a helix between them. With several wraps on the path OpenSim slides both tangent points along the axis
+// until the straight parts meet the helix tangentially (within 0.1°, at most 100 steps); the converged path is
+// the geodesic, which has a closed form (unrolled, it is one straight line), computed here instead: equal to
+// OpenSim's within its tolerance, smooth, and stationary, so its moment arms are exact. A quadrant-restricted
 // cylinder wraps the long way round when both points lie on the other side.
 #include <cmath>
 #include <numbers>
@@ -12,30 +15,37 @@ namespace cuffwatch::model {
 
 namespace {
 
-constexpr double kTangencyThreshold = 0.1 * std::numbers::pi / 180.0;   // 0.1 degree
 constexpr double kLineEpsilon = 1e-5;
 constexpr double kRoundoff = 2e-13;
-constexpr int kMaxIterations = 100;
 
-double sign_of(double x) { return x >= 0 ? 1.0 : -1.0; }
-Vec3 unit(const Vec3& v) {
-  const double n = v.norm();
-  return n < std::numeric_limits<double>::epsilon() ? Vec3::Zero() : Vec3(v / n);
+template <typename S>
+double sign_of(const S& x) { return scalar_value(x) >= 0 ? 1.0 : -1.0; }
+template <typename S>
+WrapVec3<S> unit(const WrapVec3<S>& v) {
+  const S n = v.norm();
+  return scalar_value(n) < std::numeric_limits<double>::epsilon() ? WrapVec3<S>(WrapVec3<S>::Zero()) : WrapVec3<S>(v / n);
 }
-double angle_between(const Vec3& a, const Vec3& b) { return std::acos(unit(a).dot(unit(b))); }
+template <typename S>
+S angle_between(const WrapVec3<S>& a, const WrapVec3<S>& b) {
+  using std::acos;
+  return acos(unit<S>(a).dot(unit<S>(b)));
+}
 
 // Closest points of two infinite lines p1→p2 and p3→p4; s, t as fractions along each. False when parallel.
-bool intersect_lines(const Vec3& p1, const Vec3& p2, const Vec3& p3, const Vec3& p4, Vec3& q1, double& s, Vec3& q2, double& t) {
-  const Vec3 d1 = p2 - p1, d2 = p4 - p3;
-  const double m1 = d1.norm(), m2 = d2.norm();
-  const Vec3 u1 = unit(d1), u2 = unit(d2);
-  const Vec3 c = u1.cross(u2);
-  const double denom = c.squaredNorm();
+template <typename S>
+bool intersect_lines(const WrapVec3<S>& p1, const WrapVec3<S>& p2, const WrapVec3<S>& p3, const WrapVec3<S>& p4, WrapVec3<S>& q1,
+                     S& s, WrapVec3<S>& q2, S& t) {
+  using V = WrapVec3<S>;
+  const V d1 = p2 - p1, d2 = p4 - p3;
+  const S m1 = d1.norm(), m2 = d2.norm();
+  const V u1 = unit<S>(d1), u2 = unit<S>(d2);
+  const V c = u1.cross(u2);
+  const S denom = c.squaredNorm();
   if (denom <= kRoundoff) {
-    s = t = std::numeric_limits<double>::quiet_NaN();
+    s = t = S(std::numeric_limits<double>::quiet_NaN());
     return false;
   }
-  Eigen::Matrix3d m;
+  Eigen::Matrix<S, 3, 3> m;
   m << (p3 - p1).transpose(), u1.transpose(), c.transpose();
   t = m.determinant() / denom;
   q2 = p3 + t * u2;
@@ -47,49 +57,34 @@ bool intersect_lines(const Vec3& p1, const Vec3& p2, const Vec3& p3, const Vec3&
   return true;
 }
 
-std::optional<Vec3> intersect_segment_plane(const Vec3& a, const Vec3& b, const Vec3& n, double d) {
-  const Vec3 v = b - a;
-  const double delta = v.dot(n);
-  if (std::abs(delta) < kLineEpsilon) return std::nullopt;
-  const double tau = (-d - n.dot(a)) / delta;
+template <typename S>
+std::optional<WrapVec3<S>> intersect_segment_plane(const WrapVec3<S>& a, const WrapVec3<S>& b, const WrapVec3<S>& n, const S& d) {
+  using std::abs;
+  const WrapVec3<S> v = b - a;
+  const S delta = v.dot(n);
+  if (abs(delta) < kLineEpsilon) return std::nullopt;
+  const S tau = (-d - n.dot(a)) / delta;
   if (tau < -kLineEpsilon || tau > 1 + kLineEpsilon) return std::nullopt;
-  return a + tau * v;
-}
-
-struct Spiral {
-  Vec3 c1, a, axis, u;
-  double theta = 0, sense = 1, radius = 0;
-  Vec3 at(double tau) const {
-    return c1 + radius * (Eigen::AngleAxisd(sense * tau * theta, axis) * u) + tau * a;
-  }
-};
-
-// Moves r along the axis when the path's direction there and the helix's differ by more than 0.1°.
-bool adjust(const Vec3& pt, Vec3& r, const Vec3& w) {
-  const double alpha = std::acos(unit(r - pt).dot(Vec3::UnitZ())), omega = std::acos(unit(w - r).dot(Vec3::UnitZ()));
-  if (std::abs(alpha - omega) <= kTangencyThreshold) return false;
-  const Vec3 pa(r.x(), r.y(), pt.z()), wa(r.x(), r.y(), w.z());
-  Vec3 q1, q2;
-  double s, t;
-  if (!intersect_lines(pt, w, pa, wa, q1, s, q2, t)) return false;
-  r += 1.5 * (q2 - r);
-  return true;
+  return WrapVec3<S>(a + tau * v);
 }
 
 }  // namespace
 
-WrapResult wrap_cylinder(const WrapObject& o, const Vec3& p1, const Vec3& p2, bool single_wrap) {
-  WrapResult out;
+template <typename S>
+BasicWrapResult<S> wrap_cylinder(const WrapObject& o, const WrapVec3<S>& p1, const WrapVec3<S>& p2, bool single_wrap) {
+  using std::acos, std::sqrt;
+  using V = WrapVec3<S>;
+  BasicWrapResult<S> out;
   const double R = o.radius, half = o.length / 2;
-  auto rho2 = [](const Vec3& p) { return p.x() * p.x() + p.y() * p.y(); };
+  auto rho2 = [](const V& p) -> S { return p.x() * p.x() + p.y() * p.y(); };
   if (rho2(p1) < R * R || rho2(p2) < R * R) {
     out.code = WrapCode::inside_radius;
     return out;
   }
   // NaN when the path is parallel to the axis (no closest approach): then nothing below counts as a hit.
-  Vec3 near12 = Vec3::Constant(std::numeric_limits<double>::quiet_NaN()), near00 = near12;
-  double t12 = 0, t00 = 0;
-  const bool crosses = intersect_lines(p1, p2, Vec3(0, 0, -half), Vec3(0, 0, half), near12, t12, near00, t00);
+  V near12 = V::Constant(S(std::numeric_limits<double>::quiet_NaN())), near00 = near12;
+  S t12(0.0), t00(0.0);
+  const bool crosses = intersect_lines<S>(p1, p2, V(S(0.0), S(0.0), S(-half)), V(S(0.0), S(0.0), S(half)), near12, t12, near00, t00);
   const bool hit = crosses && (near12 - near00).squaredNorm() < R * R && t12 > 0 && t12 < 1;
   WrapCode code = WrapCode::wrapped;
   const int k = o.quadrant_axis;
@@ -101,36 +96,36 @@ WrapResult wrap_cylinder(const WrapObject& o, const Vec3& p1, const Vec3& p2, bo
   }
 
   // Tangent candidates at each point's height: a turns counter-clockwise about +z from the point's azimuth.
-  const Vec3 p11(0, 0, p1.z()), p22(0, 0, p2.z());
-  auto candidates = [&](const Vec3& p, const Vec3& axis_point, Vec3& ta, Vec3& tb) {
-    const double rho = std::sqrt(rho2(p));
-    const Vec3 e(p.x() / rho, p.y() / rho, 0);
-    const Vec3 pp = axis_point + (R * R / rho) * e;
-    const double h = std::sqrt(R * R - R * R * R * R / (rho * rho));
-    const Vec3 u(-e.y(), e.x(), 0);
+  const V p11(S(0.0), S(0.0), p1.z()), p22(S(0.0), S(0.0), p2.z());
+  auto candidates = [&](const V& p, const V& axis_point, V& ta, V& tb) {
+    const S rho = sqrt(rho2(p));
+    const V e(p.x() / rho, p.y() / rho, S(0.0));
+    const V pp = axis_point + (R * R / rho) * e;
+    const S h = sqrt(R * R - R * R * R * R / (rho * rho));
+    const V u(-e.y(), e.x(), S(0.0));
     ta = pp + h * u;
     tb = pp - h * u;
   };
-  Vec3 r1a, r1b, r2a, r2b;
+  V r1a, r1b, r2a, r2b;
   candidates(p1, p11, r1a, r1b);
   candidates(p2, p22, r2a, r2b);
-  Vec3 r1, r2;
+  V r1, r2;
   bool far_side = false, long_wrap = false;
   if (!constrained) {
-    const Vec3 a1a = unit(r1a - p11), a1b = unit(r1b - p11), a2a = unit(r2a - p22), a2b = unit(r2b - p22);
-    const double d1 = a1a.dot(a2a), d2 = a1a.dot(a2b), d3 = a1b.dot(a2a), d4 = a1b.dot(a2b);
+    const V a1a = unit<S>(V(r1a - p11)), a1b = unit<S>(V(r1b - p11)), a2a = unit<S>(V(r2a - p22)), a2b = unit<S>(V(r2b - p22));
+    const S d1 = a1a.dot(a2a), d2 = a1a.dot(a2b), d3 = a1b.dot(a2a), d4 = a1b.dot(a2b);
     if (d1 > d2 && d1 > d3 && d1 > d4) r1 = r1a, r2 = r2a;
     else if (d2 > d3 && d2 > d4) r1 = r1a, r2 = r2b;
     else if (d3 > d4) r1 = r1b, r2 = r2a;
     else r1 = r1b, r2 = r2b;
   } else {
-    auto in_q = [&](const Vec3& x) { return sign_of(x[k]) == s; };
+    auto in_q = [&](const V& x) { return sign_of(x[k]) == s; };
     if (in_q(p1) || in_q(p2)) {
       if (hit) code = WrapCode::mandatory;
       else if (sign_of(p1[k]) != sign_of(p2[k]) && !in_q(near12)) code = WrapCode::wrapped;
       else return out;
     }
-    const double alpha = angle_between(r1a - p11, r2b - p22), beta = angle_between(r1b - p11, r2a - p22);
+    const S alpha = angle_between<S>(V(r1a - p11), V(r2b - p22)), beta = angle_between<S>(V(r1b - p11), V(r2a - p22));
     const bool alpha_bigger = alpha > beta;
     auto ccw = [&](bool far) { r1 = r1a, r2 = r2b, far_side = far; };
     auto cw = [&](bool far) { r1 = r1b, r2 = r2a, far_side = far; };
@@ -155,66 +150,61 @@ WrapResult wrap_cylinder(const WrapObject& o, const Vec3& p1, const Vec3& p2, bo
 
   // Slide the tangent points along the axis onto the plane through p1, p2 and an apex on the surface.
   {
-    const double rho1 = std::sqrt(rho2(p1)), rho2v = std::sqrt(rho2(p2));
-    const Vec3 mpt = p1 + rho1 / (rho1 + rho2v) * (p2 - p1);
-    const Vec3 axispt(0, 0, mpt.z());
-    const Vec3 n0 = unit(unit(p1 - axispt).cross(unit(p2 - axispt)));
-    const Vec3 v1 = unit(Vec3::UnitZ().cross(n0));
-    const Vec3 apex1 = axispt + R * v1, apex2 = axispt - R * v1;
-    const double dd1 = (mpt - apex1).squaredNorm(), dd2 = (mpt - apex2).squaredNorm();
-    const Vec3 apex = far_side ? (dd1 < dd2 ? apex2 : apex1) : (dd1 < dd2 ? apex1 : apex2);
-    const Vec3 n = unit(unit(p1 - apex).cross(unit(p2 - apex)));
-    const double d = -p1.dot(n);
-    const auto r1p = intersect_segment_plane(r1 - 10 * Vec3::UnitZ(), r1 + 10 * Vec3::UnitZ(), n, d);
-    const auto r2p = intersect_segment_plane(r2 - 10 * Vec3::UnitZ(), r2 + 10 * Vec3::UnitZ(), n, d);
+    const S rho1 = sqrt(rho2(p1)), rho2v = sqrt(rho2(p2));
+    const V mpt = p1 + rho1 / (rho1 + rho2v) * (p2 - p1);
+    const V axispt(S(0.0), S(0.0), mpt.z());
+    const V n0 = unit<S>(V(unit<S>(V(p1 - axispt)).cross(unit<S>(V(p2 - axispt)))));
+    const V v1 = unit<S>(V(V::UnitZ().cross(n0)));
+    const V apex1 = axispt + R * v1, apex2 = axispt - R * v1;
+    const S dd1 = (mpt - apex1).squaredNorm(), dd2 = (mpt - apex2).squaredNorm();
+    const V apex = far_side ? (dd1 < dd2 ? apex2 : apex1) : (dd1 < dd2 ? apex1 : apex2);
+    const V n = unit<S>(V(unit<S>(V(p1 - apex)).cross(unit<S>(V(p2 - apex)))));
+    const S d = -p1.dot(n);
+    const V ten = 10 * V::UnitZ();
+    const auto r1p = intersect_segment_plane<S>(V(r1 - ten), V(r1 + ten), n, d);
+    const auto r2p = intersect_segment_plane<S>(V(r2 - ten), V(r2 + ten), n, d);
     // OpenSim projects onto the line through p11 with direction p22 (a position used as a direction): when that
     // direction is zero the projection is p11 itself and the point never slides. Reproduced.
-    auto closest_on_line = [](const Vec3& pt, const Vec3& a, const Vec3& dir) -> Vec3 {
-      const Vec3 u = unit(dir);
+    auto closest_on_line = [](const V& pt, const V& a, const V& dir) -> V {
+      const V u = unit<S>(dir);
       return a + (pt - a).dot(u) * u;
     };
     if (r1p) {
-      const Vec3 qq = closest_on_line(*r1p, p11, p22);
+      const V qq = closest_on_line(*r1p, p11, p22);
       if ((qq - p22).squaredNorm() < (p11 - p22).squaredNorm()) r1 = *r1p;
     }
     if (r2p) {
-      const Vec3 qq = closest_on_line(*r2p, p11, p22);   // OpenSim uses the same line for both points
+      const V qq = closest_on_line(*r2p, p11, p22);   // OpenSim uses the same line for both points
       if ((qq - p11).squaredNorm() < (p22 - p11).squaredNorm()) r2 = *r2p;
     }
   }
   // The cylinder's finite length matters only here.
   if ((r1.z() < -half || r1.z() > half) && (r2.z() < -half || r2.z() > half)) return out;
 
-  // The helix from r1 to r2 (and, with several wraps, OpenSim's iterative adjustment of both ends).
-  double length = 0;
-  for (int iterations = 0;; ) {
-    Spiral sp;
-    sp.radius = R;
-    sp.sense = long_wrap ? -1 : 1;
-    sp.c1 = Vec3(0, 0, r1.z());
-    const Vec3 c2(0, 0, r2.z());
-    sp.a = c2 - sp.c1;
-    sp.u = (r1 - sp.c1) / R;
-    const Vec3 v = (r2 - c2) / R;
-    sp.theta = std::acos(sp.u.dot(v) / (sp.u.norm() * v.norm()));
-    if (long_wrap) sp.theta = 2 * std::numbers::pi - sp.theta;
-    length = std::sqrt(R * sp.theta * R * sp.theta + sp.a.squaredNorm());
-    sp.axis = unit(sp.u.cross(v));
-    if (single_wrap) break;
-    const int n = std::max(1, static_cast<int>(length / 0.002));
-    if (n < 2 || iterations >= kMaxIterations) break;
-    const Vec3 w1 = sp.at(1.0 / n), w2 = sp.at(1.0 - 1.0 / n);
-    const bool moved1 = adjust(p1, r1, w1);
-    const bool moved2 = adjust(p2, r2, w2);
-    if (!(moved1 || moved2)) break;
-    ++iterations;
+  // The helix from r1 to r2 over the angle between them (the long way when long_wrap): length √((Rθ)² + Δz²).
+  const V u(r1.x() / R, r1.y() / R, S(0.0)), v(r2.x() / R, r2.y() / R, S(0.0));
+  S theta = acos(u.dot(v) / (u.norm() * v.norm()));
+  if (long_wrap) theta = 2 * std::numbers::pi - theta;
+  if (!single_wrap) {
+    // The geodesic OpenSim's iteration converges to: unrolled, p1 → r1 → helix → r2 → p2 is one straight line, so
+    // the tangent heights divide the rise from p1 to p2 in proportion to the distances across.
+    const S across1 = sqrt((p1.x() - r1.x()) * (p1.x() - r1.x()) + (p1.y() - r1.y()) * (p1.y() - r1.y()));
+    const S across2 = sqrt((p2.x() - r2.x()) * (p2.x() - r2.x()) + (p2.y() - r2.y()) * (p2.y() - r2.y()));
+    const S across = across1 + R * theta + across2, rise = p2.z() - p1.z();
+    r1.z() = p1.z() + rise * across1 / across;
+    r2.z() = p1.z() + rise * (across1 + R * theta) / across;
   }
+  const S axial = r2.z() - r1.z();
+  const S length = sqrt(R * theta * R * theta + axial * axial);
   out.code = code;
   out.r1 = r1;
   out.r2 = r2;
   out.length = length;
-  out.valid = std::isfinite(length);
+  out.valid = std::isfinite(scalar_value(length));
   return out;
 }
+
+template BasicWrapResult<double> wrap_cylinder(const WrapObject&, const WrapVec3<double>&, const WrapVec3<double>&, bool);
+template BasicWrapResult<WrapDual> wrap_cylinder(const WrapObject&, const WrapVec3<WrapDual>&, const WrapVec3<WrapDual>&, bool);
 
 }  // namespace cuffwatch::model

@@ -21,109 +21,131 @@ constexpr double kSurfaceTolerance = 1e-4;
 constexpr double kMinMu = 0.7073, kMaxMu = 0.9, kBoundaryBlend = 0.3;
 constexpr int kFanSamples = 300;
 
-double sign_of(double x) { return x >= 0 ? 1.0 : -1.0; }
-bool near_zero(double x) { return std::abs(x) <= kRoundoff; }
-Vec3 unit(const Vec3& v) {
-  const double n = v.norm();
-  return n < std::numeric_limits<double>::epsilon() ? Vec3::Zero() : Vec3(v / n);
+template <typename S>
+double sign_of(const S& x) { return scalar_value(x) >= 0 ? 1.0 : -1.0; }
+template <typename S>
+bool near_zero(const S& x) { return std::abs(scalar_value(x)) <= kRoundoff; }
+template <typename S>
+WrapVec3<S> unit(const WrapVec3<S>& v) {
+  const S n = v.norm();
+  return scalar_value(n) < std::numeric_limits<double>::epsilon() ? WrapVec3<S>(WrapVec3<S>::Zero()) : WrapVec3<S>(v / n);
 }
 
 // Closest point on the ellipse x²/a² + y²/b² = 1 to (u, v) (Eberly).
-void closest_point_on_ellipse(double a, double b, double u, double v, double& x, double& y) {
+template <typename S>
+void closest_point_on_ellipse(const S& a, const S& b, const S& u, const S& v, S& x, S& y) {
+  using std::abs, std::sqrt, std::max;
   if (near_zero(u) && near_zero(v)) {
     if (a < b) x = u < 0 ? -a : a, y = v;
     else x = u, y = v < 0 ? -b : b;
     return;
   }
   if (near_zero(u)) {
-    if (a >= b || std::abs(v) >= b - a * a / b) {
+    if (a >= b || abs(v) >= b - a * a / b) {
       x = u, y = v >= 0 ? b : -b;
     } else {
       y = b * b * v / (b * b - a * a);
-      x = a * std::sqrt(std::abs(1 - (y / b) * (y / b)));
+      x = a * sqrt(abs(1 - (y / b) * (y / b)));
     }
     return;
   }
   if (near_zero(v)) {
-    if (b >= a || std::abs(u) >= a - b * b / a) {
+    if (b >= a || abs(u) >= a - b * b / a) {
       x = u >= 0 ? a : -a, y = v;
     } else {
       x = a * a * u / (a * a - b * b);
-      y = b * std::sqrt(std::abs(1 - (x / a) * (x / a)));
+      y = b * sqrt(abs(1 - (x / a) * (x / a)));
     }
     return;
   }
   const bool inside = (u / a) * (u / a) + (v / b) * (v / b) < 1;
-  double t = inside ? 0 : std::max(a, b) * std::hypot(u, v);
-  double P = 0, Q = 0;
+  S t = inside ? S(0.0) : S((scalar_value(a) > scalar_value(b) ? a : b) * sqrt(u * u + v * v));
+  S P(0.0), Q(0.0);
   for (int i = 0; i < 64; ++i) {
     P = t + a * a, Q = t + b * b;
-    const double F = P * P * Q * Q - a * a * u * u * Q * Q - b * b * v * v * P * P;
-    if (std::abs(F) < 1e-9) break;
-    const double dF = 2 * (P * Q * (P + Q) - a * a * u * u * Q - b * b * v * v * P);
+    const S F = P * P * Q * Q - a * a * u * u * Q * Q - b * b * v * v * P * P;
+    const S dF = 2 * (P * Q * (P + Q) - a * a * u * u * Q - b * b * v * v * P);
+    // OpenSim stops at |F| < 1e-9; one more Newton step there puts t at machine precision (a change far below that
+    // tolerance), so the result no longer steps with the iteration count and its derivative is exact.
+    const bool converged = abs(F) < 1e-9;
     t -= F / dF;
+    if (converged) {
+      P = t + a * a, Q = t + b * b;
+      break;
+    }
   }
   x = a * a * u / P, y = b * b * v / Q;
 }
 
 // Closest point on the ellipsoid (semi-axes s) to p; `axis` (-1: choose) names a coordinate treated as zero.
 // Returns false (leaving `out` untouched) when the Newton iteration does not converge, as OpenSim does.
-bool closest_point(const Vec3& s, const Vec3& p, int axis, Vec3& out) {
-  const double a = s[0], b = s[1], c = s[2], u = p[0], v = p[1], w = p[2];
+template <typename S>
+bool closest_point(const WrapVec3<S>& s, const WrapVec3<S>& p, int axis, WrapVec3<S>& out) {
+  using std::abs;
+  using V = WrapVec3<S>;
+  const S a = s[0], b = s[1], c = s[2], u = p[0], v = p[1], w = p[2];
   if (axis < 0) {
     double best = std::numeric_limits<double>::infinity();
     for (int i = 0; i < 3; ++i)
       if (near_zero(p[i])) {
-        const double others = s.sum() - s[i];
+        const double others = scalar_value(S(s.sum() - s[i]));
         if (others < best) best = others, axis = i;
       }
   }
   if (axis == 0) {
-    double y, z;
-    closest_point_on_ellipse(b, c, v, w, y, z);
-    out = Vec3(u, y, z);
+    S y, z;
+    closest_point_on_ellipse<S>(b, c, v, w, y, z);
+    out = V(u, y, z);
     return true;
   }
   if (axis == 1) {
-    double z, x;
-    closest_point_on_ellipse(c, a, w, u, z, x);
-    out = Vec3(x, v, z);
+    S z, x;
+    closest_point_on_ellipse<S>(c, a, w, u, z, x);
+    out = V(x, v, z);
     return true;
   }
   if (axis == 2) {
-    double x, y;
-    closest_point_on_ellipse(a, b, u, v, x, y);
-    out = Vec3(x, y, w);
+    S x, y;
+    closest_point_on_ellipse<S>(a, b, u, v, x, y);
+    out = V(x, y, w);
     return true;
   }
   const bool inside = (u / a) * (u / a) + (v / b) * (v / b) + (w / c) * (w / c) < 1;
-  double t = inside ? 0 : std::max({a, b, c}) * p.norm();
+  const S largest = scalar_value(a) >= scalar_value(b) ? (scalar_value(a) >= scalar_value(c) ? a : c) : (scalar_value(b) >= scalar_value(c) ? b : c);
+  S t = inside ? S(0.0) : S(largest * p.norm());
   for (int i = 0; i < 64; ++i) {
-    const double P = t + a * a, Q = t + b * b, R = t + c * c;
-    const double F = P * P * Q * Q * R * R - a * a * u * u * Q * Q * R * R - b * b * v * v * P * P * R * R - c * c * w * w * P * P * Q * Q;
-    if (std::abs(F) < 1e-9) {
-      out = Vec3(a * a * u / P, b * b * v / Q, c * c * w / R);
-      return true;
-    }
-    const double dF = 2 * (P * Q * R * (Q * R + P * R + P * Q) - a * a * u * u * Q * R * (Q + R) - b * b * v * v * P * R * (P + R) -
+    const S P = t + a * a, Q = t + b * b, R = t + c * c;
+    const S F = P * P * Q * Q * R * R - a * a * u * u * Q * Q * R * R - b * b * v * v * P * P * R * R - c * c * w * w * P * P * Q * Q;
+    const bool converged = abs(F) < 1e-9;   // OpenSim's test; then one polishing step, as in the 2-D case
+    const S dF = 2 * (P * Q * R * (Q * R + P * R + P * Q) - a * a * u * u * Q * R * (Q + R) - b * b * v * v * P * R * (P + R) -
                            c * c * w * w * P * Q * (P + Q));
     t -= F / dF;
+    if (converged) {
+      out = V(a * a * u / (t + a * a), b * b * v / (t + b * b), c * c * w / (t + c * c));
+      return true;
+    }
   }
   return false;
 }
 
 // The tangent point r from p in the plane vs·x + vs4 = 0 (damped Gauss-Newton on four residuals, as OpenSim).
-void tangent_point(double pe, Vec3& r, const Vec3& p, const Vec3& s, const Vec3& vs, double vs4) {
-  if (std::abs(pe) < kSurfaceTolerance) {
+// Returns the number of damped steps taken (a discrete property of the result).
+template <typename S>
+int tangent_point(const S& pe, WrapVec3<S>& r, const WrapVec3<S>& p, const WrapVec3<S>& s, const WrapVec3<S>& vs, const S& vs4) {
+  using std::abs, std::pow;
+  using V = WrapVec3<S>;
+  using V4 = Eigen::Matrix<S, 4, 1>;
+  using M4 = Eigen::Matrix<S, 4, 4>;
+  if (abs(pe) < kSurfaceTolerance) {
     r = p;
-    return;
+    return 0;
   }
-  const Vec3 a2 = s.cwiseProduct(s);
-  Eigen::Vector4d x(r.x(), r.y(), r.z(), 0.0);
-  auto residuals = [&](const Eigen::Vector4d& th) {
-    const Vec3 rr = th.head<3>();
-    const Vec3 n = 2.0 * rr.cwiseQuotient(a2);
-    Eigen::Vector4d e;
+  const V a2 = s.cwiseProduct(s);
+  V4 x(r.x(), r.y(), r.z(), S(0.0));
+  auto residuals = [&](const V4& th) {
+    const V rr = th.template head<3>();
+    const V n = 2.0 * rr.cwiseQuotient(a2);
+    V4 e;
     e[0] = vs.dot(rr) + vs4;
     e[1] = rr.cwiseQuotient(s).squaredNorm() - 1;
     e[2] = n.dot(rr) + th[3];
@@ -131,77 +153,85 @@ void tangent_point(double pe, Vec3& r, const Vec3& p, const Vec3& s, const Vec3&
     return e;
   };
   {
-    const Vec3 rr = x.head<3>();
+    const V rr = x.template head<3>();
     x[3] = -(2.0 * rr.cwiseQuotient(a2)).dot(rr);
   }
-  Eigen::Vector4d e = residuals(x);
-  double S = e.squaredNorm(), S_old = S, alpha = 0.01;
-  for (int outer = 0; S > 1e-8 && outer < 50; ++outer) {
-    const Vec3 rr = x.head<3>();
-    const double pc = unit(p - rr).dot(unit(p));
-    const double dd = pc > 0.1 ? 1 - std::pow(pc, 100) : 1.0;
-    Eigen::Matrix4d J;   // J(variable, equation)
+  V4 e = residuals(x);
+  // The sums of squares steer the iteration (values only); x carries the derivatives.
+  double ssq = scalar_value(S(e.squaredNorm())), ssq_old = ssq, alpha = 0.01;
+  int steps = 0;
+  for (int outer = 0; ssq > 1e-8 && outer < 50; ++outer) {
+    const V rr = x.template head<3>();
+    const S pc = unit<S>(V(p - rr)).dot(unit<S>(p));
+    const S dd = pc > 0.1 ? S(1 - pow(pc, 100)) : S(1.0);
+    M4 J;   // J(variable, equation)
     for (int i = 0; i < 3; ++i) J.row(i) << vs[i], 2 * rr[i] / a2[i], 4 * rr[i] / a2[i], 2 * p[i] / a2[i];
-    J.row(3) << 0, 0, 1, 1;
-    const Eigen::Vector4d g = -J * e;
-    Eigen::Matrix4d H = J * J.transpose();
-    const Eigen::Vector4d diag = H.diagonal();
-    Eigen::Vector4d v = Eigen::Vector4d::Zero();
-    for (int k = 0; S >= S_old && k < 1000; ++k) {
+    J.row(3) << S(0.0), S(0.0), S(1.0), S(1.0);
+    const V4 g = -J * e;
+    M4 H = J * J.transpose();
+    const V4 diag = H.diagonal();
+    V4 v = V4::Zero();
+    for (int k = 0; ssq >= ssq_old && k < 1000; ++k) {
       for (int i = 0; i < 4; ++i) H(i, i) = diag[i] * (1 + alpha);
-      v = (dd / 16.0) * H.inverse() * g;
+      v = (dd / 16.0) * (H.inverse() * g);
       x += v;
       e = residuals(x);
-      S_old = S;
-      S = e.squaredNorm();
+      ssq_old = ssq;
+      ssq = scalar_value(S(e.squaredNorm()));
       alpha *= 4;
+      ++steps;
     }
     alpha /= 8;
     double fakt = 0.5;
-    for (int k = 0; S <= S_old && k < 1000; ++k) {
+    for (int k = 0; ssq <= ssq_old && k < 1000; ++k) {
       fakt *= 2;
       x += fakt * v;
       e = residuals(x);
-      S_old = S;
-      S = e.squaredNorm();
+      ssq_old = ssq;
+      ssq = scalar_value(S(e.squaredNorm()));
+      ++steps;
     }
     x -= fakt * v;
     e = residuals(x);
-    S = e.squaredNorm();
-    S_old = S;
+    ssq = scalar_value(S(e.squaredNorm()));
+    ssq_old = ssq;
   }
-  r = x.head<3>();
+  r = x.template head<3>();
+  return steps;
 }
 
 // Length of the surface path r1 → r2 in the plane (vs, vs4); `far_side` goes the other way round.
 // Returns the polyline's length and its second and second-to-last points (for the wrong-way check).
-double surface_distance(const Vec3& r1, const Vec3& r2, const Vec3& s, const Vec3& vs, double vs4, double factor, bool far_side,
-                        int& points, Vec3& second, Vec3& penultimate) {
-  const double chord_model = (r1 - r2).norm() / factor;
+template <typename S>
+S surface_distance(const WrapVec3<S>& r1, const WrapVec3<S>& r2, const WrapVec3<S>& s, const WrapVec3<S>& vs, const S& vs4, double factor,
+                   bool far_side, int& points, WrapVec3<S>& second, WrapVec3<S>& penultimate) {
+  using std::acos, std::cos, std::sin, std::sqrt, std::abs;
+  using V = WrapVec3<S>;
+  const S chord_model = (r1 - r2).norm() / factor;
   if (chord_model < 0.001) {
     points = 2;
     second = r2, penultimate = r1;
     return (r1 - r2).norm();
   }
-  const int n = std::min(static_cast<int>(chord_model / 0.001), 499);
+  const int n = std::min(static_cast<int>(scalar_value(chord_model) / 0.001), 499);
   int imax = 0;
   for (int i = 1; i < 3; ++i)
-    if (std::abs(vs[i]) > std::abs(vs[imax])) imax = i;
-  Vec3 a0 = Vec3::Zero();
+    if (abs(vs[i]) > abs(vs[imax])) imax = i;
+  V a0 = V::Zero();
   a0[imax] = -vs4 / vs[imax];
-  const Vec3 b1 = unit(r1 - a0), b2 = unit(r2 - a0);
-  const double phi0 = std::acos(b1.dot(b2));
-  const Vec3 z = unit(b1.cross(b2)), y = z.cross(b1);
-  const double dphi = far_side ? -(2 * std::numbers::pi - phi0) / n : phi0 / n;
-  double length = 0;
-  Vec3 previous = r1;
+  const V b1 = unit<S>(V(r1 - a0)), b2 = unit<S>(V(r2 - a0));
+  const S phi0 = acos(b1.dot(b2));
+  const V z = unit<S>(V(b1.cross(b2))), y = z.cross(b1);
+  const S dphi = far_side ? S(-(2 * std::numbers::pi - phi0) / n) : S(phi0 / n);
+  S length(0.0);
+  V previous = r1;
   points = n + 1;
   for (int j = 1; j < n; ++j) {
-    const Vec3 rho = std::cos(j * dphi) * b1 + std::sin(j * dphi) * y;
-    const Vec3 rs = rho.cwiseQuotient(s), as = a0.cwiseQuotient(s);
-    const double A = rs.squaredNorm(), B = 2 * rs.dot(as), C = as.squaredNorm() - 1;
-    const double lambda = (-B + std::sqrt(B * B - 4 * A * C)) / (2 * A);
-    const Vec3 sj = a0 + lambda * rho;
+    const V rho = cos(j * dphi) * b1 + sin(j * dphi) * y;
+    const V rs = rho.cwiseQuotient(s), as = a0.cwiseQuotient(s);
+    const S A = rs.squaredNorm(), B = 2 * rs.dot(as), C = as.squaredNorm() - 1;
+    const S lambda = (-B + sqrt(B * B - 4 * A * C)) / (2 * A);
+    const V sj = a0 + lambda * rho;
     if (j == 1) second = sj;
     if (j == n - 1) penultimate = sj;
     length += (sj - previous).norm();
@@ -214,51 +244,54 @@ double surface_distance(const Vec3& r1, const Vec3& r2, const Vec3& s, const Vec
 
 }  // namespace
 
-WrapResult wrap_ellipsoid(const WrapObject& o, const PathWrap& wrap, const Vec3& P1, const Vec3& P2) {
-  WrapResult out;
+template <typename S>
+BasicWrapResult<S> wrap_ellipsoid(const WrapObject& o, const PathWrap& wrap, const WrapVec3<S>& P1, const WrapVec3<S>& P2) {
+  using std::abs, std::sqrt;
+  using V = WrapVec3<S>;
+  BasicWrapResult<S> out;
   // Work in units where the semi-axes sum to 3.
   const double factor = 3.0 / o.dimensions.sum();
-  const Vec3 p1 = factor * P1, p2 = factor * P2, s = factor * o.dimensions;
-  const double p1e = p1.cwiseQuotient(s).squaredNorm() - 1, p2e = p2.cwiseQuotient(s).squaredNorm() - 1;
+  const V p1 = factor * P1, p2 = factor * P2, s = factor * o.dimensions.cast<S>();
+  const S p1e = p1.cwiseQuotient(s).squaredNorm() - 1, p2e = p2.cwiseQuotient(s).squaredNorm() - 1;
   if (p1e < -kSurfaceTolerance || p2e < -kSurfaceTolerance) {
     out.code = WrapCode::inside_radius;
     return out;
   }
-  const Vec3 p1p2 = p1 - p2;
-  if (std::abs(unit(p1).dot(unit(p2)) - 1) < kSurfaceTolerance) return out;   // both on nearly one ray from the centre
+  const V p1p2 = p1 - p2;
+  if (abs(unit<S>(p1).dot(unit<S>(p2)) - 1) < kSurfaceTolerance) return out;   // both on nearly one ray from the centre
   // The segment must cross the surface twice: x(l) = p2 + l (p1 − p2), 0 < l < 1.
-  const Vec3 f1 = p1p2.cwiseQuotient(s), f2 = p2.cwiseQuotient(s);
-  const double A = f1.squaredNorm(), B = 2 * f1.dot(f2), C = f2.squaredNorm() - 1, disc = B * B - 4 * A * C;
+  const V f1 = p1p2.cwiseQuotient(s), f2 = p2.cwiseQuotient(s);
+  const S A = f1.squaredNorm(), B = 2 * f1.dot(f2), C = f2.squaredNorm() - 1, disc = B * B - 4 * A * C;
   if (disc < 0) return out;
-  const double l1 = (-B + std::sqrt(disc)) / (2 * A), l2 = (-B - std::sqrt(disc)) / (2 * A);
+  const S l1 = (-B + sqrt(disc)) / (2 * A), l2 = (-B - sqrt(disc)) / (2 * A);
   if (!(l1 > 0 && l1 < 1) || !(l2 > 0 && l2 < 1)) return out;
-  Vec3 r1 = p2 + l1 * p1p2, r2 = p2 + l2 * p1p2;
-  const Vec3 d = r2 - r1;
+  V r1 = p2 + l1 * p1p2, r2 = p2 + l2 * p1p2;
+  const V d = r2 - r1;
 
   // Axis-plane ("Frans") candidates: where the segment between the crossings meets each coordinate plane.
-  const Vec3 mu = unit(p1p2).cwiseAbs();
-  std::array<Vec3, 3> sv_axis, c1_axis;
-  std::array<double, 3> t_axis{};
+  const V mu = unit<S>(p1p2).cwiseAbs();
+  std::array<V, 3> sv_axis, c1_axis;
+  std::array<S, 3> t_axis{};
   for (int i = 0; i < 3; ++i) {
     t_axis[i] = -r1[i] / d[i];
     sv_axis[i] = r1 + t_axis[i] * d;
-    c1_axis[i] = Vec3::Zero();
-    closest_point(s, sv_axis[i], i, c1_axis[i]);
+    c1_axis[i] = V::Zero();
+    closest_point<S>(s, sv_axis[i], i, c1_axis[i]);
   }
   int best = 0;
   for (int i = 1; i < 3; ++i)
     if (mu[i] > mu[best]) best = i;
-  double mu_best = mu[best];
+  S mu_best = mu[best];
 
-  Vec3 c1 = Vec3::Zero();
-  double fan_weight = -std::numeric_limits<double>::infinity();
+  V c1 = V::Zero();
+  S fan_weight = S(-std::numeric_limits<double>::infinity());
   if (wrap.method == "midpoint") {
-    closest_point(s, 0.5 * (r1 + r2), -1, c1);
+    closest_point<S>(s, V(0.5 * (r1 + r2)), -1, c1);
   } else {
     const bool hybrid = wrap.method == "hybrid";
     if (hybrid && mu_best > kMinMu) {
-      const double T = t_axis[best];
-      double blend = 1;
+      const S T = t_axis[best];
+      S blend(1.0);
       if (T < 0 || T > 1) blend = 0;
       else if (T < kBoundaryBlend) blend = T / kBoundaryBlend;
       else if (T > 1 - kBoundaryBlend) blend = (1 - T) / kBoundaryBlend;
@@ -266,23 +299,23 @@ WrapResult wrap_ellipsoid(const WrapObject& o, const PathWrap& wrap, const Vec3&
     }
     if (!hybrid || mu_best > kMinMu) c1 = c1_axis[best];
     if (hybrid && mu_best < kMaxMu) {
-      const Vec3 mid = r1 + 0.5 * d;
-      Vec3 sum = Vec3::Zero();
+      const V mid = r1 + 0.5 * d;
+      V sum = V::Zero();
       for (int k = 1; k < kFanSamples - 1; ++k) {
-        const Vec3 qk = r1 + (static_cast<double>(k) / kFanSamples) * d;
-        Vec3 ck = Vec3::Zero();
-        closest_point(s, qk, -1, ck);
-        sum += unit(ck - qk);
+        const V qk = r1 + (static_cast<double>(k) / kFanSamples) * d;
+        V ck = V::Zero();
+        closest_point<S>(s, qk, -1, ck);
+        sum += unit<S>(V(ck - qk));
       }
-      const Vec3 g = mid + unit(sum);
+      const V g = mid + unit<S>(sum);
       if (mu_best <= kMinMu) {
-        closest_point(s, g, -1, c1);
-        fan_weight = 1;
+        closest_point<S>(s, g, -1, c1);
+        fan_weight = S(1.0);
       } else {
-        const double tau = (mu_best - kMinMu) / (kMaxMu - kMinMu);
-        Vec3 cf = Vec3::Zero();
-        closest_point(s, g, -1, cf);
-        closest_point(s, tau * c1_axis[best] + (1 - tau) * cf, -1, c1);
+        const S tau = (mu_best - kMinMu) / (kMaxMu - kMinMu);
+        V cf = V::Zero();
+        closest_point<S>(s, g, -1, cf);
+        closest_point<S>(s, V(tau * c1_axis[best] + (1 - tau) * cf), -1, c1);
         fan_weight = 1 - tau;
       }
     }
@@ -296,33 +329,40 @@ WrapResult wrap_ellipsoid(const WrapObject& o, const PathWrap& wrap, const Vec3&
     if (sign_of(c1[k]) != o.quadrant_sign) {
       c1[k] = -c1[k];
       r1 = r2 = c1;
-      fan_weight = std::min(fan_weight, 1.0);
+      // No fan ran: OpenSim derives the weight from the axis alignment.
+      if (std::isinf(scalar_value(fan_weight))) fan_weight = 1.0 - (mu_best - kMinMu) / (kMaxMu - kMinMu);
+      if (fan_weight > 1.0) fan_weight = S(1.0);
       if (fan_weight > 0) {
         c1[k] += fan_weight * (0 - c1[k]);
-        closest_point(s, c1, -1, c1);
+        const V pulled = c1;
+        closest_point<S>(s, pulled, -1, c1);
       }
     }
   }
 
-  const Vec3 vs = unit(p1p2.cross(p1 - c1));
-  const double vs4 = -vs.dot(c1);
-  tangent_point(p1e, r1, p1, s, vs, vs4);
-  tangent_point(p2e, r2, p2, s, vs, vs4);
+  const V vs = unit<S>(V(p1p2.cross(p1 - c1)));
+  const S vs4 = -vs.dot(c1);
+  const int steps1 = tangent_point<S>(p1e, r1, p1, s, vs, vs4);
+  const int steps2 = tangent_point<S>(p2e, r2, p2, s, vs, vs4);
 
   int points = 0;
-  Vec3 second, penultimate;
-  double length = surface_distance(r1, r2, s, vs, vs4, factor, false, points, second, penultimate);
+  V second, penultimate;
+  S length = surface_distance<S>(r1, r2, s, vs, vs4, factor, false, points, second, penultimate);
   // With a quadrant, a path leaving a tangent point back toward its own end point has gone the wrong way round.
   if (o.quadrant_axis >= 0 && points > 2) {
-    if (unit(p1 - r1).dot(unit(second - r1)) > 0 || unit(p2 - r2).dot(unit(penultimate - r2)) > 0)
-      length = surface_distance(r1, r2, s, vs, vs4, factor, true, points, second, penultimate);
+    if (unit<S>(V(p1 - r1)).dot(unit<S>(V(second - r1))) > 0 || unit<S>(V(p2 - r2)).dot(unit<S>(V(penultimate - r2))) > 0)
+      length = surface_distance<S>(r1, r2, s, vs, vs4, factor, true, points, second, penultimate);
   }
+  out.discrete = (points * 1009 + steps1) * 1013 + steps2;
   out.code = WrapCode::mandatory;
   out.r1 = r1 / factor;
   out.r2 = r2 / factor;
   out.length = length / factor;
-  out.valid = std::isfinite(out.length) && out.r1.allFinite() && out.r2.allFinite();
+  out.valid = std::isfinite(scalar_value(out.length)) && std::isfinite(scalar_value(out.r1.sum())) && std::isfinite(scalar_value(out.r2.sum()));
   return out;
 }
+
+template BasicWrapResult<double> wrap_ellipsoid(const WrapObject&, const PathWrap&, const WrapVec3<double>&, const WrapVec3<double>&);
+template BasicWrapResult<WrapDual> wrap_ellipsoid(const WrapObject&, const PathWrap&, const WrapVec3<WrapDual>&, const WrapVec3<WrapDual>&);
 
 }  // namespace cuffwatch::model

@@ -1,5 +1,5 @@
-// Forward kinematics and muscle path geometry (no wrapping yet): where every body is for given
-// coordinates, and the length of each muscle's path through its active points.
+// Forward kinematics and muscle path geometry: where every body is for given coordinates, each muscle's path
+// through its active points and over its wrap surfaces, its length and the exact derivative of that length.
 #pragma once
 
 #include <Eigen/Core>
@@ -22,8 +22,10 @@ Vec3 path_point_location(const PathPoint& p, const Eigen::VectorXd& q);
 // The path at q as OpenSim builds it: the active points, then each PathWrap applied in turn (its range of
 // points, the first segment that must wrap or else the candidate that lengthens the path least), repeated
 // until the length changes by less than 0.5 mm (at most 8 passes; one when there is a single wrap).
-// `data` must hold forward_kinematics(q); the result is written to `nodes`.
-void compute_path(const Model& model, const Data& data, const GeometryPath& path, const Eigen::VectorXd& q,
+// `data` must hold forward_kinematics(q); the result is written to `nodes`. Returns the passes made: where that
+// number changes between neighbouring poses the length steps (by up to the 0.5 mm tolerance, more where the
+// wraps interact strongly), exactly as OpenSim's does.
+int compute_path(const Model& model, const Data& data, const GeometryPath& path, const Eigen::VectorXd& q,
                   std::vector<PathNode>& nodes);
 // Straight distances between consecutive nodes, and the surface length between a wrap's two tangent points.
 double path_nodes_length(const std::vector<PathNode>& nodes);
@@ -31,14 +33,24 @@ double path_nodes_length(const std::vector<PathNode>& nodes);
 // Path length at q; `data` must hold forward_kinematics(q).
 double path_length(const Model& model, Data& data, const GeometryPath& path, const Eigen::VectorXd& q);
 
-// Path length and its exact derivative dl/dq (chain rule through the joints' transforms and the moving
-// points' functions; no finite differences). The moment arm about coordinate i is -dl_dq[i] (OpenSim's sign).
-// `dl_dq` must have one entry per coordinate.
-// With wrapping, the tangent points are held fixed on their wrap body (OpenSim's moment-arm solver does the
-// same): exact for a geodesic wrap, since sliding a tangent point along the surface does not change the length
-// to first order.
+// compute_path into data.path_nodes, and with it d(ground position)/dq of every node (data.node_jacobians) and
+// d(surface length)/dq of every wrap (data.arc_gradients): the chain rule through the joints, the moving points'
+// functions, and each wrap algorithm as computed (dual numbers through its steps, wrapping.hpp).
+int compute_path_with_jacobians(const Model& model, Data& data, const GeometryPath& path, const Eigen::VectorXd& q);
+
+// Path length and its exact derivative dl/dq: the derivative of the length this library computes, wraps and
+// all (no finite differences). The moment arm about coordinate i is -dl_dq[i] (OpenSim's sign). `dl_dq` must have
+// one entry per coordinate. For geodesic wraps (sphere; cylinder on a multi-wrap path) this equals OpenSim's
+// moment-arm solver, which holds the tangent points fixed on the wrap body; for ellipsoids and single-wrap
+// cylinders, whose OpenSim paths are not geodesics, it also counts how the wrapping plane turns.
 double path_length_derivative(const Model& model, Data& data, const GeometryPath& path, const Eigen::VectorXd& q,
                               Eigen::Ref<Eigen::VectorXd> dl_dq);
+
+// d(position)/dq of a point fixed in `body` that is at `ground_point` now (3 × coordinates, written to `out`).
+void body_point_jacobian(const Model& model, const Data& data, int body, const Vec3& ground_point, const Eigen::VectorXd& q,
+                         Eigen::Matrix<double, 3, Eigen::Dynamic>& out);
+// Adds a MovingPathPoint's own motion (its location functions; flat where its coordinate is clamped) to `out`.
+void add_moving_point_jacobian(const Data& data, const PathPoint& p, const Eigen::VectorXd& q, Eigen::Matrix<double, 3, Eigen::Dynamic>& out);
 
 // d(X_FM)/dq_c applied to a point y given in M: the velocity of y in F per unit rate of coordinate c.
 Vec3 joint_point_derivative(const Joint& joint, const Eigen::VectorXd& q, int coordinate, const Vec3& y_in_m);

@@ -178,6 +178,8 @@ struct PathNode {
   int wrap = -1;                   // index into GeometryPath::wraps for tangent points
   int wrap_object = -1;            // index into Model::wrap_objects for tangent points
   double wrap_length = 0.0;        // on the second tangent point: the length on the surface from the first
+  int slot = -1;                   // its row in Data::node_jacobians when derivatives are computed
+  int wrap_discrete = 0;           // on the second tangent point: the wrap's discrete choices (BasicWrapResult::discrete)
 };
 
 using Vec6 = Eigen::Matrix<double, 6, 1>;
@@ -209,14 +211,23 @@ struct Data {
       : body_pose(m.bodies.size(), Transform::Identity()), joint_parent_frame(m.joints.size(), Transform::Identity()),
         joint_motion(m.joints.size(), Transform::Identity()), joint_frame_inverse(m.joints.size(), Transform::Identity()),
         point_jacobian_a(3, static_cast<Eigen::Index>(m.coordinates.size())),
-        point_jacobian_b(3, static_cast<Eigen::Index>(m.coordinates.size())), dynamics(m) {}
+        point_jacobian_b(3, static_cast<Eigen::Index>(m.coordinates.size())), dynamics(m) {
+    size_path_workspaces(m);
+  }
   std::vector<Transform> body_pose;            // ground ← body
   std::vector<Transform> joint_parent_frame;   // ground ← F (each joint's parent-side frame)
   std::vector<Transform> joint_motion;         // F ← M (each joint's mobilizer transform)
   std::vector<Transform> joint_frame_inverse;  // M ← ground (for the moment-arm chain rule)
   std::vector<PathNode> path_nodes;            // workspace of compute_path
   Eigen::Matrix<double, 3, Eigen::Dynamic> point_jacobian_a, point_jacobian_b;   // workspace of path_length_derivative
+  // Derivative mode of compute_path: d(ground position)/dq of every node (slot: path point i → i, the tangent
+  // points of wrap w → points + 2w, +1), and d(surface length)/dq of each wrap.
+  std::vector<Eigen::Matrix<double, 3, Eigen::Dynamic>> node_jacobians;
+  std::vector<Eigen::RowVectorXd> arc_gradients;
   DynamicsWorkspace dynamics;                  // workspace of dynamics.hpp
+
+ private:
+  void size_path_workspaces(const Model& m);
 };
 
 }  // namespace cuffwatch::model

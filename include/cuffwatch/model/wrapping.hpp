@@ -3,6 +3,9 @@
 // surface (docs/model.md, "Wrapping", says which of OpenSim's quirks are kept and why).
 #pragma once
 
+#include <Eigen/Core>
+#include <unsupported/Eigen/AutoDiff>
+
 #include "cuffwatch/model/model.hpp"
 
 namespace cuffwatch::model {
@@ -14,19 +17,41 @@ enum class WrapCode {
   mandatory = 3,      // the segment must wrap here
 };
 
-struct WrapResult {
+template <typename S>
+struct BasicWrapResult {
   WrapCode code = WrapCode::no_wrap;
-  Vec3 r1 = Vec3::Zero(), r2 = Vec3::Zero();   // tangent points in the wrap frame (r1 on p1's side)
-  double length = 0.0;                         // on the surface (OpenSim reports a long-way sphere wrap as negative)
-  bool valid = false;                          // a wrap was found (OpenSim: non-empty wrap points)
+  Eigen::Matrix<S, 3, 1> r1 = Eigen::Matrix<S, 3, 1>::Zero(), r2 = Eigen::Matrix<S, 3, 1>::Zero();   // tangent points in the wrap frame (r1 on p1's side)
+  S length = S(0.0);                          // on the surface (OpenSim reports a long-way sphere wrap as negative)
+  bool valid = false;                         // a wrap was found (OpenSim: non-empty wrap points)
+  // The algorithm's discrete choices (ellipsoid: polyline points and tangent-solver steps). Where it changes
+  // between two poses the length steps slightly, as OpenSim's does: derivatives hold between such events.
+  int discrete = 0;
 };
+using WrapResult = BasicWrapResult<double>;
 
-WrapResult wrap_sphere(const WrapObject& object, const Vec3& p1, const Vec3& p2);
+// The wraps are templates over the scalar so that one code path gives both the numbers and their exact
+// derivatives with respect to the six inputs (p1, p2 in the wrap frame): with WrapDual every operation carries
+// its derivative forward (Eigen's AutoDiff), through the iterations as they run, so the derivative is that of
+// the function actually computed — what moment arms need (r = −∂l/∂q). Instantiated for double and WrapDual.
+using WrapDual = Eigen::AutoDiffScalar<Eigen::Matrix<double, 6, 1>>;
+template <typename S>
+using WrapVec3 = Eigen::Matrix<S, 3, 1>;
+
+template <typename S>
+BasicWrapResult<S> wrap_sphere(const WrapObject& object, const WrapVec3<S>& p1, const WrapVec3<S>& p2);
 // `single_wrap`: the path has exactly one PathWrap; OpenSim then skips the cylinder's tangent-point sliding.
-WrapResult wrap_cylinder(const WrapObject& object, const Vec3& p1, const Vec3& p2, bool single_wrap);
-WrapResult wrap_ellipsoid(const WrapObject& object, const PathWrap& wrap, const Vec3& p1, const Vec3& p2);
+template <typename S>
+BasicWrapResult<S> wrap_cylinder(const WrapObject& object, const WrapVec3<S>& p1, const WrapVec3<S>& p2, bool single_wrap);
+template <typename S>
+BasicWrapResult<S> wrap_ellipsoid(const WrapObject& object, const PathWrap& wrap, const WrapVec3<S>& p1, const WrapVec3<S>& p2);
 
 // Dispatch on the object's shape (a torus is refused: not used by any supported model).
-WrapResult wrap_segment(const WrapObject& object, const PathWrap& wrap, const Vec3& p1, const Vec3& p2, bool single_wrap);
+template <typename S>
+BasicWrapResult<S> wrap_segment(const WrapObject& object, const PathWrap& wrap, const WrapVec3<S>& p1, const WrapVec3<S>& p2,
+                                bool single_wrap);
+
+// The scalar's value (a double stays itself; a dual number gives its value part).
+inline double scalar_value(double x) { return x; }
+inline double scalar_value(const WrapDual& x) { return x.value(); }
 
 }  // namespace cuffwatch::model
