@@ -67,13 +67,14 @@ void check_external(const char* function, const Model& m, std::span<const Extern
                        std::to_string(m.bodies.size()) + " bodies (0 = ground)");
 }
 
-// Forward kinematics, then each coordinate's axis in ground: s_c = (R_GF·W_c; R_GF·V_c + x_M × ω_c), W_c and V_c
-// the joint's motion subspace in F (joint_motion), x_M the ground position of M's origin. With rates, also each
-// body's twist and acceleration; with gravity as the base's acceleration −g, so inertial wrenches include weight.
+// Forward kinematics (Data filled as forward_kinematics fills it, from the same joint transforms), then each
+// coordinate's axis in ground: s_c = (R_GF·W_c; R_GF·V_c + x_M × ω_c), W_c and V_c the joint's motion subspace in
+// F (joint_motion), x_M the ground position of M's origin. With rates, also each body's twist and acceleration;
+// with gravity as the base's acceleration −g, so inertial wrenches include weight.
 void forward_pass(const Model& m, Data& d, const Eigen::VectorXd& q, const Eigen::VectorXd* qdot, const Eigen::VectorXd* qddot,
                   bool gravity) {
-  forward_kinematics(m, d, q);
   auto& w = d.dynamics;
+  d.body_pose[0] = Transform::Identity();
   w.velocity[0].setZero();
   w.acceleration[0].setZero();
   if (gravity) w.acceleration[0].tail<3>() = -m.gravity;
@@ -81,6 +82,11 @@ void forward_pass(const Model& m, Data& d, const Eigen::VectorXd& q, const Eigen
   for (std::size_t i = 0; i < m.joints.size(); ++i) {
     const Joint& j = m.joints[i];
     joint_motion(j, q, qdot ? *qdot : kNoRates, jm);
+    d.joint_parent_frame[i] = d.body_pose[j.parent_body] * j.parent_offset;
+    d.joint_motion[i] = jm.x_fm;
+    const Transform ground_m = d.joint_parent_frame[i] * jm.x_fm;
+    d.joint_frame_inverse[i] = ground_m.inverse();
+    d.body_pose[j.child_body] = ground_m * j.child_offset.inverse();
     const Transform& xf = d.joint_parent_frame[i];
     const Mat3& r = xf.linear();
     const Vec3 xm = xf * jm.x_fm.translation();

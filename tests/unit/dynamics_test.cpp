@@ -270,6 +270,25 @@ TEST(DynamicsJointMotion, SubspaceAndVelocityProductMatchTheJointTransforms) {
   }
 }
 
+TEST(DynamicsJointMotion, LeavesTheKinematicsAsForwardKinematicsDoes) {
+  // Path lengths and moment arms read the poses in Data; after a dynamics call they are those of q.
+  std::mt19937 rng(13);
+  for (const char* file : kAllModels) {
+    const Model& m = shared_model(file);
+    Data d(m), fk(m);
+    const State s = random_state(m, rng);
+    forward_kinematics(m, fk, s.q);
+    inverse_dynamics(m, d, s.q, s.qdot, s.qdot);
+    // Equal up to rounding (the scapulothoracic rotation is multiplied out in another order).
+    for (std::size_t b = 0; b < m.bodies.size(); ++b)
+      EXPECT_LT((d.body_pose[b].matrix() - fk.body_pose[b].matrix()).norm(), 1e-14) << file << " body " << b;
+    for (std::size_t i = 0; i < m.joints.size(); ++i) {
+      EXPECT_LT((d.joint_parent_frame[i].matrix() - fk.joint_parent_frame[i].matrix()).norm(), 1e-14) << file;
+      EXPECT_LT((d.joint_frame_inverse[i].matrix() - fk.joint_frame_inverse[i].matrix()).norm(), 1e-14) << file;
+    }
+  }
+}
+
 // ---- closed forms -------------------------------------------------------------------------------
 
 TEST(DynamicsPendulum, FollowsItsEquationOfMotion) {
