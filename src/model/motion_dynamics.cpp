@@ -39,6 +39,7 @@ GeneralizedForceTable inverse_dynamics_over_motion(const Model& model, const Mot
   const auto frames = static_cast<Eigen::Index>(last - first + 1);
   const auto nc = static_cast<Eigen::Index>(model.coordinates.size());
   out.values.resize(frames, nc);
+  out.time.reserve(static_cast<std::size_t>(frames));
   Data data(model);
   Eigen::VectorXd qf(nc), uf(nc), af(nc), tau(nc);
   for (Eigen::Index k = 0; k < frames; ++k) {

@@ -73,10 +73,10 @@ TEST(Arm26InverseDynamics, GeneralizedForcesWithinOnePercentOfOpenSimsRange) {
   }
 }
 
-// Which of OpenSim's two ways of differentiating the standard was made with: the AnalyzeTool differentiates the
-// speeds' own spline for accelerations, the InverseDynamicsTool takes the coordinate spline's second derivative.
-// Printed for the record; the two differ where the padding's curvature flip rings (near the ends).
-TEST(Arm26InverseDynamics, InverseDynamicsToolSchemeForComparison) {
+// OpenSim's other way of differentiating: the InverseDynamicsTool takes the coordinate spline's second derivative
+// where the AnalyzeTool (which made the standard) differentiates the speeds' own spline. On this motion the two
+// agree to a few 1e-6 N·m, so the tool's scheme meets the same bar.
+TEST(Arm26InverseDynamics, InverseDynamicsToolSchemeMeetsTheSameBar) {
   const Model model = read_osim_file(kRef + "arm26.osim");
   const MotionTable motion = read_motion_file(kRef + "arm26_InverseKinematics.mot");
   const MotionTable standard = read_motion_file(kRef + "std_arm26_InverseDynamics.sto");
@@ -89,7 +89,10 @@ TEST(Arm26InverseDynamics, InverseDynamicsToolSchemeForComparison) {
   ASSERT_EQ(ours.time.size(), standard.time.size());
   const std::vector<ColumnError> errors = compare(ours, standard);
   ASSERT_EQ(errors.size(), 2u);
-  for (std::size_t c = 0; c < errors.size(); ++c)
+  for (std::size_t c = 0; c < errors.size(); ++c) {
+    const double percent = 100.0 * errors[c].worst / errors[c].range;
     std::printf("  (InverseDynamicsTool scheme) %s: max difference %.3f %% of range at t = %.4f s\n", standard.columns[c].c_str(),
-                100.0 * errors[c].worst / errors[c].range, errors[c].at);
+                percent, errors[c].at);
+    EXPECT_LE(percent, 1.0) << standard.columns[c];
+  }
 }

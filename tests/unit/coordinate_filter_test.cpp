@@ -194,9 +194,13 @@ TEST(SmoothingSpline, SmoothingParameterIsGcvsplsHalfGainAtW0) {
     for (std::size_t i = 0; i < y.size(); ++i) out[i] = s.value(x[i]);
     return out;
   };
-  EXPECT_NEAR(gain(spline_filter, dt, f0, 4000), 0.5, 0.01);
-  EXPECT_NEAR(gain(spline_filter, dt, 0.5 * f0, 4000), 1.0 / (1.0 + std::pow(0.5, 6)), 0.01);
-  EXPECT_NEAR(gain(spline_filter, dt, 2 * f0, 4000), 1.0 / (1.0 + std::pow(2.0, 6)), 0.01);
+  const double at_w0 = gain(spline_filter, dt, f0, 4000), below = gain(spline_filter, dt, 0.5 * f0, 4000),
+               above = gain(spline_filter, dt, 2 * f0, 4000);
+  std::printf("smoothing spline as a filter: gain %.4f at w0/2, %.4f at w0, %.4f at 2 w0 (memo: %.4f, 0.5, %.4f)\n", below,
+              at_w0, above, 1.0 / (1.0 + std::pow(0.5, 6)), 1.0 / (1.0 + std::pow(2.0, 6)));
+  EXPECT_NEAR(at_w0, 0.5, 0.002);
+  EXPECT_NEAR(below, 1.0 / (1.0 + std::pow(0.5, 6)), 0.002);
+  EXPECT_NEAR(above, 1.0 / (1.0 + std::pow(2.0, 6)), 0.002);
 }
 
 TEST(SmoothingSpline, HugeSmoothingTendsToTheLeastSquaresQuadratic) {
