@@ -108,14 +108,14 @@ void BM_IpoptDenseQp25Box(benchmark::State& state) {
 }
 BENCHMARK(BM_IpoptDenseQp25Box)->Unit(benchmark::kMillisecond)->UseRealTime();
 
-// The same with MUMPS's workspace margin at the given percentage (Ipopt's default is 1000; ours 100).
+// The same with MUMPS's workspace margin at the given percentage (Ipopt's default is 1000; ours 20).
 void BM_IpoptDenseQp25BoxMumpsMem(benchmark::State& state) {
   DenseQp p(true);
   IpoptOptions o;
   o.mumps_mem_percent = static_cast<int>(state.range(0));
   time_solves(state, p, o);
 }
-BENCHMARK(BM_IpoptDenseQp25BoxMumpsMem)->Arg(10)->Arg(1000)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_IpoptDenseQp25BoxMumpsMem)->Arg(10)->Arg(100)->Arg(1000)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 // Equalities only: Ipopt's Newton step solves the QP at once, so this is the fixed cost of a solve.
 void BM_IpoptDenseQp25EqualityOnly(benchmark::State& state) {

@@ -49,10 +49,10 @@ struct IpoptOptions {
 
   LinearSolver linear_solver = LinearSolver::mumps;
   // mumps_mem_percent: extra MUMPS workspace over its own estimate, in percent. Ipopt's 1000 makes MUMPS
-  // allocate (and the kernel fault in) ten times what a small KKT system needs, every factorisation;
-  // bench/opt_bench measured the cost (docs/performance.md). Too little is safe: Ipopt doubles it and
-  // refactorises when MUMPS reports -8/-9 (not enough workspace).
-  int mumps_mem_percent = 100;   // ours (Ipopt: 1000)
+  // allocate (and the kernel fault in) eleven times its own workspace estimate, every factorisation:
+  // 6.7 instead of 4.5 ms per solve of the 25-variable QP in bench/opt_bench (docs/performance.md). 20 is
+  // MUMPS's own default for ICNTL(14). Too little is safe: Ipopt doubles it and refactorises when MUMPS reports -8/-9.
+  int mumps_mem_percent = 20;   // ours (Ipopt: 1000)
   HessianApproximation hessian_approximation = HessianApproximation::automatic;   // ours
   MuStrategy mu_strategy = MuStrategy::monotone;
 
