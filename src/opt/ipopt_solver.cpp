@@ -463,13 +463,13 @@ SolveResult solve_with_ipopt(Nlp& problem, const IpoptOptions& options) {
     return finish(std::move(r));
   };
 
+  if (solving)
+    return refuse(SolveStatus::invalid_problem, "solve_with_ipopt was called from a callback of another Ipopt solve on the same thread; "
+                                                "Ipopt solves cannot nest (they are serialised by one lock)");
   if (auto e = validate_options(options); !e.empty()) return refuse(SolveStatus::invalid_problem, e);
   Prepared prepared;
   if (auto e = prepare(problem, options, prepared); !e.empty()) return refuse(SolveStatus::invalid_problem, e);
 
-  if (solving)
-    return refuse(SolveStatus::invalid_problem, "solve_with_ipopt was called from a callback of another Ipopt solve on the same thread; "
-                                                "Ipopt solves cannot nest (they are serialised by one lock)");
   SolveResult r;
   std::exception_ptr thrown;
   {
