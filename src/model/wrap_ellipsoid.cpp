@@ -58,23 +58,32 @@ void closest_point_on_ellipse(const S& a, const S& b, const S& u, const S& v, S&
     }
     return;
   }
-  const bool inside = (u / a) * (u / a) + (v / b) * (v / b) < 1;
-  S t = inside ? S(0.0) : S((scalar_value(a) > scalar_value(b) ? a : b) * sqrt(u * u + v * v));
-  S P(0.0), Q(0.0);
+  // Newton on F(t) in plain numbers until OpenSim's |F| < 1e-9; then one more step, taken in S: for doubles it
+  // puts t at machine precision (far below that tolerance), so the result does not step with the iteration count;
+  // for dual numbers it is exactly the implicit derivative dt = −F_p/F_t, at the cost of one step.
+  const double av = scalar_value(a), bv = scalar_value(b), uv = scalar_value(u), vv = scalar_value(v);
+  const bool inside = (uv / av) * (uv / av) + (vv / bv) * (vv / bv) < 1;
+  double tv = inside ? 0.0 : std::max(av, bv) * std::sqrt(uv * uv + vv * vv);
   for (int i = 0; i < 64; ++i) {
-    P = t + a * a, Q = t + b * b;
-    const S F = P * P * Q * Q - a * a * u * u * Q * Q - b * b * v * v * P * P;
-    const S dF = 2 * (P * Q * (P + Q) - a * a * u * u * Q - b * b * v * v * P);
-    // OpenSim stops at |F| < 1e-9; one more Newton step there puts t at machine precision (a change far below that
-    // tolerance), so the result no longer steps with the iteration count and its derivative is exact.
-    const bool converged = abs(F) < 1e-9;
-    t -= F / dF;
-    if (converged) {
-      P = t + a * a, Q = t + b * b;
-      break;
-    }
+    const double P = tv + av * av, Q = tv + bv * bv;
+    const double F = P * P * Q * Q - av * av * uv * uv * Q * Q - bv * bv * vv * vv * P * P;
+    if (std::abs(F) < 1e-9) break;
+    tv -= F / (2 * (P * Q * (P + Q) - av * av * uv * uv * Q - bv * bv * vv * vv * P));
   }
-  x = a * a * u / P, y = b * b * v / Q;
+  for (int i = 0; i < 40; ++i) {   // on to machine precision (see closest_point)
+    const double P = tv + av * av, Q = tv + bv * bv;
+    const double F = P * P * Q * Q - av * av * uv * uv * Q * Q - bv * bv * vv * vv * P * P;
+    const double step = F / (2 * (P * Q * (P + Q) - av * av * uv * uv * Q - bv * bv * vv * vv * P));
+    if (!std::isfinite(step) || std::abs(step) < 1e-15 * std::max(1.0, std::abs(tv))) break;
+    tv -= step;
+  }
+  S t(tv);
+  {
+    const S P = t + a * a, Q = t + b * b;
+    const S F = P * P * Q * Q - a * a * u * u * Q * Q - b * b * v * v * P * P;
+    t -= F / (2 * (P * Q * (P + Q) - a * a * u * u * Q - b * b * v * v * P));
+  }
+  x = a * a * u / (t + a * a), y = b * b * v / (t + b * b);
 }
 
 // Closest point on the ellipsoid (semi-axes s) to p; `axis` (-1: choose) names a coordinate treated as zero.
@@ -110,94 +119,138 @@ bool closest_point(const WrapVec3<S>& s, const WrapVec3<S>& p, int axis, WrapVec
     out = V(x, y, w);
     return true;
   }
-  const bool inside = (u / a) * (u / a) + (v / b) * (v / b) + (w / c) * (w / c) < 1;
-  const S largest = scalar_value(a) >= scalar_value(b) ? (scalar_value(a) >= scalar_value(c) ? a : c) : (scalar_value(b) >= scalar_value(c) ? b : c);
-  S t = inside ? S(0.0) : S(largest * p.norm());
-  for (int i = 0; i < 64; ++i) {
+  // As in the 2-D case: OpenSim's Newton in plain numbers, then one step in S.
+  const double av = scalar_value(a), bv = scalar_value(b), cv = scalar_value(c);
+  const double uv = scalar_value(u), vv = scalar_value(v), wv = scalar_value(w);
+  const bool inside = (uv / av) * (uv / av) + (vv / bv) * (vv / bv) + (wv / cv) * (wv / cv) < 1;
+  double tv = inside ? 0.0 : std::max({av, bv, cv}) * std::sqrt(uv * uv + vv * vv + wv * wv);
+  bool converged = false;
+  for (int i = 0; i < 64 && !converged; ++i) {
+    const double P = tv + av * av, Q = tv + bv * bv, R = tv + cv * cv;
+    const double F = P * P * Q * Q * R * R - av * av * uv * uv * Q * Q * R * R - bv * bv * vv * vv * P * P * R * R -
+                     cv * cv * wv * wv * P * P * Q * Q;
+    converged = std::abs(F) < 1e-9;
+    if (!converged)
+      tv -= F / (2 * (P * Q * R * (Q * R + P * R + P * Q) - av * av * uv * uv * Q * R * (Q + R) - bv * bv * vv * vv * P * R * (P + R) -
+                      cv * cv * wv * wv * P * Q * (P + Q)));
+  }
+  if (!converged) return false;
+  // Past OpenSim's test, Newton on to machine precision (near the medial surface of the interior F has a near-double
+  // root, where |F| < 1e-9 still leaves t loose); the last step is taken in S.
+  for (int i = 0; i < 40; ++i) {
+    const double P = tv + av * av, Q = tv + bv * bv, R = tv + cv * cv;
+    const double F = P * P * Q * Q * R * R - av * av * uv * uv * Q * Q * R * R - bv * bv * vv * vv * P * P * R * R -
+                     cv * cv * wv * wv * P * P * Q * Q;
+    const double step = F / (2 * (P * Q * R * (Q * R + P * R + P * Q) - av * av * uv * uv * Q * R * (Q + R) -
+                                  bv * bv * vv * vv * P * R * (P + R) - cv * cv * wv * wv * P * Q * (P + Q)));
+    if (!std::isfinite(step) || std::abs(step) < 1e-15 * std::max(1.0, std::abs(tv))) break;
+    tv -= step;
+  }
+  S t(tv);
+  {
     const S P = t + a * a, Q = t + b * b, R = t + c * c;
     const S F = P * P * Q * Q * R * R - a * a * u * u * Q * Q * R * R - b * b * v * v * P * P * R * R - c * c * w * w * P * P * Q * Q;
-    const bool converged = abs(F) < 1e-9;   // OpenSim's test; then one polishing step, as in the 2-D case
     const S dF = 2 * (P * Q * R * (Q * R + P * R + P * Q) - a * a * u * u * Q * R * (Q + R) - b * b * v * v * P * R * (P + R) -
-                           c * c * w * w * P * Q * (P + Q));
+                      c * c * w * w * P * Q * (P + Q));
     t -= F / dF;
-    if (converged) {
-      out = V(a * a * u / (t + a * a), b * b * v / (t + b * b), c * c * w / (t + c * c));
-      return true;
-    }
   }
-  return false;
+  out = V(a * a * u / (t + a * a), b * b * v / (t + b * b), c * c * w / (t + c * c));
+  return true;
 }
 
-// The tangent point r from p in the plane vs·x + vs4 = 0 (damped Gauss-Newton on four residuals, as OpenSim).
-// Returns the number of damped steps taken (a discrete property of the result).
+// The four residuals of a tangent point x = (r, d) from p in the plane (vs, vs4): in the plane, on the surface,
+// and the tangent plane at r (normal n = 2r/a², offset d) through both r and p; J(variable, equation).
 template <typename S>
-int tangent_point(const S& pe, WrapVec3<S>& r, const WrapVec3<S>& p, const WrapVec3<S>& s, const WrapVec3<S>& vs, const S& vs4) {
-  using std::abs, std::pow;
-  using V = WrapVec3<S>;
-  using V4 = Eigen::Matrix<S, 4, 1>;
-  using M4 = Eigen::Matrix<S, 4, 4>;
-  if (abs(pe) < kSurfaceTolerance) {
-    r = p;
-    return 0;
-  }
-  const V a2 = s.cwiseProduct(s);
-  V4 x(r.x(), r.y(), r.z(), S(0.0));
-  auto residuals = [&](const V4& th) {
-    const V rr = th.template head<3>();
-    const V n = 2.0 * rr.cwiseQuotient(a2);
-    V4 e;
-    e[0] = vs.dot(rr) + vs4;
-    e[1] = rr.cwiseQuotient(s).squaredNorm() - 1;
-    e[2] = n.dot(rr) + th[3];
-    e[3] = n.dot(p) + th[3];
-    return e;
-  };
-  {
-    const V rr = x.template head<3>();
-    x[3] = -(2.0 * rr.cwiseQuotient(a2)).dot(rr);
-  }
-  V4 e = residuals(x);
-  // The sums of squares steer the iteration (values only); x carries the derivatives.
-  double ssq = scalar_value(S(e.squaredNorm())), ssq_old = ssq, alpha = 0.01;
-  int steps = 0;
+Eigen::Matrix<S, 4, 1> tangent_residuals(const Eigen::Matrix<S, 4, 1>& x, const WrapVec3<S>& p, const WrapVec3<S>& a2,
+                                         const WrapVec3<S>& vs, const S& vs4) {
+  const WrapVec3<S> r = x.template head<3>();
+  const WrapVec3<S> n = 2.0 * r.cwiseQuotient(a2);
+  Eigen::Matrix<S, 4, 1> e;
+  e[0] = vs.dot(r) + vs4;
+  e[1] = (r.array() * r.array() / a2.array()).sum() - 1;
+  e[2] = n.dot(r) + x[3];
+  e[3] = n.dot(p) + x[3];
+  return e;
+}
+template <typename S>
+Eigen::Matrix<S, 4, 4> tangent_jacobian(const Eigen::Matrix<S, 4, 1>& x, const WrapVec3<S>& p, const WrapVec3<S>& a2,
+                                        const WrapVec3<S>& vs) {
+  Eigen::Matrix<S, 4, 4> J;
+  for (int i = 0; i < 3; ++i) J.row(i) << vs[i], 2 * x[i] / a2[i], 4 * x[i] / a2[i], 2 * p[i] / a2[i];
+  J.row(3) << S(0.0), S(0.0), S(1.0), S(1.0);
+  return J;
+}
+
+// OpenSim's damped Gauss-Newton for the tangent point, step by step (its loose stop: sum of squares < 1e-8).
+void damped_tangent_point(Eigen::Vector4d& x, const Vec3& p, const Vec3& a2, const Vec3& vs, double vs4) {
+  Eigen::Vector4d e = tangent_residuals<double>(x, p, a2, vs, vs4);
+  double ssq = e.squaredNorm(), ssq_old = ssq, alpha = 0.01;
   for (int outer = 0; ssq > 1e-8 && outer < 50; ++outer) {
-    const V rr = x.template head<3>();
-    const S pc = unit<S>(V(p - rr)).dot(unit<S>(p));
-    const S dd = pc > 0.1 ? S(1 - pow(pc, 100)) : S(1.0);
-    M4 J;   // J(variable, equation)
-    for (int i = 0; i < 3; ++i) J.row(i) << vs[i], 2 * rr[i] / a2[i], 4 * rr[i] / a2[i], 2 * p[i] / a2[i];
-    J.row(3) << S(0.0), S(0.0), S(1.0), S(1.0);
-    const V4 g = -J * e;
-    M4 H = J * J.transpose();
-    const V4 diag = H.diagonal();
-    V4 v = V4::Zero();
+    const Vec3 rr = x.head<3>();
+    const double pc = unit<double>(Vec3(p - rr)).dot(unit<double>(p));
+    const double dd = pc > 0.1 ? 1 - std::pow(pc, 100) : 1.0;
+    const Eigen::Matrix4d J = tangent_jacobian<double>(x, p, a2, vs);
+    const Eigen::Vector4d g = -J * e;
+    Eigen::Matrix4d H = J * J.transpose();
+    const Eigen::Vector4d diag = H.diagonal();
+    Eigen::Vector4d v = Eigen::Vector4d::Zero();
     for (int k = 0; ssq >= ssq_old && k < 1000; ++k) {
       for (int i = 0; i < 4; ++i) H(i, i) = diag[i] * (1 + alpha);
-      v = (dd / 16.0) * (H.inverse() * g);
+      v = (dd / 16.0) * H.inverse() * g;
       x += v;
-      e = residuals(x);
+      e = tangent_residuals<double>(x, p, a2, vs, vs4);
       ssq_old = ssq;
-      ssq = scalar_value(S(e.squaredNorm()));
+      ssq = e.squaredNorm();
       alpha *= 4;
-      ++steps;
     }
     alpha /= 8;
     double fakt = 0.5;
     for (int k = 0; ssq <= ssq_old && k < 1000; ++k) {
       fakt *= 2;
       x += fakt * v;
-      e = residuals(x);
+      e = tangent_residuals<double>(x, p, a2, vs, vs4);
       ssq_old = ssq;
-      ssq = scalar_value(S(e.squaredNorm()));
-      ++steps;
+      ssq = e.squaredNorm();
     }
     x -= fakt * v;
-    e = residuals(x);
-    ssq = scalar_value(S(e.squaredNorm()));
+    e = tangent_residuals<double>(x, p, a2, vs, vs4);
+    ssq = e.squaredNorm();
     ssq_old = ssq;
   }
-  r = x.template head<3>();
-  return steps;
+}
+
+// The tangent point r from p in the plane vs·x + vs4 = 0: OpenSim's damped iteration (loose), then Newton on the
+// four residuals to machine precision (r moves by about OpenSim's tolerance, a few µm at most, and no longer
+// depends on how many damped steps were taken), then one Newton step in S — exact derivatives for dual numbers.
+template <typename S>
+void tangent_point(const S& pe, WrapVec3<S>& r, const WrapVec3<S>& p, const WrapVec3<S>& s, const WrapVec3<S>& vs, const S& vs4) {
+  using std::abs;
+  using V4 = Eigen::Matrix<S, 4, 1>;
+  if (abs(pe) < kSurfaceTolerance) {
+    r = p;
+    return;
+  }
+  auto values = [](const WrapVec3<S>& w) { return Vec3(scalar_value(w[0]), scalar_value(w[1]), scalar_value(w[2])); };
+  const Vec3 pv = values(p), sv = values(s), vsv = values(vs), rv = values(r);
+  const Vec3 a2 = sv.cwiseProduct(sv);
+  const double vs4v = scalar_value(vs4);
+  Eigen::Vector4d x(rv.x(), rv.y(), rv.z(), -(2.0 * rv.cwiseQuotient(a2)).dot(rv));
+  damped_tangent_point(x, pv, a2, vsv, vs4v);
+  for (int k = 0; k < 8; ++k) {
+    const Eigen::Vector4d e = tangent_residuals<double>(x, pv, a2, vsv, vs4v);
+    if (e.squaredNorm() < 1e-28) break;
+    const Eigen::Vector4d step = tangent_jacobian<double>(x, pv, a2, vsv).transpose().partialPivLu().solve(e);
+    const Eigen::Vector4d trial = x - step;
+    if (!(tangent_residuals<double>(trial, pv, a2, vsv, vs4v).squaredNorm() < e.squaredNorm())) break;
+    x = trial;
+  }
+  V4 xs;
+  for (int i = 0; i < 4; ++i) xs[i] = S(x[i]);
+  const WrapVec3<S> a2s = s.cwiseProduct(s);
+  const V4 e = tangent_residuals<S>(xs, p, a2s, vs, vs4);
+  const Eigen::Matrix<S, 4, 4> Jt = tangent_jacobian<S>(xs, p, a2s, vs).transpose();
+  xs -= Jt.inverse() * e;
+  r = xs.template head<3>();
 }
 
 // Length of the surface path r1 → r2 in the plane (vs, vs4); `far_side` goes the other way round.
@@ -342,8 +395,8 @@ BasicWrapResult<S> wrap_ellipsoid(const WrapObject& o, const PathWrap& wrap, con
 
   const V vs = unit<S>(V(p1p2.cross(p1 - c1)));
   const S vs4 = -vs.dot(c1);
-  const int steps1 = tangent_point<S>(p1e, r1, p1, s, vs, vs4);
-  const int steps2 = tangent_point<S>(p2e, r2, p2, s, vs, vs4);
+  tangent_point<S>(p1e, r1, p1, s, vs, vs4);
+  tangent_point<S>(p2e, r2, p2, s, vs, vs4);
 
   int points = 0;
   V second, penultimate;
@@ -353,7 +406,7 @@ BasicWrapResult<S> wrap_ellipsoid(const WrapObject& o, const PathWrap& wrap, con
     if (unit<S>(V(p1 - r1)).dot(unit<S>(V(second - r1))) > 0 || unit<S>(V(p2 - r2)).dot(unit<S>(V(penultimate - r2))) > 0)
       length = surface_distance<S>(r1, r2, s, vs, vs4, factor, true, points, second, penultimate);
   }
-  out.discrete = (points * 1009 + steps1) * 1013 + steps2;
+  out.discrete = points;
   out.code = WrapCode::mandatory;
   out.r1 = r1 / factor;
   out.r2 = r2 / factor;
