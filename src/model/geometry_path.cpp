@@ -40,17 +40,28 @@ using Jacobian = Eigen::Matrix<double, 3, Eigen::Dynamic>;
 // inputs (p1, p2 in the wrap frame), and the chain rule carries d/dq from the segment's end nodes through the
 // wrap to the tangent points and the surface length. A tangent point moves with its wrap body and with the wrap's
 // inputs: J_t = J_fixed(t) + R·∂t/∂p·dp/dq, with dp/dq = Rᵀ(J_node − J_fixed(node)) for each end node.
-void differentiate_wrap(const Model& model, Data& d, const WrapObject& wo, const PathWrap& pw, const Transform& ground_wrap,
-                        const PathNode& n1, const PathNode& n2, bool single_wrap, const Eigen::VectorXd& q, PathNode& t1,
-                        PathNode& t2, int wrap_index) {
-  const Transform wrap_ground = ground_wrap.inverse();
+// The wrap of one segment (ends in the wrap frame), with derivatives with respect to those six numbers.
+BasicWrapResult<WrapDual> wrap_segment_with_derivatives(const WrapObject& wo, const PathWrap& pw, const Vec3& x1, const Vec3& x2,
+                                                        bool single_wrap) {
   WrapVec3<WrapDual> p1, p2;
-  const Vec3 x1 = wrap_ground * n1.ground, x2 = wrap_ground * n2.ground;
   for (int i = 0; i < 3; ++i) {
     p1[i] = WrapDual(x1[i], 6, i);
     p2[i] = WrapDual(x2[i], 6, 3 + i);
   }
-  const BasicWrapResult<WrapDual> wr = wrap_segment<WrapDual>(wo, pw, p1, p2, single_wrap);
+  return wrap_segment<WrapDual>(wo, pw, p1, p2, single_wrap);
+}
+
+WrapResult values_of(const BasicWrapResult<WrapDual>& w) {
+  WrapResult v;
+  v.code = w.code, v.valid = w.valid, v.discrete = w.discrete;
+  v.length = w.length.value();
+  for (int i = 0; i < 3; ++i) v.r1[i] = w.r1[i].value(), v.r2[i] = w.r2[i].value();
+  return v;
+}
+
+void differentiate_wrap(const Model& model, Data& d, const WrapObject& wo, const BasicWrapResult<WrapDual>& wr,
+                        const Transform& ground_wrap, const PathNode& n1, const PathNode& n2, const Eigen::VectorXd& q, PathNode& t1,
+                        PathNode& t2, int wrap_index) {
   const Mat3 R = ground_wrap.linear();
   const auto nq = static_cast<Eigen::Index>(q.size());
   Eigen::Matrix<double, 6, Eigen::Dynamic> inputs(6, nq);
@@ -122,21 +133,30 @@ int build_path(const Model& model, const Data& data, const GeometryPath& path, c
       const Transform ground_wrap = data.body_pose[static_cast<std::size_t>(wo.body)] * wo.pose;
       const Transform wrap_ground = ground_wrap.inverse();
       WrapResult best;
+      BasicWrapResult<WrapDual> best_with_derivatives;
       int best_after = -1;
       double least_increase = std::numeric_limits<double>::infinity();
       for (int a = start; a < end; ++a) {
         const PathNode &n1 = nodes[static_cast<std::size_t>(a)], &n2 = nodes[static_cast<std::size_t>(a + 1)];
         if (n1.wrap_object >= 0 && n1.wrap_object == n2.wrap_object) continue;
-        const WrapResult wr = wrap_segment<double>(wo, pw, wrap_ground * n1.ground, wrap_ground * n2.ground, wraps == 1);
+        const Vec3 x1 = wrap_ground * n1.ground, x2 = wrap_ground * n2.ground;
+        // In derivative mode every candidate is evaluated once, with dual numbers (their values are the same numbers).
+        BasicWrapResult<WrapDual> wd;
+        if (derivatives) wd = wrap_segment_with_derivatives(wo, pw, x1, x2, wraps == 1);
+        const WrapResult wr = derivatives ? values_of(wd) : wrap_segment<double>(wo, pw, x1, x2, wraps == 1);
         result[static_cast<std::size_t>(i)] = wr.code;
         if (wr.code == WrapCode::mandatory && wr.valid) {
           best = wr, best_after = a;
+          if (derivatives) best_with_derivatives = wd;
           break;
         }
         if (wr.code == WrapCode::wrapped && wr.valid) {
           const double increase = (n1.ground - ground_wrap * wr.r1).norm() + wr.length + (ground_wrap * wr.r2 - n2.ground).norm() -
                                   (n1.ground - n2.ground).norm();
-          if (increase < least_increase) best = wr, best_after = a, least_increase = increase;
+          if (increase < least_increase) {
+            best = wr, best_after = a, least_increase = increase;
+            if (derivatives) best_with_derivatives = wd;
+          }
         }
       }
       if (best_after < 0) continue;
@@ -152,8 +172,8 @@ int build_path(const Model& model, const Data& data, const GeometryPath& path, c
       t2.wrap_discrete = best.discrete;
       if (derivatives) {
         t1.slot = points + 2 * wi, t2.slot = points + 2 * wi + 1;
-        differentiate_wrap(model, *derivatives, wo, pw, ground_wrap, nodes[static_cast<std::size_t>(best_after)],
-                           nodes[static_cast<std::size_t>(best_after + 1)], wraps == 1, q, t1, t2, wi);
+        differentiate_wrap(model, *derivatives, wo, best_with_derivatives, ground_wrap, nodes[static_cast<std::size_t>(best_after)],
+                           nodes[static_cast<std::size_t>(best_after + 1)], q, t1, t2, wi);
       }
       nodes.insert(nodes.begin() + best_after + 1, {t1, t2});
     }

@@ -86,6 +86,36 @@ void closest_point_on_ellipse(const S& a, const S& b, const S& u, const S& v, S&
   x = a * a * u / (t + a * a), y = b * b * v / (t + b * b);
 }
 
+// The parameter t of the closest point c = (a²u/(t+a²), b²v/(t+b²), c²w/(t+c²)) off the coordinate planes:
+// OpenSim's Newton (Eberly) to |F| < 1e-9, false when it does not get there in 64 steps (OpenSim then leaves the
+// point as it was), then on to machine precision — near the medial surface of the interior F has a near-double
+// root, where |F| < 1e-9 still leaves t loose.
+bool ellipsoid_parameter(double av, double bv, double cv, double uv, double vv, double wv, double& tv) {
+  auto f = [&](double t, double& dF) {
+    const double P = t + av * av, Q = t + bv * bv, R = t + cv * cv;
+    dF = 2 * (P * Q * R * (Q * R + P * R + P * Q) - av * av * uv * uv * Q * R * (Q + R) - bv * bv * vv * vv * P * R * (P + R) -
+              cv * cv * wv * wv * P * Q * (P + Q));
+    return P * P * Q * Q * R * R - av * av * uv * uv * Q * Q * R * R - bv * bv * vv * vv * P * P * R * R - cv * cv * wv * wv * P * P * Q * Q;
+  };
+  const bool inside = (uv / av) * (uv / av) + (vv / bv) * (vv / bv) + (wv / cv) * (wv / cv) < 1;
+  tv = inside ? 0.0 : std::max({av, bv, cv}) * std::sqrt(uv * uv + vv * vv + wv * wv);
+  bool converged = false;
+  for (int i = 0; i < 64 && !converged; ++i) {
+    double dF;
+    const double F = f(tv, dF);
+    converged = std::abs(F) < 1e-9;
+    if (!converged) tv -= F / dF;
+  }
+  if (!converged) return false;
+  for (int i = 0; i < 40; ++i) {
+    double dF;
+    const double step = f(tv, dF) / dF;
+    if (!std::isfinite(step) || std::abs(step) < 1e-15 * std::max(1.0, std::abs(tv))) break;
+    tv -= step;
+  }
+  return true;
+}
+
 // Closest point on the ellipsoid (semi-axes s) to p; `axis` (-1: choose) names a coordinate treated as zero.
 // Returns false (leaving `out` untouched) when the Newton iteration does not converge, as OpenSim does.
 template <typename S>
@@ -120,32 +150,9 @@ bool closest_point(const WrapVec3<S>& s, const WrapVec3<S>& p, int axis, WrapVec
     return true;
   }
   // As in the 2-D case: OpenSim's Newton in plain numbers, then one step in S.
-  const double av = scalar_value(a), bv = scalar_value(b), cv = scalar_value(c);
-  const double uv = scalar_value(u), vv = scalar_value(v), wv = scalar_value(w);
-  const bool inside = (uv / av) * (uv / av) + (vv / bv) * (vv / bv) + (wv / cv) * (wv / cv) < 1;
-  double tv = inside ? 0.0 : std::max({av, bv, cv}) * std::sqrt(uv * uv + vv * vv + wv * wv);
-  bool converged = false;
-  for (int i = 0; i < 64 && !converged; ++i) {
-    const double P = tv + av * av, Q = tv + bv * bv, R = tv + cv * cv;
-    const double F = P * P * Q * Q * R * R - av * av * uv * uv * Q * Q * R * R - bv * bv * vv * vv * P * P * R * R -
-                     cv * cv * wv * wv * P * P * Q * Q;
-    converged = std::abs(F) < 1e-9;
-    if (!converged)
-      tv -= F / (2 * (P * Q * R * (Q * R + P * R + P * Q) - av * av * uv * uv * Q * R * (Q + R) - bv * bv * vv * vv * P * R * (P + R) -
-                      cv * cv * wv * wv * P * Q * (P + Q)));
-  }
-  if (!converged) return false;
-  // Past OpenSim's test, Newton on to machine precision (near the medial surface of the interior F has a near-double
-  // root, where |F| < 1e-9 still leaves t loose); the last step is taken in S.
-  for (int i = 0; i < 40; ++i) {
-    const double P = tv + av * av, Q = tv + bv * bv, R = tv + cv * cv;
-    const double F = P * P * Q * Q * R * R - av * av * uv * uv * Q * Q * R * R - bv * bv * vv * vv * P * P * R * R -
-                     cv * cv * wv * wv * P * P * Q * Q;
-    const double step = F / (2 * (P * Q * R * (Q * R + P * R + P * Q) - av * av * uv * uv * Q * R * (Q + R) -
-                                  bv * bv * vv * vv * P * R * (P + R) - cv * cv * wv * wv * P * Q * (P + Q)));
-    if (!std::isfinite(step) || std::abs(step) < 1e-15 * std::max(1.0, std::abs(tv))) break;
-    tv -= step;
-  }
+  double tv = 0;
+  if (!ellipsoid_parameter(scalar_value(a), scalar_value(b), scalar_value(c), scalar_value(u), scalar_value(v), scalar_value(w), tv))
+    return false;
   S t(tv);
   {
     const S P = t + a * a, Q = t + b * b, R = t + c * c;
@@ -217,6 +224,81 @@ void damped_tangent_point(Eigen::Vector4d& x, const Vec3& p, const Vec3& a2, con
     ssq = e.squaredNorm();
     ssq_old = ssq;
   }
+}
+
+// The fan: the sum of the unit vectors from 298 points along the segment r1 → r1 + d to their closest points on
+// the surface (a point whose Newton does not converge contributes from the origin, as in OpenSim).
+template <typename S>
+WrapVec3<S> fan_sum(const WrapVec3<S>& s, const WrapVec3<S>& r1, const WrapVec3<S>& d) {
+  using V = WrapVec3<S>;
+  V sum = V::Zero();
+  for (int k = 1; k < kFanSamples - 1; ++k) {
+    const V qk = r1 + (static_cast<double>(k) / kFanSamples) * d;
+    V ck = V::Zero();
+    closest_point<S>(s, qk, -1, ck);
+    sum += unit<S>(V(ck - qk));
+  }
+  return sum;
+}
+
+// With dual numbers the fan would cost 298 dual closest-point solves; instead each sample's 3×3 Jacobian comes in
+// closed form from the implicit function theorem (∂t/∂p = −F_p/F_t), and the sums Σ(1−τ)J, ΣτJ chain to r1 and
+// r1 + d. Same values, same derivatives, a fraction of the work.
+template <>
+WrapVec3<WrapDual> fan_sum<WrapDual>(const WrapVec3<WrapDual>& s, const WrapVec3<WrapDual>& r1, const WrapVec3<WrapDual>& d) {
+  const Vec3 sv(s[0].value(), s[1].value(), s[2].value()), r1v(r1[0].value(), r1[1].value(), r1[2].value()),
+      dv(d[0].value(), d[1].value(), d[2].value());
+  const Vec3 a2 = sv.cwiseProduct(sv);
+  Vec3 sum = Vec3::Zero();
+  Mat3 toward_r1 = Mat3::Zero(), toward_r2 = Mat3::Zero();   // Σ (1−τ)·∂unit/∂q and Σ τ·∂unit/∂q
+  for (int k = 1; k < kFanSamples - 1; ++k) {
+    const double tau = static_cast<double>(k) / kFanSamples;
+    const Vec3 q = r1v + tau * dv;
+    Vec3 c = Vec3::Zero();
+    Mat3 dc = Mat3::Zero();
+    double t = 0;
+    if ((q.array().abs() <= kRoundoff).any()) {   // a coordinate-plane special case: let the duals do it
+      WrapVec3<WrapDual> qd;
+      for (int i = 0; i < 3; ++i) qd[i] = WrapDual(q[i], 6, i);
+      WrapVec3<WrapDual> cd = WrapVec3<WrapDual>::Zero();
+      closest_point<WrapDual>(s, qd, -1, cd);
+      for (int i = 0; i < 3; ++i) c[i] = cd[i].value(), dc.row(i) = cd[i].derivatives().head<3>().transpose();
+    } else if (ellipsoid_parameter(sv[0], sv[1], sv[2], q[0], q[1], q[2], t)) {
+      // The last Newton step, as closest_point takes it, then c and ∂c/∂q at that t.
+      const double P = t + a2[0], Q = t + a2[1], R = t + a2[2];
+      const double F = P * P * Q * Q * R * R - a2[0] * q[0] * q[0] * Q * Q * R * R - a2[1] * q[1] * q[1] * P * P * R * R -
+                       a2[2] * q[2] * q[2] * P * P * Q * Q;
+      const double dF = 2 * (P * Q * R * (Q * R + P * R + P * Q) - a2[0] * q[0] * q[0] * Q * R * (Q + R) - a2[1] * q[1] * q[1] * P * R * (P + R) -
+                             a2[2] * q[2] * q[2] * P * Q * (P + Q));
+      t -= F / dF;
+      const Vec3 Fp(-2 * a2[0] * q[0] * Q * Q * R * R, -2 * a2[1] * q[1] * P * P * R * R, -2 * a2[2] * q[2] * P * P * Q * Q);
+      const Vec3 dt = -Fp / dF;
+      for (int i = 0; i < 3; ++i) {
+        const double den = t + a2[i];
+        c[i] = a2[i] * q[i] / den;
+        dc.row(i) = (-a2[i] * q[i] / (den * den)) * dt.transpose();
+        dc(i, i) += a2[i] / den;
+      }
+    }
+    const Vec3 u = c - q;
+    const double n = u.norm();
+    if (n < std::numeric_limits<double>::epsilon()) continue;
+    const Vec3 e = u / n;
+    sum += e;
+    const Mat3 de = (Mat3::Identity() - e * e.transpose()) / n * (dc - Mat3::Identity());
+    toward_r1 += (1 - tau) * de;
+    toward_r2 += tau * de;
+  }
+  // q = (1−τ)·r1 + τ·(r1 + d): chain to the derivatives of r1 and r1 + d.
+  Eigen::Matrix<double, 3, 6> dr1, dr2;
+  for (int i = 0; i < 3; ++i) {
+    dr1.row(i) = r1[i].derivatives().transpose();
+    dr2.row(i) = (r1[i].derivatives() + d[i].derivatives()).transpose();
+  }
+  const Eigen::Matrix<double, 3, 6> dsum = toward_r1 * dr1 + toward_r2 * dr2;
+  WrapVec3<WrapDual> out;
+  for (int i = 0; i < 3; ++i) out[i] = WrapDual(sum[i], dsum.row(i).transpose());
+  return out;
 }
 
 // The tangent point r from p in the plane vs·x + vs4 = 0: OpenSim's damped iteration (loose), then Newton on the
@@ -353,14 +435,7 @@ BasicWrapResult<S> wrap_ellipsoid(const WrapObject& o, const PathWrap& wrap, con
     if (!hybrid || mu_best > kMinMu) c1 = c1_axis[best];
     if (hybrid && mu_best < kMaxMu) {
       const V mid = r1 + 0.5 * d;
-      V sum = V::Zero();
-      for (int k = 1; k < kFanSamples - 1; ++k) {
-        const V qk = r1 + (static_cast<double>(k) / kFanSamples) * d;
-        V ck = V::Zero();
-        closest_point<S>(s, qk, -1, ck);
-        sum += unit<S>(V(ck - qk));
-      }
-      const V g = mid + unit<S>(sum);
+      const V g = mid + unit<S>(fan_sum<S>(s, r1, d));
       if (mu_best <= kMinMu) {
         closest_point<S>(s, g, -1, c1);
         fan_weight = S(1.0);
