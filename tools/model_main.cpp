@@ -5,6 +5,8 @@
 //   cuffwatch-model convert MODEL.osim --out FILE --licence TEXT --attribution TEXT
 //   cuffwatch-model inverse-dynamics MODEL --motion FILE [--lowpass HZ] [--start T] [--end T] --out FILE.sto
 //     (generalised forces as OpenSim's AnalyzeTool/InverseDynamics writes them: <coord>_moment, <coord>_force)
+//   cuffwatch-model static-optimization MODEL --motion FILE [--lowpass HZ] [--start T] [--end T] [--exponent P]
+//       [--renamed-thelen] --out-prefix P   (P_activation.sto, P_force.sto as OpenSim's StaticOptimization writes them)
 // MODEL is an OpenSim .osim file (3.x or 4.x) or one of the product's model files (data/models/*.cwmodel.json,
 // written by `convert`); the content decides which. Angles are shown in degrees, lengths in metres.
 #include <cstdio>
@@ -20,6 +22,7 @@
 #include "cuffwatch/model/motion.hpp"
 #include "cuffwatch/model/motion_dynamics.hpp"
 #include "cuffwatch/model/osim_reader.hpp"
+#include "cuffwatch/model/static_optimization.hpp"
 
 using namespace cuffwatch;
 using namespace cuffwatch::model;
@@ -32,6 +35,8 @@ constexpr const char* kUsage =
     "       cuffwatch-model moment-arms MODEL --motion FILE --out FILE.sto\n"
     "       cuffwatch-model convert MODEL.osim --out FILE --licence TEXT --attribution TEXT\n"
     "       cuffwatch-model inverse-dynamics MODEL --motion FILE [--lowpass HZ] [--start T] [--end T] --out FILE.sto\n"
+    "       cuffwatch-model static-optimization MODEL --motion FILE [--lowpass HZ] [--start T] [--end T] [--exponent P]\n"
+    "                       [--renamed-thelen] --out-prefix P\n"
     "MODEL: an OpenSim .osim file or a cuffwatch model file (data/models/*.cwmodel.json)\n";
 
 const char* motion_name(MotionType t) {
@@ -175,6 +180,24 @@ int inverse_dynamics_cmd(const Model& m, const std::string& motion_file, const s
   return 0;
 }
 
+// OpenSim's StaticOptimization analysis (model force set, muscle physiology on); --renamed-thelen reads Thelen2003Muscles
+// as Millard2012EquilibriumMuscles, as OpenSim's own arm26 test does. A frame whose solve fails is reported and kept.
+int static_optimization_cmd(const Model& m, const std::string& motion_file, const std::string& prefix, const StaticOptimizationRun& run) {
+  const MotionTable motion = read_motion_file(motion_file);
+  std::vector<std::string> missing;
+  const StaticOptimizationResult so = static_optimization_over_motion(m, motion, run, &missing);
+  for (const auto& c : missing) std::fprintf(stderr, "cuffwatch-model: note: %s is not in the motion; using its default value\n", c.c_str());
+  for (std::size_t f = 0; f < so.frames.size(); ++f)
+    if (!so.frames[f].converged())
+      std::fprintf(stderr, "cuffwatch-model: warning: t = %.6g s: the optimiser stopped with %s after %d iterations (%s)\n", so.time[f],
+                   std::string(opt::to_string(so.frames[f].status)).c_str(), so.frames[f].iterations, so.frames[f].message.c_str());
+  write_sto(prefix + "_activation.sto", "Static Optimization", so.columns, so.time, so.activations);
+  write_sto(prefix + "_force.sto", "Static Optimization", so.columns, so.time, so.forces);
+  std::printf("wrote %zu activations and forces at %zu frames (t = %.6g .. %.6g s, %d not converged) to %s_activation.sto, %s_force.sto\n",
+              so.columns.size(), so.time.size(), so.time.front(), so.time.back(), so.failed_frames(), prefix.c_str(), prefix.c_str());
+  return so.failed_frames() == 0 ? 0 : 3;
+}
+
 // A number given on the command line: the whole argument must parse.
 bool parse_number(const std::string& text, double& value) {
   try {
@@ -191,9 +214,10 @@ bool parse_number(const std::string& text, double& value) {
 int main(int argc, char** argv) {
   if (argc < 3) return std::fputs(kUsage, stderr), 2;
   const std::string command = argv[1], model_file = argv[2];
-  std::string motion, out, licence, attribution;
+  std::string motion, out, licence, attribution, out_prefix;
   bool json = false;
   InverseDynamicsRun run;
+  StaticOptimizationOptions so_options;
   for (int i = 3; i < argc; ++i) {
     const std::string a = argv[i];
     if (a == "--json") json = true;
@@ -201,6 +225,12 @@ int main(int argc, char** argv) {
     else if (a == "--out" && i + 1 < argc) out = argv[++i];
     else if (a == "--licence" && i + 1 < argc) licence = argv[++i];
     else if (a == "--attribution" && i + 1 < argc) attribution = argv[++i];
+    else if (a == "--out-prefix" && i + 1 < argc) out_prefix = argv[++i];
+    else if (a == "--renamed-thelen") so_options.muscle_types = MillardMuscle::Types::rename_to_millard;
+    else if (a == "--exponent" && i + 1 < argc) {
+      if (!parse_number(argv[++i], so_options.activation_exponent))
+        return std::fprintf(stderr, "cuffwatch-model: %s needs a number, not '%s'\n", a.c_str(), argv[i]), 2;
+    }
     else if ((a == "--lowpass" || a == "--start" || a == "--end") && i + 1 < argc) {
       double v = 0.0;
       if (!parse_number(argv[++i], v)) return std::fprintf(stderr, "cuffwatch-model: %s needs a number, not '%s'\n", a.c_str(), argv[i]), 2;
@@ -243,6 +273,11 @@ int main(int argc, char** argv) {
     if (command == "inverse-dynamics") {
       if (motion.empty() || out.empty()) return std::fputs(kUsage, stderr), 2;
       return inverse_dynamics_cmd(m, motion, out, run);
+    }
+    if (command == "static-optimization") {
+      if (motion.empty() || out_prefix.empty()) return std::fputs(kUsage, stderr), 2;
+      StaticOptimizationRun so{.start_time = run.start_time, .end_time = run.end_time, .preprocessing = run.preprocessing, .options = so_options};
+      return static_optimization_cmd(m, motion, out_prefix, so);
     }
     return std::fprintf(stderr, "cuffwatch-model: unknown command %s\n%s", command.c_str(), kUsage), 2;
   } catch (const std::exception& e) {

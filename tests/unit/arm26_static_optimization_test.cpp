@@ -101,7 +101,7 @@ TEST(Arm26StaticOptimization, ActivationsAndForcesMatchOpenSimsStandard) {
     const double df = (ours.forces.row(k) - force_std.values.row(k)).cwiseAbs().maxCoeff();
     if (da > 0.04 || df > 5.0) ++outside, last_outside = act_std.time[static_cast<std::size_t>(k)];
   }
-  std::printf("arm26 static optimisation: %d of %lld frames outside OpenSim's bar (the last at t = %.4f s)\n", outside,
+  std::printf("arm26 static optimisation: %d of %lld frames with a difference above 0.04 or 5 N (the last at t = %.4f s; OpenSim's criterion is the RMS below)\n", outside,
               static_cast<long long>(act_std.values.rows()), last_outside);
   const std::vector<ColumnDifference> a = compare("activation", muscles, ours.activations, act_std);
   const std::vector<ColumnDifference> f = compare("force     ", muscles, ours.forces, force_std);
