@@ -90,13 +90,37 @@ void closest_point_on_ellipse(const S& a, const S& b, const S& u, const S& v, S&
 // OpenSim's Newton (Eberly) to |F| < 1e-9, false when it does not get there in 64 steps (OpenSim then leaves the
 // point as it was), then on to machine precision — near the medial surface of the interior F has a near-double
 // root, where |F| < 1e-9 still leaves t loose.
-bool ellipsoid_parameter(double av, double bv, double cv, double uv, double vv, double wv, double& tv) {
+// `warm` (optional): a start near the root, e.g. the neighbouring fan sample's. On (−min a², ∞) the root is unique
+// (F = −G·P²Q²R² with G = Σ(aᵢpᵢ/(t+aᵢ²))² − 1 strictly decreasing there), so a warm start that lands in that interval
+// finds the very root the cold start finds; anything else falls back to the cold start.
+bool ellipsoid_parameter(double av, double bv, double cv, double uv, double vv, double wv, double& tv,
+                         double warm = std::numeric_limits<double>::quiet_NaN()) {
   auto f = [&](double t, double& dF) {
     const double P = t + av * av, Q = t + bv * bv, R = t + cv * cv;
     dF = 2 * (P * Q * R * (Q * R + P * R + P * Q) - av * av * uv * uv * Q * R * (Q + R) - bv * bv * vv * vv * P * R * (P + R) -
               cv * cv * wv * wv * P * Q * (P + Q));
     return P * P * Q * Q * R * R - av * av * uv * uv * Q * Q * R * R - bv * bv * vv * vv * P * P * R * R - cv * cv * wv * wv * P * P * Q * Q;
   };
+  const double pole = -std::min({av * av, bv * bv, cv * cv});
+  if (std::isfinite(warm)) {
+    tv = warm;
+    bool converged = false;
+    for (int i = 0; i < 16 && !converged; ++i) {
+      double dF;
+      const double F = f(tv, dF);
+      converged = std::abs(F) < 1e-9;
+      if (!converged) tv -= F / dF;
+    }
+    if (converged && tv > pole) {
+      for (int i = 0; i < 40; ++i) {
+        double dF;
+        const double step = f(tv, dF) / dF;
+        if (!std::isfinite(step) || std::abs(step) < 1e-15 * std::max(1.0, std::abs(tv))) break;
+        tv -= step;
+      }
+      if (tv > pole) return true;
+    }
+  }
   const bool inside = (uv / av) * (uv / av) + (vv / bv) * (vv / bv) + (wv / cv) * (wv / cv) < 1;
   tv = inside ? 0.0 : std::max({av, bv, cv}) * std::sqrt(uv * uv + vv * vv + wv * wv);
   bool converged = false;
@@ -228,15 +252,50 @@ void damped_tangent_point(Eigen::Vector4d& x, const Vec3& p, const Vec3& a2, con
 
 // The fan: the sum of the unit vectors from 298 points along the segment r1 → r1 + d to their closest points on
 // the surface (a point whose Newton does not converge contributes from the origin, as in OpenSim).
+// Neighbouring samples are close, so each Newton starts from the previous sample's root (see ellipsoid_parameter).
 template <typename S>
-WrapVec3<S> fan_sum(const WrapVec3<S>& s, const WrapVec3<S>& r1, const WrapVec3<S>& d) {
-  using V = WrapVec3<S>;
-  V sum = V::Zero();
+WrapVec3<S> fan_sum(const WrapVec3<S>& s, const WrapVec3<S>& r1, const WrapVec3<S>& d);
+
+// One fan sample's closest point c (general case: t from a warm start, then the last Newton step as closest_point
+// takes it) and, when `dc` is given, ∂c/∂q. False for a coordinate-plane special case (the caller uses
+// closest_point) or when Newton does not converge (c stays as given).
+bool fan_closest_point(const Vec3& a2, const Vec3& sv, const Vec3& q, double& warm, Vec3& c, Mat3* dc) {
+  if ((q.array().abs() <= kRoundoff).any()) return false;
+  double t = 0;
+  if (!ellipsoid_parameter(sv[0], sv[1], sv[2], q[0], q[1], q[2], t, warm)) {
+    warm = std::numeric_limits<double>::quiet_NaN();
+    return true;   // OpenSim: not converged, the point stays where it was (the origin for a fan sample)
+  }
+  warm = t;
+  const double P = t + a2[0], Q = t + a2[1], R = t + a2[2];
+  const double F = P * P * Q * Q * R * R - a2[0] * q[0] * q[0] * Q * Q * R * R - a2[1] * q[1] * q[1] * P * P * R * R -
+                   a2[2] * q[2] * q[2] * P * P * Q * Q;
+  const double dF = 2 * (P * Q * R * (Q * R + P * R + P * Q) - a2[0] * q[0] * q[0] * Q * R * (Q + R) - a2[1] * q[1] * q[1] * P * R * (P + R) -
+                         a2[2] * q[2] * q[2] * P * Q * (P + Q));
+  t -= F / dF;
+  for (int i = 0; i < 3; ++i) c[i] = a2[i] * q[i] / (t + a2[i]);
+  if (dc) {
+    const Vec3 Fp(-2 * a2[0] * q[0] * Q * Q * R * R, -2 * a2[1] * q[1] * P * P * R * R, -2 * a2[2] * q[2] * P * P * Q * Q);
+    const Vec3 dt = -Fp / dF;
+    for (int i = 0; i < 3; ++i) {
+      const double den = t + a2[i];
+      dc->row(i) = (-a2[i] * q[i] / (den * den)) * dt.transpose();
+      (*dc)(i, i) += a2[i] / den;
+    }
+  }
+  return true;
+}
+
+template <>
+WrapVec3<double> fan_sum<double>(const WrapVec3<double>& s, const WrapVec3<double>& r1, const WrapVec3<double>& d) {
+  const Vec3 a2 = s.cwiseProduct(s);
+  Vec3 sum = Vec3::Zero();
+  double warm = std::numeric_limits<double>::quiet_NaN();
   for (int k = 1; k < kFanSamples - 1; ++k) {
-    const V qk = r1 + (static_cast<double>(k) / kFanSamples) * d;
-    V ck = V::Zero();
-    closest_point<S>(s, qk, -1, ck);
-    sum += unit<S>(V(ck - qk));
+    const Vec3 q = r1 + (static_cast<double>(k) / kFanSamples) * d;
+    Vec3 c = Vec3::Zero();
+    if (!fan_closest_point(a2, s, q, warm, c, nullptr)) closest_point<double>(s, q, -1, c);
+    sum += unit<double>(Vec3(c - q));
   }
   return sum;
 }
@@ -251,34 +310,18 @@ WrapVec3<WrapDual> fan_sum<WrapDual>(const WrapVec3<WrapDual>& s, const WrapVec3
   const Vec3 a2 = sv.cwiseProduct(sv);
   Vec3 sum = Vec3::Zero();
   Mat3 toward_r1 = Mat3::Zero(), toward_r2 = Mat3::Zero();   // Σ (1−τ)·∂unit/∂q and Σ τ·∂unit/∂q
+  double warm = std::numeric_limits<double>::quiet_NaN();
   for (int k = 1; k < kFanSamples - 1; ++k) {
     const double tau = static_cast<double>(k) / kFanSamples;
     const Vec3 q = r1v + tau * dv;
     Vec3 c = Vec3::Zero();
     Mat3 dc = Mat3::Zero();
-    double t = 0;
-    if ((q.array().abs() <= kRoundoff).any()) {   // a coordinate-plane special case: let the duals do it
+    if (!fan_closest_point(a2, sv, q, warm, c, &dc)) {   // a coordinate-plane special case: let the duals do it
       WrapVec3<WrapDual> qd;
       for (int i = 0; i < 3; ++i) qd[i] = WrapDual(q[i], 6, i);
       WrapVec3<WrapDual> cd = WrapVec3<WrapDual>::Zero();
       closest_point<WrapDual>(s, qd, -1, cd);
       for (int i = 0; i < 3; ++i) c[i] = cd[i].value(), dc.row(i) = cd[i].derivatives().head<3>().transpose();
-    } else if (ellipsoid_parameter(sv[0], sv[1], sv[2], q[0], q[1], q[2], t)) {
-      // The last Newton step, as closest_point takes it, then c and ∂c/∂q at that t.
-      const double P = t + a2[0], Q = t + a2[1], R = t + a2[2];
-      const double F = P * P * Q * Q * R * R - a2[0] * q[0] * q[0] * Q * Q * R * R - a2[1] * q[1] * q[1] * P * P * R * R -
-                       a2[2] * q[2] * q[2] * P * P * Q * Q;
-      const double dF = 2 * (P * Q * R * (Q * R + P * R + P * Q) - a2[0] * q[0] * q[0] * Q * R * (Q + R) - a2[1] * q[1] * q[1] * P * R * (P + R) -
-                             a2[2] * q[2] * q[2] * P * Q * (P + Q));
-      t -= F / dF;
-      const Vec3 Fp(-2 * a2[0] * q[0] * Q * Q * R * R, -2 * a2[1] * q[1] * P * P * R * R, -2 * a2[2] * q[2] * P * P * Q * Q);
-      const Vec3 dt = -Fp / dF;
-      for (int i = 0; i < 3; ++i) {
-        const double den = t + a2[i];
-        c[i] = a2[i] * q[i] / den;
-        dc.row(i) = (-a2[i] * q[i] / (den * den)) * dt.transpose();
-        dc(i, i) += a2[i] / den;
-      }
     }
     const Vec3 u = c - q;
     const double n = u.norm();
