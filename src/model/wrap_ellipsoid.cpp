@@ -86,6 +86,16 @@ void closest_point_on_ellipse(const S& a, const S& b, const S& u, const S& v, S&
   x = a * a * u / (t + a * a), y = b * b * v / (t + b * b);
 }
 
+// Eberly's polynomial F(t) = P²Q²R² − a²u²Q²R² − b²v²P²R² − c²w²P²Q² (P = t + a², ...) of the closest point to
+// (u, v, w), and F'(t) in dF.
+template <typename S>
+S eberly_polynomial(const S& t, const S& a, const S& b, const S& c, const S& u, const S& v, const S& w, S& dF) {
+  const S P = t + a * a, Q = t + b * b, R = t + c * c;
+  dF = 2 * (P * Q * R * (Q * R + P * R + P * Q) - a * a * u * u * Q * R * (Q + R) - b * b * v * v * P * R * (P + R) -
+            c * c * w * w * P * Q * (P + Q));
+  return P * P * Q * Q * R * R - a * a * u * u * Q * Q * R * R - b * b * v * v * P * P * R * R - c * c * w * w * P * P * Q * Q;
+}
+
 // The parameter t of the closest point c = (a²u/(t+a²), b²v/(t+b²), c²w/(t+c²)) off the coordinate planes:
 // OpenSim's Newton (Eberly) to |F| < 1e-9, false when it does not get there in 64 steps (OpenSim then leaves the
 // point as it was), then on to machine precision — near the medial surface of the interior F has a near-double
@@ -95,12 +105,7 @@ void closest_point_on_ellipse(const S& a, const S& b, const S& u, const S& v, S&
 // finds the very root the cold start finds; anything else falls back to the cold start.
 bool ellipsoid_parameter(double av, double bv, double cv, double uv, double vv, double wv, double& tv,
                          double warm = std::numeric_limits<double>::quiet_NaN()) {
-  auto f = [&](double t, double& dF) {
-    const double P = t + av * av, Q = t + bv * bv, R = t + cv * cv;
-    dF = 2 * (P * Q * R * (Q * R + P * R + P * Q) - av * av * uv * uv * Q * R * (Q + R) - bv * bv * vv * vv * P * R * (P + R) -
-              cv * cv * wv * wv * P * Q * (P + Q));
-    return P * P * Q * Q * R * R - av * av * uv * uv * Q * Q * R * R - bv * bv * vv * vv * P * P * R * R - cv * cv * wv * wv * P * P * Q * Q;
-  };
+  auto f = [&](double t, double& dF) { return eberly_polynomial<double>(t, av, bv, cv, uv, vv, wv, dF); };
   const double pole = -std::min({av * av, bv * bv, cv * cv});
   if (std::isfinite(warm)) {
     tv = warm;
@@ -177,14 +182,9 @@ bool closest_point(const WrapVec3<S>& s, const WrapVec3<S>& p, int axis, WrapVec
   double tv = 0;
   if (!ellipsoid_parameter(scalar_value(a), scalar_value(b), scalar_value(c), scalar_value(u), scalar_value(v), scalar_value(w), tv))
     return false;
-  S t(tv);
-  {
-    const S P = t + a * a, Q = t + b * b, R = t + c * c;
-    const S F = P * P * Q * Q * R * R - a * a * u * u * Q * Q * R * R - b * b * v * v * P * P * R * R - c * c * w * w * P * P * Q * Q;
-    const S dF = 2 * (P * Q * R * (Q * R + P * R + P * Q) - a * a * u * u * Q * R * (Q + R) - b * b * v * v * P * R * (P + R) -
-                      c * c * w * w * P * Q * (P + Q));
-    t -= F / dF;
-  }
+  S t(tv), dF;
+  const S F = eberly_polynomial<S>(t, a, b, c, u, v, w, dF);
+  t -= F / dF;
   out = V(a * a * u / (t + a * a), b * b * v / (t + b * b), c * c * w / (t + c * c));
   return true;
 }
@@ -268,11 +268,8 @@ bool fan_closest_point(const Vec3& a2, const Vec3& sv, const Vec3& q, double& wa
   }
   warm = t;
   const double P = t + a2[0], Q = t + a2[1], R = t + a2[2];
-  const double F = P * P * Q * Q * R * R - a2[0] * q[0] * q[0] * Q * Q * R * R - a2[1] * q[1] * q[1] * P * P * R * R -
-                   a2[2] * q[2] * q[2] * P * P * Q * Q;
-  const double dF = 2 * (P * Q * R * (Q * R + P * R + P * Q) - a2[0] * q[0] * q[0] * Q * R * (Q + R) - a2[1] * q[1] * q[1] * P * R * (P + R) -
-                         a2[2] * q[2] * q[2] * P * Q * (P + Q));
-  t -= F / dF;
+  double dF;
+  t -= eberly_polynomial<double>(t, sv[0], sv[1], sv[2], q[0], q[1], q[2], dF) / dF;
   for (int i = 0; i < 3; ++i) c[i] = a2[i] * q[i] / (t + a2[i]);
   if (dc) {
     const Vec3 Fp(-2 * a2[0] * q[0] * Q * Q * R * R, -2 * a2[1] * q[1] * P * P * R * R, -2 * a2[2] * q[2] * P * P * Q * Q);
