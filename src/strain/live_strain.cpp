@@ -1,0 +1,56 @@
+#include "cuffwatch/strain/live_strain.hpp"
+
+#include <algorithm>
+#include <cmath>
+
+#include "cuffwatch/model/kinematics.hpp"
+#include "cuffwatch/model/osim_reader.hpp"
+
+namespace cuffwatch::strain {
+
+LiveStrain::LiveStrain(const model::Model& m, std::span<const Element> elements) : model_(m) {
+  // Element order is fixed (not the caller's) so that results and aggregates never depend on how they were asked.
+  for (Element e : all_elements)
+    if (std::find(elements.begin(), elements.end(), e) != elements.end()) elements_.push_back(e);
+  if (elements_.empty()) throw model::ModelError("live strain: no rotator-cuff element chosen");
+  muscle_index_ = model_muscle_indices(m, elements_);
+  for (int i : muscle_index_) muscles_.push_back(model::MillardMuscle::from(m.muscles[static_cast<std::size_t>(i)]));
+  pe_ = m.coordinate_index("plane_elv"), se_ = m.coordinate_index("shoulder_elv"), ar_ = m.coordinate_index("axial_rot");
+  if (pe_ < 0 || se_ < 0 || ar_ < 0)
+    throw model::ModelError("model '" + m.name + "' (" + m.source_file +
+                            ") lacks a GlenoHumeral coordinate (plane_elv, shoulder_elv, axial_rot) that strain needs");
+}
+
+LiveStrain::Workspace::Workspace(const LiveStrain& s) : data(s.model_), q(s.model_.default_coordinates()) {}
+
+void LiveStrain::set_pose(Workspace& ws, const Eigen::Vector3d& theta_rad) const {
+  ws.q[pe_] = theta_rad[0], ws.q[se_] = theta_rad[1], ws.q[ar_] = theta_rad[2];
+  model::forward_kinematics(model_, ws.data, ws.q);
+  for (std::size_t s = 0; s < elements_.size(); ++s)
+    ws.path_length[s] = model::path_length(model_, ws.data, model_.muscles[static_cast<std::size_t>(muscle_index_[s])].path, ws.q);
+}
+
+double LiveStrain::slot_strain(const Workspace& ws, std::size_t slot, double activation, int* unconverged) const {
+  const auto eq = model::static_equilibrium(muscles_[slot], ws.path_length[slot], activation);
+  if (!eq.converged && unconverged) ++*unconverged;
+  // Slack: the fibre at its minimum length cannot shorten further, so the tendon carries no load (stored as 0).
+  if (eq.at_lower_bound) return 0.0;
+  return std::max(0.0, 100.0 * eq.tendon_strain);
+}
+
+void LiveStrain::evaluate(Workspace& ws, const Eigen::Vector3d& theta_rad, std::span<const double, element_count> activations,
+                          StrainResult& out) const {
+  set_pose(ws, theta_rad);
+  out = StrainResult{};
+  out.unconverged = 0;
+  for (std::size_t s = 0; s < elements_.size(); ++s) {
+    const std::size_t e = index_of(elements_[s]);
+    const double v = slot_strain(ws, s, activations[e], &out.unconverged);
+    out.element[e] = v;
+    double& t = out.tendon[index_of(tendon_of(elements_[s]))];
+    t = std::isnan(t) ? v : std::max(t, v);
+    out.cuff = std::isnan(out.cuff) ? v : std::max(out.cuff, v);
+  }
+}
+
+}  // namespace cuffwatch::strain
