@@ -22,6 +22,16 @@ find_package(pugixml REQUIRED)
 pkg_check_modules(SODIUM REQUIRED IMPORTED_TARGET libsodium)
 # Ipopt 3.11 + MUMPS (coinor-libipopt-dev): the opt area's NLP solver; its headers stay private to src/opt.
 pkg_check_modules(IPOPT REQUIRED IMPORTED_TARGET ipopt)
+# OpenCV 4 (core, imgproc, imgcodecs): zones' contours, ellipse fits and distance transforms, PNG. Debian ships
+# OpenCVConfig.cmake and opencv4.pc only in the all-modules libopencv-dev, so the three libraries are found
+# directly; headers are SYSTEM (they warn under C++20).
+find_path(OPENCV_INCLUDE_DIR opencv2/core.hpp PATH_SUFFIXES opencv4 REQUIRED)
+add_library(cuffwatch_opencv INTERFACE)
+target_include_directories(cuffwatch_opencv SYSTEM INTERFACE "${OPENCV_INCLUDE_DIR}")
+foreach(cv_module core imgproc imgcodecs)
+  find_library(OPENCV_${cv_module}_LIBRARY opencv_${cv_module} REQUIRED)
+  target_link_libraries(cuffwatch_opencv INTERFACE "${OPENCV_${cv_module}_LIBRARY}")
+endforeach()
 
 add_compile_options(-Wall -Wextra -Wpedantic -Wshadow -Wno-unused-parameter)
 
@@ -45,6 +55,7 @@ target_include_directories(cuffwatch_core PUBLIC include "${CW_GENERATED}")
 target_link_libraries(cuffwatch_core PUBLIC nlohmann_json::nlohmann_json SQLite::SQLite3 PkgConfig::SODIUM Threads::Threads
   Eigen3::Eigen pugixml::pugixml)
 target_link_libraries(cuffwatch_core PRIVATE PkgConfig::IPOPT)
+target_link_libraries(cuffwatch_core PUBLIC cuffwatch_opencv)
 target_compile_definitions(cuffwatch_core PRIVATE CUFFWATCH_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
 
 # ---- the server ---------------------------------------------------------------------------------
