@@ -11,6 +11,7 @@
 // written by `convert`); the content decides which. Angles are shown in degrees, lengths in metres.
 #include <cstdio>
 #include <cstring>
+#include <limits>
 #include <numbers>
 #include <string>
 #include <vector>
@@ -18,6 +19,7 @@
 #include <nlohmann/json.hpp>
 
 #include "cuffwatch/model/kinematics.hpp"
+#include "cuffwatch/model/millard_muscle.hpp"
 #include "cuffwatch/model/model_file.hpp"
 #include "cuffwatch/model/motion.hpp"
 #include "cuffwatch/model/motion_dynamics.hpp"
@@ -37,6 +39,7 @@ constexpr const char* kUsage =
     "       cuffwatch-model inverse-dynamics MODEL --motion FILE [--lowpass HZ] [--start T] [--end T] --out FILE.sto\n"
     "       cuffwatch-model static-optimization MODEL --motion FILE [--lowpass HZ] [--start T] [--end T] [--exponent P]\n"
     "                       [--renamed-thelen] --out-prefix P\n"
+    "       cuffwatch-model strain MODEL --motion FILE [--activation A] [--renamed-thelen] --out FILE.sto\n"
     "MODEL: an OpenSim .osim file or a cuffwatch model file (data/models/*.cwmodel.json)\n";
 
 const char* motion_name(MotionType t) {
@@ -211,11 +214,64 @@ bool parse_number(const std::string& text, double& value) {
 
 }  // namespace
 
+// Tendon strain of every muscle at every frame: compliant-tendon static equilibrium (fibre speed 0) at the
+// muscle–tendon length of the frame and `activation` (clamped to each muscle's [minimum_activation, 1]; default:
+// the minimum, i.e. excitation 0). Percent, (l_T − l_TS)/l_TS · 100; a slack tendon (fibre at its minimum length)
+// shows its actual, non-positive strain. A frame whose equilibrium fails is NaN, named on stderr, exit status 3.
+int strain_cmd(const Model& m, const std::string& motion_file, const std::string& out, double activation, MillardMuscle::Types types) {
+  const MotionTable motion = read_motion_file(motion_file);
+  std::vector<std::string> missing;
+  const Eigen::MatrixXd q = coordinates_from_motion(m, motion, &missing);
+  for (const auto& c : missing) std::fprintf(stderr, "cuffwatch-model: note: %s is not in the motion; using its default value\n", c.c_str());
+  // A muscle that has no tendon strain (e.g. a tendon slack length of 0, as some rigid-tendon muscles of the generic
+  // model have) is left out with a note; a muscle type that is not Millard is an error (see --renamed-thelen).
+  std::vector<MillardMuscle> muscles;
+  std::vector<std::size_t> index;
+  for (std::size_t i = 0; i < m.muscles.size(); ++i) {
+    const auto& mu = m.muscles[i];
+    if (mu.type_name != "Millard2012EquilibriumMuscle" && types != MillardMuscle::Types::rename_to_millard)
+      (void)MillardMuscle::from(mu, types);   // refuses with its clear message: not a note, an error
+    try {
+      muscles.push_back(MillardMuscle::from(mu, types));
+      index.push_back(i);
+    } catch (const ModelError& e) {
+      std::fprintf(stderr, "cuffwatch-model: note: %s left out: %s\n", mu.name.c_str(), e.what());
+    }
+  }
+  Eigen::MatrixXd strain(q.rows(), static_cast<Eigen::Index>(muscles.size()));
+  Data data(m);
+  int failed = 0;
+  for (Eigen::Index f = 0; f < q.rows(); ++f) {
+    const Eigen::VectorXd qf = q.row(f).transpose();
+    forward_kinematics(m, data, qf);
+    for (std::size_t c = 0; c < muscles.size(); ++c) {
+      const double l_mt = path_length(m, data, m.muscles[index[c]].path, qf);
+      const MuscleEquilibrium eq = static_equilibrium(muscles[c], l_mt, activation);
+      const auto col = static_cast<Eigen::Index>(c);
+      if (!eq.converged) {
+        strain(f, col) = std::numeric_limits<double>::quiet_NaN();
+        std::fprintf(stderr, "cuffwatch-model: %s: no equilibrium at t = %g s (muscle-tendon length %.6f m)\n",
+                     m.muscles[index[c]].name.c_str(), motion.time[static_cast<std::size_t>(f)], l_mt);
+        ++failed;
+      } else {
+        strain(f, col) = 100 * eq.tendon_strain;
+      }
+    }
+  }
+  std::vector<std::string> columns;
+  for (std::size_t i : index) columns.push_back("/forceset/" + m.muscles[i].name + "|tendon_strain_percent");
+  write_sto(out, "tendon_strain", columns, motion.time, strain);
+  std::printf("wrote the tendon strain (percent) of %zu muscles at %lld frames to %s\n", muscles.size(), static_cast<long long>(q.rows()),
+              out.c_str());
+  return failed ? 3 : 0;
+}
+
 int main(int argc, char** argv) {
   if (argc < 3) return std::fputs(kUsage, stderr), 2;
   const std::string command = argv[1], model_file = argv[2];
   std::string motion, out, licence, attribution, out_prefix;
   bool json = false;
+  double activation = 0.0;   // below every muscle's minimum activation: evaluated at the minimum (excitation 0)
   InverseDynamicsRun run;
   StaticOptimizationOptions so_options;
   for (int i = 3; i < argc; ++i) {
@@ -227,6 +283,10 @@ int main(int argc, char** argv) {
     else if (a == "--attribution" && i + 1 < argc) attribution = argv[++i];
     else if (a == "--out-prefix" && i + 1 < argc) out_prefix = argv[++i];
     else if (a == "--renamed-thelen") so_options.muscle_types = MillardMuscle::Types::rename_to_millard;
+    else if (a == "--activation" && i + 1 < argc) {
+      if (!parse_number(argv[++i], activation) || !(activation >= 0 && activation <= 1))
+        return std::fprintf(stderr, "cuffwatch-model: --activation needs a number in [0, 1], not '%s'\n", argv[i]), 2;
+    }
     else if (a == "--exponent" && i + 1 < argc) {
       if (!parse_number(argv[++i], so_options.activation_exponent))
         return std::fprintf(stderr, "cuffwatch-model: %s needs a number, not '%s'\n", a.c_str(), argv[i]), 2;
@@ -278,6 +338,10 @@ int main(int argc, char** argv) {
       if (motion.empty() || out_prefix.empty()) return std::fputs(kUsage, stderr), 2;
       StaticOptimizationRun so{.start_time = run.start_time, .end_time = run.end_time, .preprocessing = run.preprocessing, .options = so_options};
       return static_optimization_cmd(m, motion, out_prefix, so);
+    }
+    if (command == "strain") {
+      if (motion.empty() || out.empty()) return std::fputs(kUsage, stderr), 2;
+      return strain_cmd(m, motion, out, activation, so_options.muscle_types);
     }
     return std::fprintf(stderr, "cuffwatch-model: unknown command %s\n%s", command.c_str(), kUsage), 2;
   } catch (const std::exception& e) {
