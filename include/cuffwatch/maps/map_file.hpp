@@ -1,0 +1,39 @@
+// Maps on disk: the self-describing, checksummed binary map file (written atomically), .npy export/import in the
+// authors' layout, and the cache key under which identical builds find the same file. Format: docs/maps.md.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include "cuffwatch/maps/scalar_map.hpp"
+
+namespace cuffwatch::maps {
+
+inline constexpr int kMapFileVersion = 1;
+inline constexpr const char* kMapFileExtension = ".cwmap";
+
+// The file's bytes (magic, version, JSON header, float64 LE values, BLAKE2b-256 checksum) and back.
+// `source` names the bytes in error messages. Both throw MapError (the map is validated, values must be finite).
+std::string encode_map(const ScalarMap& map);
+ScalarMap decode_map(const std::string& bytes, const std::string& source);
+
+// Written to a temp file beside `path`, fsync'd, renamed over `path`, the directory fsync'd: a reader sees the old
+// file or the new one, never half of one. Throws MapError naming the file.
+void write_map_file(const std::string& path, const ScalarMap& map);
+ScalarMap read_map_file(const std::string& path);
+
+// .npy, float64 C order, shape [AR, PE, SE] (passive) or [AR, PE, SE, L] (active); written atomically too.
+void export_npy(const ScalarMap& map, const std::string& path);
+// A .npy has no axes or provenance: the caller supplies them, and the shape must match them.
+ScalarMap import_npy(const std::string& path, const common::PoseGrid& grid, std::vector<double> activation_levels,
+                     MapInfo info);
+
+// 64 lower-case hex digits (BLAKE2b-256) over a canonical encoding of everything a build depends on: the info
+// (quantity, units, element, aggregate, model hash, build parameters), the grid and the activation levels
+// (doubles by their bits). Stable across runs and builds; any change of any part changes it.
+std::string map_cache_key(const MapInfo& info, const common::PoseGrid& grid, const std::vector<double>& activation_levels);
+inline std::string map_cache_key(const ScalarMap& map) { return map_cache_key(map.info, map.grid, map.activation_levels); }
+// "<key>.cwmap": the file name of a cached map.
+inline std::string map_cache_file_name(const std::string& key) { return key + kMapFileExtension; }
+
+}  // namespace cuffwatch::maps

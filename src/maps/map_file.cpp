@@ -1,0 +1,379 @@
+#include "cuffwatch/maps/map_file.hpp"
+
+#include <fcntl.h>
+#include <sodium.h>
+#include <unistd.h>
+
+#include <atomic>
+#include <bit>
+#include <cerrno>
+#include <cmath>
+#include <cstdint>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+#include <nlohmann/json.hpp>
+
+#include "cuffwatch/maps/npy.hpp"
+
+namespace cuffwatch::maps {
+
+namespace {
+
+using nlohmann::json;
+
+// Magic: a non-ASCII first byte (so no text tool mistakes the file for text) and CR LF (catches a text-mode copy).
+constexpr char kMagic[8] = {'\x89', 'C', 'W', 'M', 'A', 'P', '\r', '\n'};
+constexpr std::size_t kPreamble = 8 + 4 + 8;   // magic, version (u32), header length (u64)
+constexpr std::size_t kChecksum = 32;          // BLAKE2b-256 (libsodium crypto_generichash)
+
+void put_u32(std::string& out, std::uint32_t v) {
+  for (int b = 0; b < 4; ++b) out.push_back(static_cast<char>((v >> (8 * b)) & 0xff));
+}
+void put_u64(std::string& out, std::uint64_t v) {
+  for (int b = 0; b < 8; ++b) out.push_back(static_cast<char>((v >> (8 * b)) & 0xff));
+}
+std::uint64_t get_le(const std::string& in, std::size_t at, int bytes) {
+  std::uint64_t v = 0;
+  for (int b = 0; b < bytes; ++b) v |= static_cast<std::uint64_t>(static_cast<unsigned char>(in[at + b])) << (8 * b);
+  return v;
+}
+
+void checksum(const unsigned char* data, std::size_t n, unsigned char out[kChecksum]) {
+  if (sodium_init() < 0) throw MapError("libsodium could not be initialised");
+  crypto_generichash(out, kChecksum, data, n, nullptr, 0);
+}
+
+std::string hex(const unsigned char* data, std::size_t n) {
+  std::string s(2 * n + 1, '\0');
+  sodium_bin2hex(s.data(), s.size(), data, n);
+  s.pop_back();
+  return s;
+}
+
+json axis_json(const common::PoseAxis& a) { return {{"start_deg", a.start_deg}, {"step_deg", a.step_deg}, {"count", a.count}}; }
+
+json header_json(const ScalarMap& map) {
+  json shape = json::array({map.grid.ar.count, map.grid.pe.count, map.grid.se.count});
+  json order = json::array({"ar", "pe", "se"});
+  if (map.is_active()) shape.push_back(map.activation_levels.size()), order.push_back("activation");
+  return {
+      {"format", "cuffwatch.scalar_map"},
+      {"grid", {{"ar", axis_json(map.grid.ar)}, {"pe", axis_json(map.grid.pe)}, {"se", axis_json(map.grid.se)}}},
+      {"index_order", order},
+      {"activation_levels", map.activation_levels},
+      {"shape", shape},
+      {"value_count", map.values.size()},
+      {"value_type", "float64_le"},
+      {"info",
+       {{"quantity", map.info.quantity},
+        {"units", map.info.units},
+        {"element", map.info.element},
+        {"aggregate", map.info.aggregate},
+        {"model_sha256", map.info.model_sha256},
+        {"build_parameters", map.info.build_parameters}}},
+  };
+}
+
+// Field readers for the header: each failure names the file and the JSON path.
+struct HeaderReader {
+  const std::string& source;
+
+  [[noreturn]] void fail(const std::string& what) const { throw MapError(source + ": header: " + what); }
+
+  const json& member(const json& obj, const char* key, const std::string& path) const {
+    if (!obj.is_object()) fail("'" + path + "' must be an object");
+    const auto it = obj.find(key);
+    if (it == obj.end()) fail("'" + (path.empty() ? "" : path + ".") + key + "' is missing");
+    return *it;
+  }
+  double number(const json& obj, const char* key, const std::string& path) const {
+    const json& v = member(obj, key, path);
+    if (!v.is_number()) fail("'" + path + "." + key + "' must be a number (got " + v.dump() + ")");
+    return v.get<double>();
+  }
+  std::int64_t integer(const json& obj, const char* key, const std::string& path) const {
+    const json& v = member(obj, key, path);
+    if (!v.is_number_integer()) fail("'" + (path.empty() ? "" : path + ".") + key + "' must be an integer (got " + v.dump() + ")");
+    return v.get<std::int64_t>();
+  }
+  std::string text(const json& obj, const char* key, const std::string& path) const {
+    const json& v = member(obj, key, path);
+    if (!v.is_string()) fail("'" + path + "." + key + "' must be a string (got " + v.dump() + ")");
+    return v.get<std::string>();
+  }
+  common::PoseAxis axis(const json& grid, const char* name) const {
+    const json& a = member(grid, name, "grid");
+    const std::string path = std::string("grid.") + name;
+    const std::int64_t count = integer(a, "count", path);
+    if (count < 2 || count > 1'000'000) fail("'" + path + ".count' must be between 2 and 1000000 (got " + std::to_string(count) + ")");
+    return {number(a, "start_deg", path), number(a, "step_deg", path), static_cast<int>(count)};
+  }
+};
+
+void append_values(std::string& out, const std::vector<double>& values) {
+  const std::size_t at = out.size();
+  out.resize(at + values.size() * sizeof(double));
+  if constexpr (std::endian::native == std::endian::little) {
+    std::memcpy(out.data() + at, values.data(), values.size() * sizeof(double));
+  } else {
+    for (std::size_t n = 0; n < values.size(); ++n) {
+      const auto bits = std::bit_cast<std::uint64_t>(values[n]);
+      for (int b = 0; b < 8; ++b) out[at + 8 * n + b] = static_cast<char>((bits >> (8 * b)) & 0xff);
+    }
+  }
+}
+
+void read_values(const std::string& in, std::size_t at, std::vector<double>& values) {
+  if constexpr (std::endian::native == std::endian::little) {
+    std::memcpy(values.data(), in.data() + at, values.size() * sizeof(double));
+  } else {
+    for (std::size_t n = 0; n < values.size(); ++n) values[n] = std::bit_cast<double>(get_le(in, at + 8 * n, 8));
+  }
+}
+
+std::string errno_text() { return std::strerror(errno); }
+
+void fsync_directory_of(const std::filesystem::path& path) {
+  const auto dir = path.parent_path().empty() ? std::filesystem::path(".") : path.parent_path();
+  const int fd = ::open(dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
+  if (fd < 0) return;   // the rename is done; a directory we cannot open cannot be synced, and the data is safe
+  (void)::fsync(fd);
+  ::close(fd);
+}
+
+std::string temp_path_for(const std::string& path) {
+  static std::atomic<unsigned> counter{0};
+  return path + ".tmp." + std::to_string(::getpid()) + "." + std::to_string(counter++);
+}
+
+// temp file beside `path` + fsync + rename + fsync(dir); the temp file is removed on any failure.
+void write_atomically(const std::string& path, const std::string& bytes) {
+  const std::string tmp = temp_path_for(path);
+  const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0644);
+  if (fd < 0) throw MapError(path + ": cannot create the temporary file " + tmp + ": " + errno_text());
+  std::size_t done = 0;
+  while (done < bytes.size()) {
+    const ssize_t n = ::write(fd, bytes.data() + done, bytes.size() - done);
+    if (n < 0 && errno == EINTR) continue;
+    if (n <= 0) {
+      const std::string why = errno_text();
+      ::close(fd), ::unlink(tmp.c_str());
+      throw MapError(path + ": write failed: " + why);
+    }
+    done += static_cast<std::size_t>(n);
+  }
+  if (::fsync(fd) != 0) {
+    const std::string why = errno_text();
+    ::close(fd), ::unlink(tmp.c_str());
+    throw MapError(path + ": fsync failed: " + why);
+  }
+  if (::close(fd) != 0) {
+    const std::string why = errno_text();
+    ::unlink(tmp.c_str());
+    throw MapError(path + ": close failed: " + why);
+  }
+  if (::rename(tmp.c_str(), path.c_str()) != 0) {
+    const std::string why = errno_text();
+    ::unlink(tmp.c_str());
+    throw MapError(path + ": cannot rename the temporary file into place: " + why);
+  }
+  fsync_directory_of(path);
+}
+
+std::string read_whole_file(const std::string& path) {
+  std::error_code ec;
+  if (!std::filesystem::is_regular_file(path, ec)) throw MapError(path + ": not a readable file");
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw MapError(path + ": cannot open the file");
+  std::ostringstream buf;
+  buf << in.rdbuf();
+  if (in.bad()) throw MapError(path + ": read failed");
+  return std::move(buf).str();
+}
+
+}  // namespace
+
+std::string encode_map(const ScalarMap& map) {
+  map.validate("map " + map.info.element);
+  std::string header = header_json(map).dump();
+  // Pad the header with spaces (JSON whitespace) so the values start at a multiple of 8 bytes.
+  while ((kPreamble + header.size()) % 8 != 0) header.push_back(' ');
+  std::string out;
+  out.reserve(kPreamble + header.size() + map.values.size() * sizeof(double) + kChecksum);
+  out.append(kMagic, 8);
+  put_u32(out, kMapFileVersion);
+  put_u64(out, header.size());
+  out += header;
+  append_values(out, map.values);
+  unsigned char sum[kChecksum];
+  checksum(reinterpret_cast<const unsigned char*>(out.data()), out.size(), sum);
+  out.append(reinterpret_cast<const char*>(sum), kChecksum);
+  return out;
+}
+
+ScalarMap decode_map(const std::string& bytes, const std::string& source) {
+  if (bytes.size() < kPreamble + kChecksum)
+    throw MapError(source + ": truncated: " + std::to_string(bytes.size()) + " bytes, shorter than any map file (" +
+                   std::to_string(kPreamble + kChecksum) + ")");
+  if (std::memcmp(bytes.data(), kMagic, 8) != 0) throw MapError(source + ": not a cuffwatch map file (bad magic)");
+  const std::uint64_t version = get_le(bytes, 8, 4);
+  if (version != static_cast<std::uint64_t>(kMapFileVersion))
+    throw MapError(source + ": map file version " + std::to_string(version) + " is not supported (this build reads " +
+                   std::to_string(kMapFileVersion) + ")");
+  const std::uint64_t header_len = get_le(bytes, 12, 8);
+  if (header_len > bytes.size() - kPreamble - kChecksum)
+    throw MapError(source + ": truncated: the header length (" + std::to_string(header_len) + " bytes) runs past the end of the file");
+  if ((bytes.size() - kPreamble - kChecksum - header_len) % sizeof(double) != 0)
+    throw MapError(source + ": truncated or padded: the data is not a whole number of float64 values");
+
+  // The checksum first: random damage anywhere is reported as such, before any field is interpreted.
+  unsigned char sum[kChecksum];
+  checksum(reinterpret_cast<const unsigned char*>(bytes.data()), bytes.size() - kChecksum, sum);
+  if (std::memcmp(sum, bytes.data() + bytes.size() - kChecksum, kChecksum) != 0)
+    throw MapError(source + ": checksum mismatch (the file is damaged or truncated)");
+
+  json h;
+  try {
+    h = json::parse(bytes.begin() + kPreamble, bytes.begin() + kPreamble + static_cast<std::ptrdiff_t>(header_len));
+  } catch (const json::exception& e) {
+    throw MapError(source + ": header is not JSON: " + e.what());
+  }
+  const HeaderReader r{source};
+  if (!h.is_object()) r.fail("must be a JSON object");
+  if (r.text(h, "format", "") != "cuffwatch.scalar_map") r.fail("'format' must be \"cuffwatch.scalar_map\"");
+  if (r.text(h, "value_type", "") != "float64_le") r.fail("'value_type' must be \"float64_le\"");
+
+  ScalarMap map;
+  const json& grid = r.member(h, "grid", "");
+  map.grid.ar = r.axis(grid, "ar");
+  map.grid.pe = r.axis(grid, "pe");
+  map.grid.se = r.axis(grid, "se");
+  const json& levels = r.member(h, "activation_levels", "");
+  if (!levels.is_array()) r.fail("'activation_levels' must be an array");
+  for (const json& l : levels) {
+    if (!l.is_number()) r.fail("'activation_levels' must hold numbers only (got " + l.dump() + ")");
+    map.activation_levels.push_back(l.get<double>());
+  }
+  const json& info = r.member(h, "info", "");
+  map.info.quantity = r.text(info, "quantity", "info");
+  map.info.units = r.text(info, "units", "info");
+  map.info.element = r.text(info, "element", "info");
+  map.info.aggregate = r.text(info, "aggregate", "info");
+  map.info.model_sha256 = r.text(info, "model_sha256", "info");
+  const json& params = r.member(info, "build_parameters", "info");
+  if (!params.is_object()) r.fail("'info.build_parameters' must be an object");
+  for (const auto& [key, value] : params.items()) {
+    if (!value.is_string()) r.fail("'info.build_parameters." + key + "' must be a string");
+    map.info.build_parameters[key] = value.get<std::string>();
+  }
+  map.validate(source, false);   // grid, levels, info (values come below)
+
+  const std::int64_t count = r.integer(h, "value_count", "");
+  if (count < 0) r.fail("'value_count' must not be negative");
+  if (static_cast<std::uint64_t>(count) != map.expected_size())
+    r.fail("'value_count' is " + std::to_string(count) + " but the grid and activation levels need " +
+           std::to_string(map.expected_size()));
+  const json& shape = r.member(h, "shape", "");
+  json want = json::array({map.grid.ar.count, map.grid.pe.count, map.grid.se.count});
+  if (map.is_active()) want.push_back(map.activation_levels.size());
+  if (shape != want) r.fail("'shape' is " + shape.dump() + " but the grid and activation levels make it " + want.dump());
+  const std::size_t data_bytes = bytes.size() - kPreamble - kChecksum - header_len;
+  if (data_bytes != map.expected_size() * sizeof(double))
+    throw MapError(source + ": the file holds " + std::to_string(data_bytes / sizeof(double)) + " values, the header says " +
+                   std::to_string(count));
+  map.values.resize(map.expected_size());
+  read_values(bytes, kPreamble + header_len, map.values);
+  map.validate(source, true);   // every value finite
+  return map;
+}
+
+void write_map_file(const std::string& path, const ScalarMap& map) {
+  std::string bytes;
+  try {
+    bytes = encode_map(map);
+  } catch (const MapError& e) {
+    throw MapError(path + ": not written: " + e.what(), e.field());
+  }
+  write_atomically(path, bytes);
+}
+
+ScalarMap read_map_file(const std::string& path) { return decode_map(read_whole_file(path), path); }
+
+void export_npy(const ScalarMap& map, const std::string& path) {
+  map.validate(path + ": not exported: map " + map.info.element);
+  NpyArray a;
+  a.shape = {static_cast<std::size_t>(map.grid.ar.count), static_cast<std::size_t>(map.grid.pe.count),
+             static_cast<std::size_t>(map.grid.se.count)};
+  if (map.is_active()) a.shape.push_back(map.activation_levels.size());
+  a.values = map.values;
+  const std::string tmp = temp_path_for(path);
+  try {
+    write_npy(tmp, a);
+  } catch (const std::exception& e) {
+    ::unlink(tmp.c_str());
+    throw MapError(path + ": not exported: " + e.what());
+  }
+  const int fd = ::open(tmp.c_str(), O_RDONLY | O_CLOEXEC);
+  const bool synced = fd >= 0 && ::fsync(fd) == 0;
+  if (fd >= 0) ::close(fd);
+  if (!synced || ::rename(tmp.c_str(), path.c_str()) != 0) {
+    const std::string why = errno_text();
+    ::unlink(tmp.c_str());
+    throw MapError(path + ": not exported: " + why);
+  }
+  fsync_directory_of(path);
+}
+
+ScalarMap import_npy(const std::string& path, const common::PoseGrid& grid, std::vector<double> activation_levels,
+                     MapInfo info) {
+  ScalarMap map(grid, std::move(activation_levels), std::move(info));
+  NpyArray a;
+  try {
+    a = read_npy(path);
+  } catch (const std::exception& e) {
+    const std::string what = e.what();
+    throw MapError(what.rfind(path, 0) == 0 ? what : path + ": " + what);
+  }
+  std::vector<std::size_t> want = {static_cast<std::size_t>(grid.ar.count), static_cast<std::size_t>(grid.pe.count),
+                                   static_cast<std::size_t>(grid.se.count)};
+  if (map.is_active()) want.push_back(map.activation_levels.size());
+  if (a.shape != want) {
+    const auto text = [](const std::vector<std::size_t>& s) {
+      std::string t = "[";
+      for (std::size_t n = 0; n < s.size(); ++n) t += (n ? ", " : "") + std::to_string(s[n]);
+      return t + "]";
+    };
+    throw MapError(path + ": shape " + text(a.shape) + " does not match the grid and activation levels " + text(want));
+  }
+  map.values = std::move(a.values);
+  map.validate(path, true);
+  return map;
+}
+
+std::string map_cache_key(const MapInfo& info, const common::PoseGrid& grid, const std::vector<double>& activation_levels) {
+  // Length-prefixed fields (no separator can be forged by a value) and doubles by their bits (no formatting);
+  // −0 is folded onto +0, the same node.
+  std::string c = "cuffwatch.map_cache_key/1";
+  const auto field = [&c](const std::string& s) { c += '\n' + std::to_string(s.size()) + ':' + s; };
+  const auto number = [&c](double x) {
+    const auto bits = std::bit_cast<std::uint64_t>(x == 0 ? 0.0 : x);
+    char buf[17];
+    std::snprintf(buf, sizeof buf, "%016llx", static_cast<unsigned long long>(bits));
+    c += '\n';
+    c += buf;
+  };
+  field(info.quantity), field(info.units), field(info.element), field(info.aggregate), field(info.model_sha256);
+  field(std::to_string(info.build_parameters.size()));
+  for (const auto& [k, v] : info.build_parameters) field(k), field(v);   // std::map: sorted by key
+  for (const common::PoseAxis* a : {&grid.ar, &grid.pe, &grid.se}) number(a->start_deg), number(a->step_deg), field(std::to_string(a->count));
+  field(std::to_string(activation_levels.size()));
+  for (double l : activation_levels) number(l);
+  unsigned char sum[kChecksum];
+  checksum(reinterpret_cast<const unsigned char*>(c.data()), c.size(), sum);
+  return hex(sum, kChecksum);
+}
+
+}  // namespace cuffwatch::maps
