@@ -64,14 +64,12 @@ Comparison compare(const maps::ScalarMap& map, const char* npy) {
   return c;
 }
 
-// The passive supraspinatus and infraspinatus bundles over the whole standard grid, built once (both cores).
+// The passive maps of all 8 elements (+ tendons, cuff) over the whole standard grid, built once (both cores).
 class StrainMapsFullGrid : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
-    MapBuildOptions o;
-    o.elements = {Element::supraspinatus_a, Element::supraspinatus_p, Element::infraspinatus_s, Element::infraspinatus_i};
-    built = std::make_unique<MapBuildResult>(build_strain_maps(generic(), o));
-    std::printf("full grid, 4 elements: %zu poses in %.2f s on %u threads, %d unconverged equilibria\n", built->poses_done,
+    built = std::make_unique<MapBuildResult>(build_strain_maps(generic(), MapBuildOptions{}));
+    std::printf("full grid, 8 elements: %zu poses in %.2f s on %u threads, %d unconverged equilibria\n", built->poses_done,
                 built->seconds, built->threads, built->unconverged);
   }
   static void TearDownTestSuite() { built.reset(); }
@@ -99,19 +97,45 @@ TEST_F(StrainMapsFullGrid, PassiveInfraspinatusWithinTheKnownGap) {
 TEST_F(StrainMapsFullGrid, MapsAreFiniteAndTendonsAreTheMaxOfTheirBundles) {
   ASSERT_FALSE(built->cancelled);
   EXPECT_EQ(built->poses_done, built->poses_total);
-  ASSERT_EQ(built->maps.size(), 6u);   // 4 elements + the 2 tendons they complete; no cuff (not all 8 built)
+  ASSERT_EQ(built->maps.size(), 8u + 4u + 1u);   // 8 elements, 4 tendons, cuff
   for (const auto& m : built->maps) EXPECT_NO_THROW(m.validate(m.info.element, true)) << m.info.element;
-  for (const char* tendon : {"supraspinatus", "infraspinatus"}) {
-    const auto& t = built->map(tendon);
+  auto max_of = [&](std::string_view target, std::span<const Element> es) {
+    const auto& t = built->map(target);
     EXPECT_EQ(t.info.aggregate, "max");
-    const auto es = elements_of(tendon_from_name(tendon));
-    const auto& a = built->map(name(es[0]));
-    const auto& b = built->map(name(es[1]));
     std::size_t differing = 0;
-    for (std::size_t n = 0; n < t.values.size(); ++n) differing += t.values[n] != std::max(a.values[n], b.values[n]);
-    EXPECT_EQ(differing, 0u) << tendon;
+    for (std::size_t n = 0; n < t.values.size(); ++n) {
+      double acc = built->map(name(es[0])).values[n];
+      for (std::size_t q = 1; q < es.size(); ++q) acc = std::max(acc, built->map(name(es[q])).values[n]);
+      differing += t.values[n] != acc;
+    }
+    EXPECT_EQ(differing, 0u) << target;
+  };
+  for (Tendon t : all_tendons) max_of(name(t), elements_of(t));
+  max_of("cuff", all_elements);
+  // Issue 5, Must show 4 asks for these ranges (the authors' sum-of-tendons map spans ≈ 1.1–10.9 %): reported.
+  double lo = 1e9, hi = -1e9, sum_lo = 1e9, sum_hi = -1e9;
+  const auto& cuff = built->map("cuff");
+  for (std::size_t n = 0; n < cuff.values.size(); ++n) {
+    lo = std::min(lo, cuff.values[n]), hi = std::max(hi, cuff.values[n]);
+    double sum = 0;
+    for (Tendon t : all_tendons) sum += built->map(name(t)).values[n];
+    sum_lo = std::min(sum_lo, sum), sum_hi = std::max(sum_hi, sum);
   }
-  EXPECT_THROW(built->map("cuff"), common::Error);   // not built: refused, not invented
+  std::printf("passive cuff (max) over the grid: %.3f … %.3f %%; sum of the 4 tendons: %.3f … %.3f %%\n", lo, hi, sum_lo, sum_hi);
+  EXPECT_GT(hi, 0.0);
+}
+
+// Only what was built can be asked for: a tendon whose elements were not all built is refused, not invented.
+TEST(StrainMaps, AggregatesOnlyWhenTheirElementsWereBuilt) {
+  MapBuildOptions o;
+  o.grid = common::PoseGrid({-90, 60, 4}, {-20, 60, 3}, {0, 60, 3});
+  o.elements = {Element::supraspinatus_a, Element::supraspinatus_p, Element::infraspinatus_s};
+  const MapBuildResult r = build_strain_maps(generic(), o);
+  ASSERT_EQ(r.maps.size(), 4u);   // 3 elements + supraspinatus
+  EXPECT_NO_THROW(r.map("supraspinatus"));
+  EXPECT_THROW(r.map("infraspinatus"), common::Error);
+  EXPECT_THROW(r.map("cuff"), common::Error);
+  EXPECT_THROW(r.map("Supraspinatus"), common::Error);
 }
 
 // Every element and aggregate on both shoulder models, max and sum: finite, and the aggregates exactly the
@@ -152,12 +176,14 @@ TEST(StrainMaps, AllElementsFiniteAndAggregatesExactOnBothModels) {
 // Live strain is what the map stores at its nodes (same equilibrium, same pose): within 1e-9 (issue 5, Must show 2),
 // passive and active; an activation below minimum (0.01) evaluates at the minimum.
 TEST(StrainMaps, LiveStrainEqualsTheMapAtGridNodes) {
+  for (const model::Model* m : {&generic(), &scaled()}) {
+  SCOPED_TRACE(m->name);
   MapBuildOptions o;
   o.grid = common::PoseGrid({-90, 30, 7}, {-20, 40, 5}, {0, 35, 5});
-  const MapBuildResult passive = build_strain_maps(generic(), o);
+  const MapBuildResult passive = build_strain_maps(*m, o);
   o.activation_levels = {0.0, 0.005, 0.2};
-  const MapBuildResult active = build_strain_maps(generic(), o);
-  const LiveStrain live(generic());
+  const MapBuildResult active = build_strain_maps(*m, o);
+  const LiveStrain live(*m);
   LiveStrain::Workspace ws(live);
   StrainResult res;
   const std::array<double, element_count> zero{}, a02{0.2, 0.2, 0.2, 0.2, 0.2, 0.2, 0.2, 0.2};
@@ -187,6 +213,7 @@ TEST(StrainMaps, LiveStrainEqualsTheMapAtGridNodes) {
   for (std::size_t n = 0; n < passive.map("cuff").values.size(); ++n)
     change = std::max(change, std::abs(active.map("cuff").values[3 * n + 2] - passive.map("cuff").values[n]));
   EXPECT_GT(change, 0.01);
+  }
 }
 
 TEST(StrainMaps, ThreadCountDoesNotChangeResults) {
