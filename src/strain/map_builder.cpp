@@ -68,6 +68,7 @@ MapBuildResult build_strain_maps(const model::Model& m, const MapBuildOptions& o
   MapBuildResult r;
   r.poses_total = g.size();
   r.threads = o.threads ? o.threads : std::max(1u, std::thread::hardware_concurrency());
+  r.threads = std::min(r.threads, static_cast<unsigned>(g.ar.count));   // a worker per AR slice at most
 
   // Which aggregates the chosen elements complete.
   std::vector<Tendon> tendons;

@@ -122,6 +122,18 @@ TEST_F(StrainMapsFullGrid, MapsAreFiniteAndTendonsAreTheMaxOfTheirBundles) {
     sum_lo = std::min(sum_lo, sum), sum_hi = std::max(sum_hi, sum);
   }
   std::printf("passive cuff (max) over the grid: %.3f … %.3f %%; sum of the 4 tendons: %.3f … %.3f %%\n", lo, hi, sum_lo, sum_hi);
+  // Largest step between neighbouring nodes (4° apart) per axis, reported for the continuity bound of Must show 2.
+  const auto& g = cuff.grid;
+  double step[3] = {0, 0, 0};
+  for (int i = 0; i < g.ar.count; ++i)
+    for (int j = 0; j < g.pe.count; ++j)
+      for (int k = 0; k < g.se.count; ++k) {
+        const double v = cuff.at(i, j, k);
+        if (i + 1 < g.ar.count) step[0] = std::max(step[0], std::abs(cuff.at(i + 1, j, k) - v));
+        if (j + 1 < g.pe.count) step[1] = std::max(step[1], std::abs(cuff.at(i, j + 1, k) - v));
+        if (k + 1 < g.se.count) step[2] = std::max(step[2], std::abs(cuff.at(i, j, k + 1) - v));
+      }
+  std::printf("passive cuff, largest step between neighbouring nodes: AR %.3f, PE %.3f, SE %.3f pp\n", step[0], step[1], step[2]);
   EXPECT_GT(hi, 0.0);
 }
 
@@ -224,6 +236,11 @@ TEST(StrainMaps, ThreadCountDoesNotChangeResults) {
   o.threads = 2;
   const MapBuildResult two = build_strain_maps(generic(), o);
   EXPECT_EQ(two.threads, 2u);
+  o.threads = 64;   // more workers than AR slices: capped at one per slice
+  const MapBuildResult many = build_strain_maps(generic(), o);
+  EXPECT_EQ(many.threads, static_cast<unsigned>(o.grid.ar.count));
+  ASSERT_EQ(one.maps.size(), many.maps.size());
+  for (std::size_t n = 0; n < one.maps.size(); ++n) EXPECT_EQ(one.maps[n].values, many.maps[n].values) << one.maps[n].info.element;
   ASSERT_EQ(one.maps.size(), two.maps.size());
   for (std::size_t n = 0; n < one.maps.size(); ++n) {
     ASSERT_EQ(one.maps[n].values.size(), two.maps[n].values.size());

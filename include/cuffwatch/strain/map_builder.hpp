@@ -29,7 +29,7 @@ struct MapBuildOptions {
   // Empty: passive maps (3-D; excitation 0, i.e. every muscle at its minimum activation, the authors' convention).
   // Else active maps [AR][PE][SE][level]; a level below a muscle's minimum activation is evaluated at that minimum.
   std::vector<double> activation_levels;
-  unsigned threads = 0;                  // 0: std::thread::hardware_concurrency()
+  unsigned threads = 0;                  // 0: std::thread::hardware_concurrency(); at most one per AR slice
   std::string model_sha256;              // provenance stored in every map (64 hex digits, or empty)
   // Called after each finished AR slice, from the worker thread that finished it (calls are serialised).
   std::function<void(const MapBuildProgress&)> progress;
