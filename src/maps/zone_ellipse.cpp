@@ -22,17 +22,38 @@ void check(const ZoneEllipse& e) {
     throw common::invalid_field("ellipse", "zone ellipse: centre and angle must be finite");
 }
 
-// Root of F(t) = (r0·z0/(t+r0²))² + (r1·z1/(t+r1²))² − 1 on its bracket (Eberly, "Distance from a point to
-// an ellipse"), z ≥ 0 in the first quadrant and r0 ≥ r1. F is strictly decreasing there, so bisection
-// converges to the unique root; it stops when the interval no longer shrinks (machine precision).
+// Root of Eberly's secular equation ("Distance from a point to an ellipse") for z ≥ 0 in the first quadrant,
+// r0 ≥ r1, written in w = t + r1² so that a point near the major axis (root next to the pole w = 0) keeps
+// full relative precision: F(w) = (r0·z0/(w + r0² − r1²))² + (r1·z1/w)² − 1 on [r1·z1, |(r0·z0, r1·z1)|].
+// F is strictly decreasing and convex there, so Newton's method started at the left end (F ≥ 0) climbs
+// monotonically to the unique root without overshooting; bisection finishes should rounding stall it.
 double secular_root(double r0, double r1, double z0, double z1) {
-  const double n0 = r0 * z0, n1 = r1 * z1;
-  double lo = -r1 * r1 + n1, hi = -r1 * r1 + std::hypot(n0, n1);
+  const double n0 = r0 * z0, n1 = r1 * z1, d = r0 * r0 - r1 * r1;
+  double lo = n1, hi = std::hypot(n0, n1);
+  auto F = [&](double w) {
+    const double g0 = n0 / (w + d), g1 = n1 / w;
+    return g0 * g0 + g1 * g1 - 1.0;
+  };
+  double w = lo;
+  for (int it = 0; it < 100; ++it) {
+    const double q0 = w + d;
+    const double g0 = n0 / q0, g1 = n1 / w;
+    const double f = g0 * g0 + g1 * g1 - 1.0;
+    if (f <= 0) {
+      if (f == 0) return w;
+      hi = std::min(hi, w);
+      break;
+    }
+    lo = w;
+    const double df = -2.0 * (g0 * g0 / q0 + g1 * g1 / w);
+    const double next = std::min(w - f / df, hi);
+    if (!(next > w)) return w;
+    w = next;
+  }
   for (int it = 0; it < 200; ++it) {
     const double mid = 0.5 * (lo + hi);
     if (mid <= lo || mid >= hi) break;
-    const double g0 = n0 / (mid + r0 * r0), g1 = n1 / (mid + r1 * r1);
-    const double f = g0 * g0 + g1 * g1 - 1.0;
+    const double f = F(mid);
     if (f > 0) lo = mid; else if (f < 0) hi = mid; else return mid;
   }
   return 0.5 * (lo + hi);
@@ -71,9 +92,9 @@ ContourPoint closest_contour_point(const ZoneEllipse& ellipse, double pe_deg, do
   double x0, x1;
   if (z1 > 0) {
     if (z0 > 0) {
-      const double t = secular_root(r0, r1, z0, z1);
-      x0 = r0 * r0 * z0 / (t + r0 * r0);
-      x1 = r1 * r1 * z1 / (t + r1 * r1);
+      const double w = secular_root(r0, r1, z0, z1);
+      x0 = r0 * r0 * z0 / (w + r0 * r0 - r1 * r1);
+      x1 = r1 * r1 * z1 / w;
     } else {
       x0 = 0;
       x1 = r1;

@@ -268,10 +268,28 @@ TEST(ClosestPoint, SeedReferencePoints) {
   EXPECT_NEAR(std::abs(p.se_deg - 90), 20.30, 0.01);
   EXPECT_NEAR(p.signed_distance_deg, -22.82, 0.01);
   EXPECT_NEAR(ellipse_level(e, p.pe_deg, p.se_deg), 1.0, 1e-12);
+  // A hair off the axis the root sits next to the pole of the secular equation; the answer is continuous.
+  for (double dv : {1e-10, -1e-10, 1e-5, -1e-5}) {
+    p = closest_contour_point(e, 50, 90 + dv);
+    EXPECT_NEAR(p.pe_deg, 60.42, 0.01) << dv;
+    EXPECT_NEAR(p.se_deg - 90, dv > 0 ? 20.30 : -20.30, 0.01) << dv;
+    EXPECT_NEAR(ellipse_level(e, p.pe_deg, p.se_deg), 1.0, 1e-12);
+  }
   // The centre: the nearest contour points are the ends of the minor axis, b away.
   p = closest_contour_point(e, 40, 90);
   EXPECT_NEAR(p.signed_distance_deg, -25.0, 1e-12);
   EXPECT_NEAR(ellipse_level(e, p.pe_deg, p.se_deg), 1.0, 1e-12);
+  // A circle (a = b), from inside and outside, and an ellipse given with b > a (normalised internally).
+  p = closest_contour_point({0, 0, 10, 10, 0}, 3, 4);
+  EXPECT_NEAR(p.pe_deg, 6, 1e-12);
+  EXPECT_NEAR(p.se_deg, 8, 1e-12);
+  EXPECT_NEAR(p.signed_distance_deg, -5, 1e-12);
+  p = closest_contour_point({0, 0, 10, 10, 0}, 0, -30);
+  EXPECT_NEAR(p.se_deg, -10, 1e-12);
+  EXPECT_NEAR(p.signed_distance_deg, 20, 1e-12);
+  p = closest_contour_point({40, 90, 25, 35, 90}, 50, 100);  // M*'s ellipse again, axes swapped
+  EXPECT_NEAR(p.pe_deg, 54.03, 0.01);
+  EXPECT_NEAR(p.se_deg, 112.90, 0.01);
   // Beyond the end of the major axis: the vertex.
   p = closest_contour_point(e, 90, 90);
   EXPECT_NEAR(p.pe_deg, 75.0, 1e-12);

@@ -27,7 +27,7 @@ struct ContourPoint {
 };
 
 // The exact closest point of the ellipse's contour to (pe, se): the 1-D root of Eberly's secular equation
-// (bisection to machine precision), not a search over the contour. On a symmetry axis both mirror points are
+// (monotone Newton to machine precision), not a search over the contour. On a symmetry axis both mirror points are
 // equally close; the one on the + side of the ellipse's frame is returned (never the axis itself — the
 // seed's sign(0) bug). Throws common::Error if an axis is not positive and finite.
 ContourPoint closest_contour_point(const ZoneEllipse& e, double pe_deg, double se_deg);
