@@ -1,5 +1,6 @@
 // A muscle's path at a pose, as OpenSim's GeometryPath builds it: active points, then every PathWrap
 // applied over its range, iterated when several wraps interact.
+#include <array>
 #include <cmath>
 #include <limits>
 
@@ -104,19 +105,20 @@ int build_path(const Model& model, const Data& data, const GeometryPath& path, c
   const int wraps = static_cast<int>(path.wraps.size());
   if (wraps == 0) return 0;
 
-  std::vector<int> order(static_cast<std::size_t>(wraps));
-  for (int i = 0; i < wraps; ++i) order[static_cast<std::size_t>(i)] = i;
-  std::vector<WrapCode> result(static_cast<std::size_t>(wraps), WrapCode::no_wrap);
+  // The order is the list order, except that OpenSim's first-pass rule may swap the first two; and that rule needs
+  // only the first two wraps' last results. So no per-call arrays (live strain calls this every tick).
+  bool swapped = false;
+  std::array<WrapCode, 2> result{WrapCode::no_wrap, WrapCode::no_wrap};
   const int passes = wraps < 2 ? 1 : 8;
   double last = std::numeric_limits<double>::infinity();
   const int points = static_cast<int>(path.points.size());
 
   for (int pass = 0; pass < passes; ++pass) {
     for (int i = 0; i < wraps; ++i) {
-      const int wi = order[static_cast<std::size_t>(i)];
+      const int wi = swapped && i < 2 ? 1 - i : i;
       const PathWrap& pw = path.wraps[static_cast<std::size_t>(wi)];
       const WrapObject& wo = model.wrap_objects[static_cast<std::size_t>(pw.wrap_object)];
-      result[static_cast<std::size_t>(i)] = WrapCode::no_wrap;
+      if (i < 2) result[static_cast<std::size_t>(i)] = WrapCode::no_wrap;
       remove_wrap_nodes(nodes, wi);
       if (!wo.active) continue;
       // The range names path points (1-based, inactive ones included); -1 means the whole path.
@@ -144,7 +146,7 @@ int build_path(const Model& model, const Data& data, const GeometryPath& path, c
         BasicWrapResult<WrapDual> wd;
         if (derivatives) wd = wrap_segment_with_derivatives(wo, pw, x1, x2, wraps == 1);
         const WrapResult wr = derivatives ? values_of(wd) : wrap_segment<double>(wo, pw, x1, x2, wraps == 1);
-        result[static_cast<std::size_t>(i)] = wr.code;
+        if (i < 2) result[static_cast<std::size_t>(i)] = wr.code;
         if (wr.code == WrapCode::mandatory && wr.valid) {
           best = wr, best_after = a;
           if (derivatives) best_with_derivatives = wd;
@@ -182,7 +184,7 @@ int build_path(const Model& model, const Data& data, const GeometryPath& path, c
     last = length;
     // OpenSim's first-pass rule: if the first wrap missed and the second started inside its object, swap them.
     if (pass == 0 && wraps > 1 && result[0] == WrapCode::no_wrap && result[1] == WrapCode::inside_radius) {
-      std::swap(order[0], order[1]);
+      swapped = true;
       remove_wrap_nodes(nodes, 0);
     }
   }
