@@ -1,0 +1,117 @@
+// Map lookups and map files: one trilinear lookup with gradient on the standard grid (passive, and active with
+// 100 activation levels), and writing/reading a checksummed map file. Target (issue 5): lookup ≤ 50 ns.
+// Run: build/bench/maps_bench
+#include <benchmark/benchmark.h>
+
+#include <unistd.h>
+
+#include <cmath>
+#include <filesystem>
+#include <random>
+#include <vector>
+
+#include "cuffwatch/maps/map_file.hpp"
+#include "cuffwatch/maps/scalar_map.hpp"
+
+using namespace cuffwatch::maps;
+
+namespace {
+
+ScalarMap smooth_map(std::vector<double> levels) {
+  ScalarMap m(cuffwatch::common::PoseGrid::standard(), std::move(levels),
+              {"tendon_strain", "percent", "Supraspinatus_A", "element", "", {}});
+  for (std::size_t n = 0; n < m.values.size(); ++n) m.values[n] = std::sin(0.001 * static_cast<double>(n));
+  return m;
+}
+
+// Random poses inside the grid (and activations), drawn up front so the loop times the lookup only; 4096 of
+// them cycle through so successive lookups hit different cells, as a moving arm's do not (a pessimistic cache).
+struct Queries {
+  std::vector<double> ar, pe, se, act;
+  explicit Queries(std::size_t n) {
+    std::mt19937_64 rng(42);
+    std::uniform_real_distribution<double> a(-90, 98), p(-20, 156), s(0, 140), u(0, 0.495);
+    for (std::size_t i = 0; i < n; ++i) ar.push_back(a(rng)), pe.push_back(p(rng)), se.push_back(s(rng)), act.push_back(u(rng));
+  }
+};
+
+void BM_MapSamplePassive(benchmark::State& state) {
+  const ScalarMap m = smooth_map({});
+  const Queries q(4096);
+  std::size_t i = 0;
+  for (auto _ : state) {
+    const MapSample s = m.sample(q.ar[i], q.pe[i], q.se[i]);
+    benchmark::DoNotOptimize(s);
+    i = (i + 1) & 4095;
+  }
+}
+BENCHMARK(BM_MapSamplePassive)->Unit(benchmark::kNanosecond);
+
+void BM_MapSampleActive100Levels(benchmark::State& state) {
+  const ScalarMap m = smooth_map(default_activation_levels());
+  const Queries q(4096);
+  std::size_t i = 0;
+  for (auto _ : state) {
+    const MapSample s = m.sample(q.ar[i], q.pe[i], q.se[i], q.act[i]);
+    benchmark::DoNotOptimize(s);
+    i = (i + 1) & 4095;
+  }
+}
+BENCHMARK(BM_MapSampleActive100Levels)->Unit(benchmark::kNanosecond);
+
+// A moving arm: successive lookups 0.05° apart (a 200 Hz tick at 10°/s), so the cells stay in cache.
+void BM_MapSamplePassiveTrajectory(benchmark::State& state) {
+  const ScalarMap m = smooth_map({});
+  std::vector<double> ar, pe;
+  for (int n = 0; n < 2048; ++n) ar.push_back(-20 + 0.05 * n), pe.push_back(40 + 0.03 * n);
+  std::size_t i = 0;
+  for (auto _ : state) {
+    const MapSample s = m.sample(ar[i], pe[i], 60);
+    benchmark::DoNotOptimize(s);
+    i = (i + 1) & 2047;
+  }
+}
+BENCHMARK(BM_MapSamplePassiveTrajectory)->Unit(benchmark::kNanosecond);
+
+// The same moving arm on the 4-D map (62 MB, so random lookups above are DRAM misses), activation drifting too.
+void BM_MapSampleActiveTrajectory(benchmark::State& state) {
+  const ScalarMap m = smooth_map(default_activation_levels());
+  std::vector<double> ar, pe, act;
+  for (int n = 0; n < 2048; ++n) ar.push_back(-20 + 0.05 * n), pe.push_back(40 + 0.03 * n), act.push_back(0.1 + 1e-4 * n);
+  std::size_t i = 0;
+  for (auto _ : state) {
+    const MapSample s = m.sample(ar[i], pe[i], 60, act[i]);
+    benchmark::DoNotOptimize(s);
+    i = (i + 1) & 2047;
+  }
+}
+BENCHMARK(BM_MapSampleActiveTrajectory)->Unit(benchmark::kNanosecond);
+
+std::string bench_path(const char* name) {
+  return (std::filesystem::temp_directory_path() / (std::string("cw_maps_bench_") + std::to_string(::getpid()) + name)).string();
+}
+
+// One passive map (77,760 values, 622 KB) written atomically with fsync, and read back with full validation.
+void BM_MapFileWritePassive(benchmark::State& state) {
+  const ScalarMap m = smooth_map({});
+  const std::string path = bench_path(".cwmap");
+  for (auto _ : state) write_map_file(path, m);
+  std::filesystem::remove(path);
+}
+BENCHMARK(BM_MapFileWritePassive)->Unit(benchmark::kMillisecond);
+
+void BM_MapFileReadPassive(benchmark::State& state) {
+  const ScalarMap m = smooth_map({});
+  const std::string path = bench_path("_read.cwmap");
+  write_map_file(path, m);
+  for (auto _ : state) {
+    const ScalarMap back = read_map_file(path);
+    benchmark::DoNotOptimize(back.values.data());
+  }
+  std::filesystem::remove(path);
+}
+BENCHMARK(BM_MapFileReadPassive)->Unit(benchmark::kMillisecond);
+
+}  // namespace
+
+BENCHMARK_MAIN();
