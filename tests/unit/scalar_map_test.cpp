@@ -5,13 +5,16 @@
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
+#include <signal.h>
 #include <sodium.h>
+#include <sys/wait.h>
 #include <unistd.h>
 
 #include <cmath>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <iostream>
 #include <random>
 #include <string>
 #include <vector>
@@ -296,6 +299,38 @@ TEST(MapFile, WriteIsAtomicAndRefusesABadMap) {
   }
   EXPECT_EQ(entries, 1);   // no temp file left behind
   EXPECT_THROW(write_map_file(dir + "no/such/dir/m.cwmap", first), MapError);
+}
+
+// A writer killed at any moment (SIGKILL, so no cleanup runs) leaves the old map or the new one, never a mix.
+TEST(MapFile, AKilledWriterNeverLeavesAHalfFile) {
+  const std::string dir = temp_dir() + "kill/";
+  std::filesystem::remove_all(dir);
+  std::filesystem::create_directories(dir);
+  const std::string path = dir + "m.cwmap";
+  const ScalarMap a = random_map(PoseGrid::standard(), {}, 20), b = random_map(PoseGrid::standard(), {}, 21);
+  write_map_file(path, a);
+  int half_written = 0;   // rounds whose kill landed mid-write (a stray temp file): shows the test bites
+  for (int round = 0; round < 8; ++round) {
+    const pid_t pid = ::fork();
+    ASSERT_GE(pid, 0);
+    if (pid == 0) {
+      try {
+        for (int n = 0;; ++n) write_map_file(path, n % 2 ? a : b);
+      } catch (...) {
+      }
+      ::_exit(2);
+    }
+    ::usleep(static_cast<useconds_t>(2000 + 1700 * round));
+    ::kill(pid, SIGKILL);
+    int status = 0;
+    ::waitpid(pid, &status, 0);
+    EXPECT_TRUE(WIFSIGNALED(status)) << "the writer stopped by itself (status " << status << ")";
+    const ScalarMap back = read_map_file(path);
+    EXPECT_TRUE(bit_equal(back.values, a.values) || bit_equal(back.values, b.values)) << "round " << round;
+    for (const auto& e : std::filesystem::directory_iterator(dir))
+      if (e.path() != path) ++half_written, std::filesystem::remove(e.path());
+  }
+  std::cout << "kills that interrupted a write: " << half_written << " of 8\n";
 }
 
 // Rebuilds a file with an edited header and a valid checksum, so each structural check is reached on its own.
