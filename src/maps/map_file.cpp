@@ -346,6 +346,14 @@ void export_npy(const ScalarMap& map, const std::string& path) {
 ScalarMap import_npy(const std::string& path, const common::PoseGrid& grid, std::vector<double> activation_levels,
                      MapInfo info) {
   ScalarMap map(grid, std::move(activation_levels), std::move(info));
+  // The size first: a damaged header cannot make the reader allocate for a shape the file does not hold.
+  std::error_code ec;
+  const auto file_size = std::filesystem::file_size(path, ec);
+  if (ec) throw MapError(path + ": cannot read the file: " + ec.message());
+  const std::uintmax_t data_size = map.expected_size() * sizeof(double);
+  if (file_size < data_size + 10 || file_size > data_size + (1u << 20))
+    throw MapError(path + ": " + std::to_string(file_size) + " bytes cannot hold the " + std::to_string(map.expected_size()) +
+                   " float64 values the grid and activation levels need");
   NpyArray a;
   try {
     a = read_npy(path);

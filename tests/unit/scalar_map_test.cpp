@@ -458,6 +458,25 @@ TEST(MapNpy, ImportChecksTheShapeAndTheFile) {
     EXPECT_THAT(e.what(), HasSubstr(source + ": shape [48, 45, 36] does not match the grid and activation levels [4, 3, 5]"));
   }
   EXPECT_THROW((void)import_npy(source, PoseGrid::standard(), {0.0, 0.5}, strain_info()), MapError);
+  const std::string ss = read_bytes(source);
+  write_bytes(dir + "cut.npy", ss.substr(0, ss.size() - 8));
+  try {
+    (void)import_npy(dir + "cut.npy", PoseGrid::standard(), {}, strain_info());
+    ADD_FAILURE() << "a truncated .npy imported";
+  } catch (const MapError& e) {
+    EXPECT_THAT(e.what(), HasSubstr(dir + "cut.npy: truncated data"));
+  }
+  write_bytes(dir + "half.npy", ss.substr(0, ss.size() / 2));
+  try {
+    (void)import_npy(dir + "half.npy", PoseGrid::standard(), {}, strain_info());
+    ADD_FAILURE() << "half a .npy imported";
+  } catch (const MapError& e) {
+    EXPECT_THAT(e.what(), HasSubstr(dir + "half.npy: 311104 bytes cannot hold the 77760 float64 values"));
+  }
+  std::string wrong_type = ss;
+  wrong_type.replace(wrong_type.find("<f8"), 3, "<f4");
+  write_bytes(dir + "f4.npy", wrong_type);
+  EXPECT_THROW((void)import_npy(dir + "f4.npy", PoseGrid::standard(), {}, strain_info()), MapError);
   write_bytes(dir + "text.npy", "not a numpy file at all");
   try {
     (void)import_npy(dir + "text.npy", PoseGrid::standard(), {}, strain_info());
