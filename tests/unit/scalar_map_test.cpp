@@ -477,6 +477,16 @@ TEST(MapNpy, ImportChecksTheShapeAndTheFile) {
   wrong_type.replace(wrong_type.find("<f8"), 3, "<f4");
   write_bytes(dir + "f4.npy", wrong_type);
   EXPECT_THROW((void)import_npy(dir + "f4.npy", PoseGrid::standard(), {}, strain_info()), MapError);
+  // A header claiming a huge shape over a few bytes of data is refused before anything is allocated.
+  std::string huge = ss.substr(0, 200);
+  huge.replace(huge.find("(48, 45, 36)"), 12, "(99999999999)");
+  write_bytes(dir + "huge.npy", huge);
+  try {
+    (void)cuffwatch::maps::read_npy(dir + "huge.npy");
+    ADD_FAILURE() << "a shape larger than the file was accepted";
+  } catch (const std::runtime_error& e) {
+    EXPECT_THAT(e.what(), HasSubstr("truncated data (the shape needs 99999999999 values, the file holds 9)"));
+  }
   write_bytes(dir + "text.npy", "not a numpy file at all");
   try {
     (void)import_npy(dir + "text.npy", PoseGrid::standard(), {}, strain_info());
