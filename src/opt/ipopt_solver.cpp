@@ -418,7 +418,8 @@ std::optional<SolveResult::DerivativeCheck> derivative_check(const std::string& 
   bool verdict = false;
   std::istringstream lines(text);
   for (std::string line; std::getline(lines, line);) {
-    if (line.rfind("*", 0) == 0) check.report += line + "\n";
+    // Flagged entries start with '*'; Ipopt's banner (first solve of a process) is rows of '*' only.
+    if (line.rfind("*", 0) == 0 && line.find_first_not_of("* \t\r") != std::string::npos) check.report += line + "\n";
     if (line.find("No errors detected by derivative checker") != std::string::npos) verdict = true;
     if (int n = 0; std::sscanf(line.c_str(), "Derivative checker detected %d error", &n) == 1) check.errors = n, verdict = true;
   }
