@@ -32,6 +32,8 @@ foreach(cv_module core imgproc imgcodecs)
   find_library(OPENCV_${cv_module}_LIBRARY opencv_${cv_module} REQUIRED)
   target_link_libraries(cuffwatch_opencv INTERFACE "${OPENCV_${cv_module}_LIBRARY}")
 endforeach()
+# Ceres 2.1 (libceres-dev): bounded least squares for the maps' sum-of-Gaussians fits; private to src/maps.
+find_package(Ceres 2.0 REQUIRED)
 
 add_compile_options(-Wall -Wextra -Wpedantic -Wshadow -Wno-unused-parameter)
 
@@ -54,7 +56,7 @@ add_library(cuffwatch_core STATIC ${CW_CORE_SOURCES} "${CW_GENERATED}/default_co
 target_include_directories(cuffwatch_core PUBLIC include "${CW_GENERATED}")
 target_link_libraries(cuffwatch_core PUBLIC nlohmann_json::nlohmann_json SQLite::SQLite3 PkgConfig::SODIUM Threads::Threads
   Eigen3::Eigen pugixml::pugixml)
-target_link_libraries(cuffwatch_core PRIVATE PkgConfig::IPOPT)
+target_link_libraries(cuffwatch_core PRIVATE PkgConfig::IPOPT Ceres::ceres)
 target_link_libraries(cuffwatch_core PUBLIC cuffwatch_opencv)
 target_compile_definitions(cuffwatch_core PRIVATE CUFFWATCH_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
 
