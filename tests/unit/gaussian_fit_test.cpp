@@ -106,6 +106,33 @@ TEST(GaussianFit, BadInputIsRefusedClearly) {
   EXPECT_THROW(fit_slice(s, 2, o), common::Error);
 }
 
+// An active map: one fit per AR slice and activation level, each the slice's own (the amplitude grows with AR
+// and level here, so a fit put at the wrong index would miss by ≥ 0.5 pp).
+TEST(GaussianFit, ActiveMapGetsOneFitPerArAndLevel) {
+  const common::PoseGrid grid({-90, 4, 3}, {-20, 4, 45}, {0, 4, 36});
+  ScalarMap m(grid, {0.0, 0.25}, {"tendon_strain", "percent", "Supraspinatus_A", "element", "", {}});
+  auto truth = [](int i, int l) {
+    SliceFit t = two_known_gaussians();
+    t.g[0].A += 0.5 * i + 1.0 * l;
+    return t;
+  };
+  for (int i = 0; i < grid.ar.count; ++i)
+    for (int l = 0; l < 2; ++l)
+      for (int j = 0; j < grid.pe.count; ++j)
+        for (int k = 0; k < grid.se.count; ++k) m.set(i, j, k, l, truth(i, l).value(grid.pe.node(j), grid.se.node(k)));
+  const MapFit fit = fit_map(m, 2);
+  ASSERT_EQ(fit.ar_count, 3);
+  ASSERT_EQ(fit.level_count, 2);
+  ASSERT_EQ(fit.slices.size(), 6u);
+  for (int i = 0; i < 3; ++i)
+    for (int l = 0; l < 2; ++l) {
+      EXPECT_LT(fit.at(i, l).rmse_pp, 1e-9) << i << " " << l;
+      EXPECT_NEAR(fit.at(i, l).value(40, 92), truth(i, l).value(40, 92), 1e-8) << i << " " << l;
+    }
+  EXPECT_LT(fit.max_rmse_pp(), 1e-9);
+  EXPECT_THROW(fit_map(m, 0), common::Error);
+}
+
 // The passive `cuff` map (max over all 8 elements) of the generic model over the whole standard grid.
 class GaussianFitCuffMap : public ::testing::Test {
  protected:
