@@ -1,0 +1,182 @@
+// cuffwatch-strain end to end (issue 5): build the generic model's supraspinatus maps and compare the exported
+// .npy with OpenSim's passive map (../shared/opensim-reference/strain-maps/SS_0.npy; issue item 1: RMSE ≤ 0.05
+// percentage points over the whole grid); render slices to PNG; on a full build, whether the seed's BATON route
+// (PE/SE 50,100 → 100,100 → 60,60 → 60,110 at AR −2°) can be joined through cuff cells below 2 % (issue item 4),
+// with every printed path checked against the exported cuff map; bad arguments get exit 2 (usage) or 1 (clear
+// message) and write nothing.
+import { test, before, after } from 'node:test';
+import assert from 'node:assert/strict';
+import { spawnSync } from 'node:child_process';
+import { existsSync, mkdtempSync, readFileSync, rmSync } from 'node:fs';
+import { tmpdir } from 'node:os';
+import path from 'node:path';
+import { repoRoot, serverBinary } from '../support/server.mjs';
+
+const tool = path.join(path.dirname(serverBinary), '..', 'tools', 'cuffwatch-strain');
+const shared = path.join(repoRoot, '..', 'shared');
+const model = path.join(shared, 'models', 'ThoracoscapularShoulderModel.osim');
+
+// float64 C-order .npy (version 1 or 2 header).
+function readNpy(file) {
+  const b = readFileSync(file);
+  const major = b[6];
+  const headerLength = major === 1 ? b.readUInt16LE(8) : b.readUInt32LE(8);
+  const start = (major === 1 ? 10 : 12) + headerLength;
+  const header = b.subarray(major === 1 ? 10 : 12, start).toString('latin1');
+  assert.match(header, /'descr': '<f8'/);
+  assert.match(header, /'fortran_order': False/);
+  const shape = header.match(/'shape': \(([^)]*)\)/)[1].split(',').filter((s) => s.trim()).map(Number);
+  const data = new Float64Array(b.buffer.slice(b.byteOffset + start, b.byteOffset + b.length));
+  return { shape, data, at: (i, j, k) => data[(i * shape[1] + j) * shape[2] + k] };
+}
+
+function run(args) {
+  return spawnSync(tool, args, { encoding: 'utf8' });
+}
+
+const pngSignature = Buffer.from([0x89, 0x50, 0x4e, 0x47, 0x0d, 0x0a, 0x1a, 0x0a]);
+function pngSize(bytes) {
+  assert.ok(bytes.subarray(0, 8).equals(pngSignature), 'not a PNG signature');
+  assert.equal(bytes.subarray(12, 16).toString('latin1'), 'IHDR');
+  return { width: bytes.readUInt32BE(16), height: bytes.readUInt32BE(20) };
+}
+
+let dir, ssDir, cuffDir;
+before(() => {
+  assert.ok(existsSync(tool), `cuffwatch-strain not built at ${tool}`);
+  dir = mkdtempSync(path.join(tmpdir(), 'cuffwatch-strain-cli-'));
+  ssDir = path.join(dir, 'ss');
+  cuffDir = path.join(dir, 'cuff');
+});
+after(() => rmSync(dir, { recursive: true, force: true }));
+
+test('build + export-npy: the supraspinatus map equals OpenSim\'s within 0.05 pp RMSE', () => {
+  const r = run(['build', model, '--out', ssDir, '--elements', 'Supraspinatus_A,Supraspinatus_P', '--threads', '2']);
+  assert.equal(r.status, 0, r.stderr);
+  assert.match(r.stderr, /100\.0 %/);             // the progress report reached the end
+  assert.match(r.stderr, /poses\/s/);
+  assert.match(r.stdout, /built 3 maps \(77760 poses, 2 threads/);
+  const index = JSON.parse(readFileSync(path.join(ssDir, 'index.json'), 'utf8'));
+  assert.deepEqual(index.maps.map((m) => m.name), ['Supraspinatus_A', 'Supraspinatus_P', 'supraspinatus']);
+  for (const m of index.maps) {
+    assert.match(m.cache_key, /^[0-9a-f]{64}$/);
+    assert.ok(existsSync(path.join(ssDir, m.file)), m.file);
+  }
+  assert.match(index.model_sha256, /^[0-9a-f]{64}$/);
+
+  const npy = path.join(dir, 'supraspinatus.npy');
+  const e = run(['export-npy', ssDir, '--element', 'supraspinatus', '--out', npy]);
+  assert.equal(e.status, 0, e.stderr);
+  const ours = readNpy(npy);
+  const theirs = readNpy(path.join(shared, 'opensim-reference', 'strain-maps', 'SS_0.npy'));
+  assert.deepEqual(ours.shape, [48, 45, 36]);
+  assert.deepEqual(theirs.shape, [48, 45, 36]);
+  let sq = 0, maxDiff = 0, where = 0;
+  for (let n = 0; n < ours.data.length; ++n) {
+    const d = Math.abs(ours.data[n] - theirs.data[n]);
+    assert.ok(Number.isFinite(ours.data[n]), `value ${n} not finite`);
+    sq += d * d;
+    if (d > maxDiff) maxDiff = d, where = n;
+  }
+  const rmse = Math.sqrt(sq / ours.data.length);
+  const [i, j, k] = [Math.floor(where / (45 * 36)), Math.floor(where / 36) % 45, where % 36];
+  console.log(`supraspinatus vs OpenSim SS_0.npy: RMSE ${rmse.toFixed(4)} pp, max ${maxDiff.toFixed(3)} pp at AR ${-90 + 4 * i}, PE ${-20 + 4 * j}, SE ${4 * k}`);
+  assert.ok(rmse <= 0.05, `RMSE ${rmse} pp > 0.05 pp (issue 5 item 1)`);
+});
+
+test('render: a PNG of the plot size; another AR gives another picture; off-node AR snaps and says so', () => {
+  const a = path.join(dir, 'ss_m2.png'), b = path.join(dir, 'ss_50.png'), c = path.join(dir, 'ss_0.png');
+  assert.equal(run(['render', ssDir, '--element', 'supraspinatus', '--ar', '-2', '--out', a]).status, 0);
+  assert.equal(run(['render', ssDir, '--element', 'supraspinatus', '--ar', '50', '--out', b]).status, 0);
+  const snapped = run(['render', ssDir, '--element', 'supraspinatus', '--ar', '0', '--out', c]);
+  assert.equal(snapped.status, 0, snapped.stderr);
+  assert.match(snapped.stderr, /AR 0 deg is not a grid node; using the nearest, -2 deg/);
+  const pa = readFileSync(a), pb = readFileSync(b);
+  // 45 × 36 cells of 8 px plus the margins for title, ticks and legend (src/maps/render.cpp).
+  assert.deepEqual(pngSize(pa), { width: 46 + 45 * 8 + 92, height: 36 + 36 * 8 + 38 });
+  assert.ok(pa.length > 5000 && pa.length < 500000, `PNG of ${pa.length} bytes`);
+  assert.ok(!pa.equals(pb), 'AR -2 and AR 50 rendered the same bytes');
+  assert.ok(pa.equals(readFileSync(c)), 'AR 0 did not render the AR -2 node');
+  // A fixed colour scale is another picture of the same slice.
+  const fixed = path.join(dir, 'ss_fixed.png');
+  assert.equal(run(['render', ssDir, '--element', 'supraspinatus', '--ar', '-2', '--scale', '0,10', '--out', fixed]).status, 0);
+  assert.ok(!readFileSync(fixed).equals(pa));
+});
+
+test('route: the seed\'s BATON waypoints at AR -2 on the passive cuff map, below 2 %', () => {
+  const r = run(['build', model, '--out', cuffDir, '--threads', '2']);
+  assert.equal(r.status, 0, r.stderr);
+  assert.match(r.stdout, /built 13 maps/);
+  const npy = path.join(dir, 'cuff.npy');
+  assert.equal(run(['export-npy', cuffDir, '--element', 'cuff', '--out', npy]).status, 0);
+  const cuff = readNpy(npy);
+  let lo = Infinity, hi = -Infinity;
+  for (const v of cuff.data) lo = Math.min(lo, v), hi = Math.max(hi, v);
+  console.log(`passive cuff map (max over 8 elements): ${lo.toFixed(3)} … ${hi.toFixed(3)} %`);
+
+  const route = run(['route', cuffDir, '--ar', '-2', '--waypoints', '50,100;100,100;60,60;60,110', '--threshold', '2']);
+  console.log(route.stdout + route.stderr);
+  assert.ok(route.status === 0 || route.status === 3, route.stderr);
+  assert.match(route.stdout, new RegExp(`over the whole map`));
+  // Off-node waypoints snap to the nearest node (a tie goes to the lower node, numpy's argmin rule).
+  assert.match(route.stderr, /waypoint \(50,100\) snapped to the nearest node \(48, 100\)/);
+  const legs = route.stdout.split('\n').filter((l) => l.startsWith('leg '));
+  assert.equal(legs.length, 3);
+  const iAr = (-2 + 90) / 4;
+  for (const leg of legs) {
+    if (/NOT joined/.test(leg)) {
+      assert.match(leg, /every path peaks at >= [\d.]+ % \(at PE -?\d+, SE \d+ deg\)/);
+      continue;
+    }
+    // Every printed cell is below 2 % on the exported map, and consecutive cells are 4-neighbours.
+    const cells = [...leg.matchAll(/\((-?\d+),(\d+)\)/g)].map((m) => [Number(m[1]), Number(m[2])]);
+    assert.ok(cells.length >= 2, leg);
+    cells.forEach(([pe, se], n) => {
+      const v = cuff.at(iAr, (pe + 20) / 4, se / 4);
+      assert.ok(v < 2, `PE ${pe} SE ${se}: ${v} % on the path`);
+      if (n > 0) assert.equal(Math.abs(pe - cells[n - 1][0]) + Math.abs(se - cells[n - 1][1]), 4, `step to (${pe},${se})`);
+    });
+  }
+  assert.equal(route.status === 0, /route: joined/.test(route.stdout));
+});
+
+test('bad arguments: usage errors exit 2, bad values exit 1 with a clear message, and nothing is written', () => {
+  const out = path.join(dir, 'never.png');
+  const unknown = run(['render', ssDir, '--element', 'Supraspinatus_X', '--ar', '-2', '--out', out]);
+  assert.equal(unknown.status, 1);
+  assert.match(unknown.stderr, /unknown element.*'Supraspinatus_X'.*Supraspinatus_A/);
+  const farAr = run(['render', ssDir, '--element', 'supraspinatus', '--ar', '120', '--out', out]);
+  assert.equal(farAr.status, 1);
+  assert.match(farAr.stderr, /AR 120 deg is outside the map's grid \(-90 \.\.\. 98 deg\)/);
+  const notBuilt = run(['render', ssDir, '--element', 'cuff', '--ar', '-2', '--out', out]);
+  assert.equal(notBuilt.status, 1);
+  assert.match(notBuilt.stderr, /cuff\.cwmap not found \(maps in .*: .*supraspinatus/);
+  const noDir = run(['export-npy', path.join(dir, 'missing'), '--element', 'cuff', '--out', path.join(dir, 'x.npy')]);
+  assert.equal(noDir.status, 1);
+  assert.match(noDir.stderr, /map directory .*missing not found/);
+  const passiveActivation = run(['render', ssDir, '--element', 'supraspinatus', '--ar', '-2', '--activation', '0.2', '--out', out]);
+  assert.equal(passiveActivation.status, 1);
+  assert.match(passiveActivation.stderr, /passive map/);
+  const noModel = run(['build', path.join(dir, 'nope.osim'), '--out', path.join(dir, 'nope')]);
+  assert.equal(noModel.status, 1);
+  assert.match(noModel.stderr, /model file .*nope\.osim not found/);
+  assert.ok(!existsSync(path.join(dir, 'nope')));
+  const unknownElementBuild = run(['build', model, '--out', path.join(dir, 'nope'), '--elements', 'Deltoid']);
+  assert.equal(unknownElementBuild.status, 1);
+  assert.match(unknownElementBuild.stderr, /'Deltoid'/);
+  assert.ok(!existsSync(path.join(dir, 'nope')));
+
+  for (const args of [['render', ssDir, '--element', 'supraspinatus', '--out', out],        // no --ar
+    ['render', ssDir, '--element', 'supraspinatus', '--ar', 'x', '--out', out],             // not a number
+    ['export-npy', ssDir, '--element', 'supraspinatus'],                                    // no --out
+    ['build', model, '--out', path.join(dir, 'nope'), '--threads', '0'],
+    ['route', ssDir, '--element', 'supraspinatus', '--ar', '-2', '--waypoints', '50;100'],
+    ['render', ssDir, '--element', 'supraspinatus', '--ar', '-2', '--out', out, '--colour', 'red'],
+    ['frobnicate', ssDir], []]) {
+    const r = run(args);
+    assert.equal(r.status, 2, `${args.join(' ')}: ${r.stderr}`);
+    assert.match(r.stderr, /usage: cuffwatch-strain/);
+  }
+  assert.ok(!existsSync(out));
+  assert.ok(!existsSync(path.join(dir, 'nope')));
+});
