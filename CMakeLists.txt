@@ -58,6 +58,9 @@ target_link_libraries(cuffwatch_core PUBLIC nlohmann_json::nlohmann_json SQLite:
   Eigen3::Eigen pugixml::pugixml)
 target_link_libraries(cuffwatch_core PRIVATE PkgConfig::IPOPT Ceres::ceres)
 target_link_libraries(cuffwatch_core PUBLIC cuffwatch_opencv)
+# zlib: the slice renderer writes its PNGs itself (src/maps/render.cpp says why).
+find_package(ZLIB REQUIRED)
+target_link_libraries(cuffwatch_core PUBLIC ZLIB::ZLIB)
 target_compile_definitions(cuffwatch_core PRIVATE CUFFWATCH_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
 
 # ---- the server ---------------------------------------------------------------------------------

@@ -10,8 +10,8 @@
 
 #include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
-#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
+#include <zlib.h>
 
 #include "cuffwatch/common/error.hpp"
 
@@ -52,6 +52,73 @@ void centred_text(cv::Mat& img, const std::string& s, cv::Point centre) {
   cv::putText(img, s, {centre.x - sz.width / 2, centre.y + sz.height / 2}, kFont, kFontScale, kInk, 1, cv::LINE_AA);
 }
 
+void put_be32(std::string& out, std::uint32_t v) {
+  const char b[4] = {char(v >> 24), char(v >> 16), char(v >> 8), char(v)};
+  out.append(b, 4);
+}
+
+void put_chunk(std::string& out, const char type[4], const std::string& data) {
+  put_be32(out, static_cast<std::uint32_t>(data.size()));
+  const std::size_t start = out.size();
+  out.append(type, 4);
+  out += data;
+  const auto* p = reinterpret_cast<const Bytef*>(out.data() + start);
+  put_be32(out, static_cast<std::uint32_t>(crc32(0L, p, static_cast<uInt>(out.size() - start))));
+}
+
+// An 8-bit RGB PNG with filter "none" on every row and one zlib stream at level 1. OpenCV's encoder (libpng)
+// spends most of a slice's render in its adaptive row filtering, ~5 ms on this machine even at level 0; the
+// heatmap is runs of flat colour, which deflate compresses well unfiltered (≈ 38 KB for a standard slice).
+// Buffers and the deflate state are kept per thread and reused: fresh half-megabyte buffers cost more in page
+// faults on this VM than the compression itself.
+struct PngScratch {
+  std::string raw, idat;
+  z_stream z{};
+  bool z_ready = false;
+  ~PngScratch() {
+    if (z_ready) deflateEnd(&z);
+  }
+};
+
+std::string encode_png_rgb(const cv::Mat& bgr) {
+  thread_local PngScratch scratch;
+  const int w = bgr.cols, h = bgr.rows;
+  std::string& raw = scratch.raw;
+  raw.resize(static_cast<std::size_t>(h) * (1 + 3 * static_cast<std::size_t>(w)));
+  char* r = raw.data();
+  for (int y = 0; y < h; ++y) {
+    *r++ = 0;   // filter type none
+    const cv::Vec3b* row = bgr.ptr<cv::Vec3b>(y);
+    for (int x = 0; x < w; ++x) *r++ = char(row[x][2]), *r++ = char(row[x][1]), *r++ = char(row[x][0]);
+  }
+  z_stream& z = scratch.z;
+  if (!scratch.z_ready) {
+    if (deflateInit(&z, 1) != Z_OK)
+      throw common::Error(common::ErrorKind::internal, "render_failed", "render: zlib could not start deflate");
+    scratch.z_ready = true;
+  } else {
+    deflateReset(&z);
+  }
+  std::string& idat = scratch.idat;
+  idat.resize(deflateBound(&z, static_cast<uLong>(raw.size())));
+  z.next_in = reinterpret_cast<Bytef*>(raw.data());
+  z.avail_in = static_cast<uInt>(raw.size());
+  z.next_out = reinterpret_cast<Bytef*>(idat.data());
+  z.avail_out = static_cast<uInt>(idat.size());
+  if (deflate(&z, Z_FINISH) != Z_STREAM_END)
+    throw common::Error(common::ErrorKind::internal, "render_failed", "render: zlib could not compress the PNG");
+  const std::size_t n = z.total_out;
+  std::string ihdr;
+  put_be32(ihdr, static_cast<std::uint32_t>(w));
+  put_be32(ihdr, static_cast<std::uint32_t>(h));
+  ihdr += std::string("\x08\x02\x00\x00\x00", 5);   // 8 bits, RGB, deflate, adaptive filtering method, no interlace
+  std::string png("\x89PNG\r\n\x1a\n", 8);
+  put_chunk(png, "IHDR", ihdr);
+  put_chunk(png, "IDAT", idat.substr(0, n));
+  put_chunk(png, "IEND", {});
+  return png;
+}
+
 }  // namespace
 
 std::string render_slice_png(const MapSlice& slice, const RenderOptions& o) {
@@ -71,7 +138,9 @@ std::string render_slice_png(const MapSlice& slice, const RenderOptions& o) {
 
   const int c = o.cell_px, np = slice.pe_count, ns = slice.se_count;
   const int pw = np * c, ph = ns * c;
-  cv::Mat img(kTop + ph + kBottom, kLeft + pw + kRight, CV_8UC3, kPaper);
+  thread_local cv::Mat img;   // reused per thread (see PngScratch)
+  img.create(kTop + ph + kBottom, kLeft + pw + kRight, CV_8UC3);
+  img.setTo(kPaper);
 
   // Values → 0…255 in image orientation (row 0 = the highest SE), coloured once, scaled up by nearest neighbour.
   cv::Mat levels(ns, np, CV_8UC1);
@@ -156,11 +225,7 @@ std::string render_slice_png(const MapSlice& slice, const RenderOptions& o) {
   }
   cv::putText(img, unit, {lx, kTop + ph + 14}, kFont, kFontScale, kInk, 1, cv::LINE_AA);
 
-  std::vector<std::uint8_t> png;
-  // Level 3: most of the size gain of the default (which costs several times the time on a slice this size).
-  if (!cv::imencode(".png", img, png, {cv::IMWRITE_PNG_COMPRESSION, 3}))
-    throw common::Error(common::ErrorKind::internal, "render_failed", "render: OpenCV could not encode the PNG");
-  return std::string(png.begin(), png.end());
+  return encode_png_rgb(img);
 }
 
 SliceF32 slice_f32(const MapSlice& slice, const SliceLabels& labels) {
