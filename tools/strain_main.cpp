@@ -192,7 +192,11 @@ int render_cmd(const std::string& dir, const std::string& name, double ar_deg, c
     const auto& lv = m.activation_levels;
     const double a = activation ? *activation : lv.front();
     if (!(a >= lv.front() - 1e-12 && a <= lv.back() + 1e-12))
-      throw common::invalid_field("activation", "activation " + std::to_string(a) + " is outside the map's levels");
+    {
+      char msg[160];
+      std::snprintf(msg, sizeof msg, "activation %g is outside the map's levels (%g ... %g)", a, lv.front(), lv.back());
+      throw common::invalid_field("activation", msg);
+    }
     l = static_cast<int>(std::min_element(lv.begin(), lv.end(), [&](double x, double y) { return std::abs(x - a) < std::abs(y - a); }) - lv.begin());
     if (!activation || std::abs(lv[l] - a) > 1e-12)
       std::fprintf(stderr, "cuffwatch-strain: using activation level %g\n", lv[l]);
@@ -223,6 +227,15 @@ int render_cmd(const std::string& dir, const std::string& name, double ar_deg, c
 // When a leg cannot be joined, the lowest threshold that would join it is found too (minimax path, Dijkstra on the
 // max value) with the cell where that path peaks: where the route is blocked.
 int route_cmd(const std::string& dir, const std::string& name, double ar_deg, const std::string& waypoints, double threshold) {
+  std::vector<std::pair<double, double>> wp_deg;   // parsed first: a malformed list is a usage error before any I/O
+  for (const std::string& w : split(waypoints, ';')) {
+    const auto xy = split(w, ',');
+    double pe = 0, se = 0;
+    if (xy.size() != 2 || !parse_number(xy[0], pe) || !parse_number(xy[1], se))
+      throw Usage{"--waypoints needs \"PE,SE;PE,SE;...\" in degrees, not '" + waypoints + "'"};
+    wp_deg.emplace_back(pe, se);
+  }
+  if (wp_deg.size() < 2) throw Usage{"--waypoints needs at least two waypoints"};
   const maps::ScalarMap m = read_named_map(dir, name);
   const int i_ar = ar_index(m, ar_deg);
   const maps::MapSlice s = maps::slice_of(m, i_ar, 0);
@@ -230,19 +243,16 @@ int route_cmd(const std::string& dir, const std::string& name, double ar_deg, co
   const int np = s.pe_count, ns = s.se_count;
   struct Cell { int i, j; };
   std::vector<Cell> wp;
-  for (const std::string& w : split(waypoints, ';')) {
-    const auto xy = split(w, ',');
-    double pe = 0, se = 0;
-    if (xy.size() != 2 || !parse_number(xy[0], pe) || !parse_number(xy[1], se))
-      throw Usage{"--waypoints needs \"PE,SE;PE,SE;...\" in degrees, not '" + waypoints + "'"};
+  for (const auto& [pe, se] : wp_deg) {
+    char w[64];
+    std::snprintf(w, sizeof w, "%g,%g", pe, se);
     bool c1 = false, c2 = false;
     const int i = common::nearest_index(m.grid.pe, pe, &c1), j = common::nearest_index(m.grid.se, se, &c2);
-    if (c1 || c2) throw common::invalid_field("waypoints", "waypoint (" + w + ") lies outside the grid");
+    if (c1 || c2) throw common::invalid_field("waypoints", "waypoint (" + std::string(w) + ") lies outside the grid");
     if (std::abs(s.pe_deg(i) - pe) > 1e-9 || std::abs(s.se_deg(j) - se) > 1e-9)
-      std::fprintf(stderr, "cuffwatch-strain: waypoint (%s) snapped to the nearest node (%g, %g)\n", w.c_str(), s.pe_deg(i), s.se_deg(j));
+      std::fprintf(stderr, "cuffwatch-strain: waypoint (%s) snapped to the nearest node (%g, %g)\n", w, s.pe_deg(i), s.se_deg(j));
     wp.push_back({i, j});
   }
-  if (wp.size() < 2) throw Usage{"--waypoints needs at least two waypoints"};
   const auto [lo, hi] = std::minmax_element(s.values.begin(), s.values.end());
   const auto [glo, ghi] = std::minmax_element(m.values.begin(), m.values.end());
   std::printf("map %s: %.3f … %.3f %% over the whole map; %.3f … %.3f %% at AR %g deg\n", name.c_str(), *glo, *ghi, *lo, *hi,

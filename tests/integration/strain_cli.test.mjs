@@ -113,6 +113,20 @@ test('route: the seed\'s BATON waypoints at AR -2 on the passive cuff map, below
   let lo = Infinity, hi = -Infinity;
   for (const v of cuff.data) lo = Math.min(lo, v), hi = Math.max(hi, v);
   console.log(`passive cuff map (max over 8 elements): ${lo.toFixed(3)} … ${hi.toFixed(3)} %`);
+  // The authors' sum-of-tendons map spans ≈ 1.1–10.9 % (issue 5 item 4): ours, the sum of the four tendon maps.
+  const tendons = ['supraspinatus', 'infraspinatus', 'subscapularis', 'teres_minor'].map((t) => {
+    const f = path.join(dir, `${t}.npy`);
+    assert.equal(run(['export-npy', cuffDir, '--element', t, '--out', f]).status, 0);
+    return readNpy(f);
+  });
+  let slo = Infinity, shi = -Infinity;
+  for (let n = 0; n < cuff.data.length; ++n) {
+    const sum = tendons.reduce((acc, t) => acc + t.data[n], 0);
+    // The cuff map is the maximum over the elements, so it never exceeds the sum of the tendons' maxima.
+    assert.ok(cuff.data[n] <= sum + 1e-12 && cuff.data[n] >= Math.max(...tendons.map((t) => t.data[n])) - 1e-12, `value ${n}`);
+    slo = Math.min(slo, sum), shi = Math.max(shi, sum);
+  }
+  console.log(`sum over the four tendon maps: ${slo.toFixed(3)} … ${shi.toFixed(3)} % (authors' sum-of-tendons map ≈ 1.1–10.9 %)`);
 
   const route = run(['route', cuffDir, '--ar', '-2', '--waypoints', '50,100;100,100;60,60;60,110', '--threshold', '2']);
   console.log(route.stdout + route.stderr);
@@ -170,7 +184,7 @@ test('bad arguments: usage errors exit 2, bad values exit 1 with a clear message
     ['render', ssDir, '--element', 'supraspinatus', '--ar', 'x', '--out', out],             // not a number
     ['export-npy', ssDir, '--element', 'supraspinatus'],                                    // no --out
     ['build', model, '--out', path.join(dir, 'nope'), '--threads', '0'],
-    ['route', ssDir, '--element', 'supraspinatus', '--ar', '-2', '--waypoints', '50;100'],
+    ['route', ssDir, '--ar', '-2', '--waypoints', '50;100'],                               // checked before the map is read
     ['render', ssDir, '--element', 'supraspinatus', '--ar', '-2', '--out', out, '--colour', 'red'],
     ['frobnicate', ssDir], []]) {
     const r = run(args);
