@@ -256,7 +256,7 @@ MapSlice slice_of(const ScalarMap& map, int i_ar, int l_activation) {
     throw MapError("slice_of: activation level index " + std::to_string(l_activation) + " outside 0 … " +
                    std::to_string(map.activation_levels.size() - 1));
   MapSlice s{.pe_start_deg = map.grid.pe.start_deg, .pe_step_deg = map.grid.pe.step_deg, .pe_count = map.grid.pe.count,
-             .se_start_deg = map.grid.se.start_deg, .se_step_deg = map.grid.se.step_deg, .se_count = map.grid.se.count};
+             .se_start_deg = map.grid.se.start_deg, .se_step_deg = map.grid.se.step_deg, .se_count = map.grid.se.count, .values = {}};
   s.values.resize(static_cast<std::size_t>(s.pe_count) * s.se_count);
   for (int j = 0; j < s.pe_count; ++j)
     for (int k = 0; k < s.se_count; ++k)
