@@ -6,7 +6,7 @@
 // message) and write nothing.
 import { test, before, after } from 'node:test';
 import assert from 'node:assert/strict';
-import { spawnSync } from 'node:child_process';
+import { spawn, spawnSync } from 'node:child_process';
 import { existsSync, mkdtempSync, readFileSync, rmSync } from 'node:fs';
 import { tmpdir } from 'node:os';
 import path from 'node:path';
@@ -193,4 +193,21 @@ test('bad arguments: usage errors exit 2, bad values exit 1 with a clear message
   }
   assert.ok(!existsSync(out));
   assert.ok(!existsSync(path.join(dir, 'nope')));
+});
+
+test('Ctrl-C cancels a build: exit 130, said on stderr, nothing written', async () => {
+  const out = path.join(dir, 'cancelled');
+  const child = spawn(tool, ['build', model, '--out', out, '--threads', '2']);
+  let stderr = '';
+  child.stderr.on('data', (d) => { stderr += d; });
+  // The full build takes ~2.5 s on 2 threads: interrupt it once the first progress line shows it is under way.
+  await new Promise((resolve) => {
+    const check = () => (/progress/.test(stderr) ? resolve() : setTimeout(check, 20));
+    check();
+  });
+  child.kill('SIGINT');
+  const code = await new Promise((resolve) => child.on('close', resolve));
+  assert.equal(code, 130, stderr);
+  assert.match(stderr, /build cancelled after \d+ of 77760 poses; nothing written/);
+  assert.ok(!existsSync(out), 'a cancelled build created its output directory');
 });
