@@ -12,6 +12,8 @@
 #include <string>
 
 #include "cuffwatch/maps/npy.hpp"
+#include "cuffwatch/maps/render.hpp"
+#include "cuffwatch/maps/zones.hpp"
 #include "cuffwatch/model/osim_reader.hpp"
 #include "cuffwatch/strain/live_strain.hpp"
 #include "cuffwatch/strain/map_builder.hpp"
@@ -135,6 +137,33 @@ TEST_F(StrainMapsFullGrid, MapsAreFiniteAndTendonsAreTheMaxOfTheirBundles) {
       }
   std::printf("passive cuff, largest step between neighbouring nodes: AR %.3f, PE %.3f, SE %.3f pp\n", step[0], step[1], step[2]);
   EXPECT_GT(hi, 0.0);
+  // The continuity bound we state (Must show 2): between neighbouring nodes 4° apart the passive cuff map changes
+  // by at most 2 pp along any axis (measured ≈ 1.6 pp; the max over 8 elements has kinks, not jumps).
+  for (double s_ : step) EXPECT_LE(s_, 2.0);
+}
+
+// Must show 3 on the real map: on every AR slice of the passive cuff map, every cell above `unsafe` (2 %) lies
+// inside some zone ellipse (recall 100 %); precision and IoU per zone are reported.
+TEST_F(StrainMapsFullGrid, ZonesOfEveryCuffSliceHoldEveryUnsafeCell) {
+  const auto& cuff = built->map("cuff");
+  int zones = 0, slices_with_zones = 0;
+  double min_precision = 1, min_iou = 1, sum_precision = 0, sum_iou = 0;
+  for (int i = 0; i < cuff.grid.ar.count; ++i) {
+    const maps::ZoneSet z = maps::compute_zones(maps::slice_of(cuff, i));
+    for (std::size_t c = 0; c < z.unsafe_mask.size(); ++c)
+      if (z.unsafe_mask[c]) ASSERT_TRUE(z.zone_mask[c]) << "AR slice " << i << ": an unsafe cell outside every zone ellipse";
+    slices_with_zones += !z.zones.empty();
+    for (const auto& zone : z.zones) {
+      EXPECT_EQ(zone.recall(), 1.0);
+      ++zones;
+      min_precision = std::min(min_precision, zone.precision), min_iou = std::min(min_iou, zone.iou);
+      sum_precision += zone.precision, sum_iou += zone.iou;
+    }
+  }
+  std::printf("passive cuff zones (unsafe 2 %%): %d zones on %d of %d AR slices, recall 100 %%; precision min %.3f mean %.3f, "
+              "IoU min %.3f mean %.3f\n", zones, slices_with_zones, cuff.grid.ar.count, min_precision,
+              zones ? sum_precision / zones : 0.0, min_iou, zones ? sum_iou / zones : 0.0);
+  EXPECT_GT(zones, 0);
 }
 
 // Only what was built can be asked for: a tendon whose elements were not all built is refused, not invented.
