@@ -17,22 +17,30 @@ std::string generalized_force_label(const Coordinate& coordinate) {
   return coordinate.name;
 }
 
-GeneralizedForceTable inverse_dynamics_over_motion(const Model& model, const MotionTable& motion, const InverseDynamicsRun& run,
-                                                   std::vector<std::string>* missing) {
+PreparedMotion prepare_motion(const Model& model, const MotionTable& motion, const CoordinatePreprocessing& preprocessing, double start_time,
+                              double end_time, const std::string& analysis, std::vector<std::string>* missing) {
   if (motion.time.empty()) throw ModelError(motion.name + ": the motion has no frames");
-  if (std::isnan(run.start_time) || std::isnan(run.end_time) || run.start_time > run.end_time) {
+  if (std::isnan(start_time) || std::isnan(end_time) || start_time > end_time) {
     char buf[128];
-    std::snprintf(buf, sizeof buf, "inverse dynamics: start time %g s is after end time %g s", run.start_time, run.end_time);
-    throw ModelError(buf);
+    std::snprintf(buf, sizeof buf, ": start time %g s is after end time %g s", start_time, end_time);
+    throw ModelError(analysis + buf);
   }
   const Eigen::MatrixXd q = coordinates_from_motion(model, motion, missing);
   std::vector<std::string> names;
   for (const Coordinate& c : model.coordinates) names.push_back(c.name);
-  const CoordinateTrajectories states = preprocess_coordinates(motion.time, q, run.preprocessing, names);
+  PreparedMotion out;
+  out.states = preprocess_coordinates(motion.time, q, preprocessing, names);
+  const double start = std::isfinite(start_time) ? start_time : motion.time.front();
+  const double end = std::isfinite(end_time) ? end_time : motion.time.back();
+  out.first = frame_at_or_before(out.states.time, start), out.last = frame_at_or_before(out.states.time, end);
+  return out;
+}
 
-  const double start = std::isfinite(run.start_time) ? run.start_time : motion.time.front();
-  const double end = std::isfinite(run.end_time) ? run.end_time : motion.time.back();
-  const std::size_t first = frame_at_or_before(states.time, start), last = frame_at_or_before(states.time, end);
+GeneralizedForceTable inverse_dynamics_over_motion(const Model& model, const MotionTable& motion, const InverseDynamicsRun& run,
+                                                   std::vector<std::string>* missing) {
+  const PreparedMotion prepared = prepare_motion(model, motion, run.preprocessing, run.start_time, run.end_time, "inverse dynamics", missing);
+  const CoordinateTrajectories& states = prepared.states;
+  const std::size_t first = prepared.first, last = prepared.last;
 
   GeneralizedForceTable out;
   for (const Coordinate& c : model.coordinates) out.columns.push_back(generalized_force_label(c));

@@ -7,6 +7,7 @@
 
 #include "cuffwatch/model/dynamics.hpp"
 #include "cuffwatch/model/kinematics.hpp"
+#include "cuffwatch/model/motion_dynamics.hpp"
 #include "cuffwatch/model/osim_reader.hpp"
 #include "cuffwatch/opt/ipopt_solver.hpp"
 
@@ -260,21 +261,11 @@ int StaticOptimizationResult::failed_frames() const {
 StaticOptimizationResult static_optimization_over_motion(const Model& model, const MotionTable& motion, const StaticOptimizationRun& run,
                                                          std::vector<std::string>* missing) {
   if (motion.time.empty()) throw ModelError(motion.name + ": the motion has no frames");
-  if (std::isnan(run.start_time) || std::isnan(run.end_time) || run.start_time > run.end_time) {
-    char buf[128];
-    std::snprintf(buf, sizeof buf, "static optimisation: start time %g s is after end time %g s", run.start_time, run.end_time);
-    throw ModelError(buf);
-  }
   StaticOptimizationSolver solver(model, run.options);   // refuses the model before the preprocessing's work
-
-  // The preprocessing and frame selection of inverse_dynamics_over_motion (motion_dynamics.cpp).
-  const Eigen::MatrixXd q = coordinates_from_motion(model, motion, missing);
-  std::vector<std::string> names;
-  for (const Coordinate& c : model.coordinates) names.push_back(c.name);
-  const CoordinateTrajectories states = preprocess_coordinates(motion.time, q, run.preprocessing, names);
-  const double start = std::isfinite(run.start_time) ? run.start_time : motion.time.front();
-  const double end = std::isfinite(run.end_time) ? run.end_time : motion.time.back();
-  const std::size_t first = frame_at_or_before(states.time, start), last = frame_at_or_before(states.time, end);
+  // The preprocessing and frame selection of inverse dynamics (motion_dynamics.hpp).
+  const PreparedMotion prepared = prepare_motion(model, motion, run.preprocessing, run.start_time, run.end_time, "static optimisation", missing);
+  const CoordinateTrajectories& states = prepared.states;
+  const std::size_t first = prepared.first, last = prepared.last;
 
   StaticOptimizationResult out;
   out.columns = solver.columns();

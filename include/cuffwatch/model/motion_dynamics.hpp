@@ -28,6 +28,16 @@ struct GeneralizedForceTable {
   Eigen::MatrixXd values;             // N·m for rotational, N for translational coordinates
 };
 
+// A motion prepared as OpenSim's analyses prepare it: coordinates preprocessed on the analysis grid and the frames
+// [first, last] that the run's start and end select. `analysis` names the caller in errors ("inverse dynamics").
+// Coordinates the motion lacks keep their default value and are listed in `missing`.
+struct PreparedMotion {
+  CoordinateTrajectories states;
+  std::size_t first = 0, last = 0;
+};
+PreparedMotion prepare_motion(const Model& model, const MotionTable& motion, const CoordinatePreprocessing& preprocessing, double start_time,
+                              double end_time, const std::string& analysis, std::vector<std::string>* missing);
+
 // OpenSim's column label of a coordinate's generalised force: "<name>_moment" (rotational), "<name>_force"
 // (translational), the bare name (coupled).
 std::string generalized_force_label(const Coordinate& coordinate);
