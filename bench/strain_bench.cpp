@@ -16,41 +16,7 @@
 #include "cuffwatch/strain/live_strain.hpp"
 #include "cuffwatch/strain/map_builder.hpp"
 
-namespace {
-std::atomic<long> g_allocations{0};
-}
-
-// glibc's own entry points, to which the counting versions forward.
-extern "C" {
-void* __libc_malloc(std::size_t);
-void* __libc_calloc(std::size_t, std::size_t);
-void* __libc_realloc(void*, std::size_t);
-void* __libc_memalign(std::size_t, std::size_t);
-void __libc_free(void*);
-
-void* malloc(std::size_t n) {
-  g_allocations.fetch_add(1, std::memory_order_relaxed);
-  return __libc_malloc(n);
-}
-void* calloc(std::size_t n, std::size_t size) {
-  g_allocations.fetch_add(1, std::memory_order_relaxed);
-  return __libc_calloc(n, size);
-}
-void* realloc(void* p, std::size_t n) {
-  g_allocations.fetch_add(1, std::memory_order_relaxed);
-  return __libc_realloc(p, n);
-}
-void* memalign(std::size_t alignment, std::size_t n) {
-  g_allocations.fetch_add(1, std::memory_order_relaxed);
-  return __libc_memalign(alignment, n);
-}
-void* aligned_alloc(std::size_t alignment, std::size_t n) { return memalign(alignment, n); }
-int posix_memalign(void** out, std::size_t alignment, std::size_t n) {
-  *out = memalign(alignment, n);
-  return *out ? 0 : 12;   // ENOMEM
-}
-void free(void* p) { __libc_free(p); }
-}
+#include "allocation_counter.hpp"
 
 using namespace cuffwatch;
 using namespace cuffwatch::strain;

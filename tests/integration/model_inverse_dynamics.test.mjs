@@ -8,18 +8,10 @@ import { existsSync, mkdtempSync, readFileSync, rmSync } from 'node:fs';
 import { tmpdir } from 'node:os';
 import path from 'node:path';
 import { repoRoot, serverBinary } from '../support/server.mjs';
+import { readTable } from '../support/files.mjs';
 
 const tool = path.join(path.dirname(serverBinary), '..', 'tools', 'cuffwatch-model');
 const arm26 = path.join(repoRoot, '..', 'shared', 'opensim-reference', 'arm26');
-
-// A .sto/.mot table: column labels after "endheader" and the numeric rows.
-function readTable(file) {
-  const lines = readFileSync(file, 'utf8').split(/\r?\n/);
-  const end = lines.findIndex((l) => l.trim() === 'endheader');
-  const columns = lines[end + 1].trim().split(/\s+/);
-  const rows = lines.slice(end + 2).filter((l) => l.trim()).map((l) => l.trim().split(/\s+/).map(Number));
-  return { columns, rows };
-}
 
 function run(args) {
   return spawnSync(tool, args, { encoding: 'utf8' });

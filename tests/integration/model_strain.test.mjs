@@ -10,31 +10,11 @@ import { existsSync, mkdtempSync, readFileSync, rmSync, writeFileSync } from 'no
 import { tmpdir } from 'node:os';
 import path from 'node:path';
 import { repoRoot, serverBinary } from '../support/server.mjs';
+import { readTable, readNpy } from '../support/files.mjs';
 
 const tool = path.join(path.dirname(serverBinary), '..', 'tools', 'cuffwatch-model');
 const shared = path.join(repoRoot, '..', 'shared');
 const model = path.join(shared, 'models', 'ThoracoscapularShoulderModel.osim');
-
-// float64 C-order .npy (version 1 or 2 header).
-function readNpy(file) {
-  const b = readFileSync(file);
-  const major = b[6];
-  const headerLength = major === 1 ? b.readUInt16LE(8) : b.readUInt32LE(8);
-  const start = (major === 1 ? 10 : 12) + headerLength;
-  const header = b.subarray(major === 1 ? 10 : 12, start).toString('latin1');
-  assert.match(header, /'descr': '<f8'/);
-  const shape = header.match(/'shape': \(([^)]*)\)/)[1].split(',').filter((s) => s.trim()).map(Number);
-  const data = new Float64Array(b.buffer.slice(b.byteOffset + start, b.byteOffset + b.length));
-  return { shape, at: (i, j, k) => data[(i * shape[1] + j) * shape[2] + k] };
-}
-
-function readTable(file) {
-  const lines = readFileSync(file, 'utf8').split(/\r?\n/);
-  const end = lines.findIndex((l) => l.trim() === 'endheader');
-  const columns = lines[end + 1].trim().split(/\s+/);
-  const rows = lines.slice(end + 2).filter((l) => l.trim()).map((l) => l.trim().split(/\s+/).map(Number));
-  return { columns, rows };
-}
 
 // Grid nodes [AR index, PE index, SE index]: AR = −90 + 4i, PE = −20 + 4j, SE = 4k degrees.
 const nodes = [[22, 15, 23], [30, 24, 6], [10, 5, 30], [40, 30, 12], [24, 10, 2], [35, 40, 33]];

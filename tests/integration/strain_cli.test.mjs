@@ -11,24 +11,11 @@ import { existsSync, mkdtempSync, readFileSync, rmSync } from 'node:fs';
 import { tmpdir } from 'node:os';
 import path from 'node:path';
 import { repoRoot, serverBinary } from '../support/server.mjs';
+import { readNpy } from '../support/files.mjs';
 
 const tool = path.join(path.dirname(serverBinary), '..', 'tools', 'cuffwatch-strain');
 const shared = path.join(repoRoot, '..', 'shared');
 const model = path.join(shared, 'models', 'ThoracoscapularShoulderModel.osim');
-
-// float64 C-order .npy (version 1 or 2 header).
-function readNpy(file) {
-  const b = readFileSync(file);
-  const major = b[6];
-  const headerLength = major === 1 ? b.readUInt16LE(8) : b.readUInt32LE(8);
-  const start = (major === 1 ? 10 : 12) + headerLength;
-  const header = b.subarray(major === 1 ? 10 : 12, start).toString('latin1');
-  assert.match(header, /'descr': '<f8'/);
-  assert.match(header, /'fortran_order': False/);
-  const shape = header.match(/'shape': \(([^)]*)\)/)[1].split(',').filter((s) => s.trim()).map(Number);
-  const data = new Float64Array(b.buffer.slice(b.byteOffset + start, b.byteOffset + b.length));
-  return { shape, data, at: (i, j, k) => data[(i * shape[1] + j) * shape[2] + k] };
-}
 
 function run(args) {
   return spawnSync(tool, args, { encoding: 'utf8' });
