@@ -113,7 +113,7 @@ Response App::handle(const Request& req, const RouteMatch& match) {
         res = error_response(http::status::not_found, "not_found", "no such endpoint: " + target->path, {}, req.version());
       }
     } else {
-      ctx.emplace(RequestContext{req, target->path, std::move(target->query), match.params, std::nullopt, {}});
+      ctx.emplace(RequestContext{req, target->path, std::move(target->query), match.params, std::nullopt, {}, match.names});
       if (!req.body().empty()) {
         // Media types compare case-insensitively; parameters (charset) and spaces around them are allowed.
         std::string type(req[http::field::content_type].substr(0, req[http::field::content_type].find(';')));

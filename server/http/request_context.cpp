@@ -1,6 +1,7 @@
 #include "http/request_context.hpp"
 
 #include <charconv>
+#include <cmath>
 
 #include "api/cursor.hpp"
 #include "cuffwatch/common/error.hpp"
@@ -46,6 +47,21 @@ std::optional<std::int64_t> RequestContext::query_int(const std::string& name, s
   auto [end, ec] = std::from_chars(s->data(), s->data() + s->size(), v);
   if (ec != std::errc() || end != s->data() + s->size() || s->empty() || v < min || v > max)
     throw bad_query(name, "'" + name + "' must be an integer from " + std::to_string(min) + " to " + std::to_string(max));
+  return v;
+}
+
+std::optional<double> RequestContext::query_double(const std::string& name, double min, double max) const {
+  auto s = query_string(name, 40);
+  if (!s) return std::nullopt;
+  double v = 0;
+  auto [end, ec] = std::from_chars(s->data(), s->data() + s->size(), v);
+  auto shortest = [](double x) {
+    char buf[32];
+    auto r = std::to_chars(buf, buf + sizeof buf, x);
+    return std::string(buf, r.ptr);
+  };
+  if (s->empty() || ec != std::errc() || end != s->data() + s->size() || !std::isfinite(v) || v < min || v > max)
+    throw bad_query(name, "'" + name + "' must be a number from " + shortest(min) + " to " + shortest(max));
   return v;
 }
 

@@ -20,6 +20,9 @@ struct RequestContext {
   std::vector<std::int64_t> params;
   std::optional<auth::Principal> principal;
   std::string bearer;   // the raw token of this request (never logged)
+  std::vector<std::string> names;   // the route's {name} segments, in order
+
+  const std::string& name(std::size_t i) const { return names.at(i); }
 
   const auth::Principal& who() const { return *principal; }
   std::int64_t param(std::size_t i) const { return params.at(i); }
@@ -31,6 +34,8 @@ struct RequestContext {
   std::optional<store::Keyset> query_cursor(const std::string& sort) const;
   std::optional<std::int64_t> query_int(const std::string& name, std::int64_t min, std::int64_t max) const;
   std::optional<bool> query_bool(const std::string& name) const;
+  // A finite decimal number in [min, max] (invalid_query naming the parameter otherwise).
+  std::optional<double> query_double(const std::string& name, double min, double max) const;
   // ISO-8601 time parameter, normalised to the stored form.
   std::optional<std::string> query_time(const std::string& name) const;
   int query_limit() const;   // limit: 1..200, default 50

@@ -1,5 +1,6 @@
 #include "http/router.hpp"
 
+#include <cctype>
 #include <charconv>
 
 namespace cuffwatch::server {
@@ -27,6 +28,13 @@ bool parse_id(std::string_view s, std::int64_t& out) {
   return ec == std::errc() && end == s.data() + s.size() && out > 0;
 }
 
+bool is_name(std::string_view s) {
+  if (s.empty() || s.size() > 64) return false;
+  for (char c : s)
+    if (!(std::isalnum(static_cast<unsigned char>(c)) || c == '_' || c == '-')) return false;
+  return true;
+}
+
 }  // namespace
 
 Route& Router::add(http::verb method, std::string pattern, Handler handler, Access access) {
@@ -48,12 +56,16 @@ RouteMatch Router::match(http::verb method, std::string_view path) const {
   for (const auto& r : routes_) {
     if (r.segments.size() != parts.size()) continue;
     std::vector<std::int64_t> params;
+    std::vector<std::string> names;
     bool ok = true;
     for (std::size_t i = 0; i < parts.size() && ok; ++i) {
       if (r.segments[i] == "{id}") {
         std::int64_t v;
         ok = parse_id(parts[i], v);
         if (ok) params.push_back(v);
+      } else if (r.segments[i] == "{name}") {
+        ok = is_name(parts[i]);
+        if (ok) names.emplace_back(parts[i]);
       } else {
         ok = r.segments[i] == parts[i];
       }
@@ -62,6 +74,7 @@ RouteMatch Router::match(http::verb method, std::string_view path) const {
     if (r.method == method) {
       result.route = &r;
       result.params = std::move(params);
+      result.names = std::move(names);
       return result;
     }
     const std::string name(http::to_string(r.method));

@@ -20,7 +20,7 @@ enum class Access { open, authenticated };
 struct Route {
   http::verb method;
   std::string pattern;
-  std::vector<std::string> segments;   // "{id}" marks a numeric parameter
+  std::vector<std::string> segments;   // "{id}" marks a numeric parameter, "{name}" a name ([A-Za-z0-9_-], ≤ 64)
   Handler handler;
   Access access = Access::authenticated;
   bool blocking = false;
@@ -28,7 +28,8 @@ struct Route {
 
 struct RouteMatch {
   const Route* route = nullptr;       // null: no route
-  std::vector<std::int64_t> params;
+  std::vector<std::int64_t> params;   // the {id} segments, in order
+  std::vector<std::string> names;     // the {name} segments, in order
   std::string allowed;                // for 405: the methods the path does support
 };
 
