@@ -1,0 +1,109 @@
+// Strain-map set builds as background jobs: one worker thread builds queued sets one at a time into the cache,
+// with progress (percent, poses/s, ETA), cancellation, one shared job per cache key, and a state-change callback.
+#pragma once
+
+#include <chrono>
+#include <condition_variable>
+#include <cstdint>
+#include <deque>
+#include <functional>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <string>
+#include <string_view>
+#include <thread>
+#include <vector>
+
+#include "cuffwatch/common/clock.hpp"
+#include "cuffwatch/model/model.hpp"
+#include "cuffwatch/strain/map_set.hpp"
+#include "cuffwatch/strain/map_set_cache.hpp"
+
+namespace cuffwatch::strain {
+
+// queued → building → ready | failed | cancelled; queued → cancelled. ready also for a set found in the cache.
+enum class JobState { queued, building, ready, failed, cancelled };
+std::string_view name(JobState s);   // "queued", "building", "ready", "failed", "cancelled"
+inline bool is_final(JobState s) { return s == JobState::ready || s == JobState::failed || s == JobState::cancelled; }
+
+struct JobStatus {
+  std::string key;                 // map_set_key(spec): the job's and the set's id
+  MapSetSpec spec;                 // canonical
+  JobState state = JobState::queued;
+  std::uint64_t job = 0;           // the job's number in this MapBuildJobs (0: found in the cache, no job ran)
+  bool from_cache = false;         // ready because the set was already on disk
+  double percent = 0;              // 100 · poses_done / poses_total; 100 when ready
+  std::size_t poses_done = 0, poses_total = 0;   // counted per build pass (grid size × passes)
+  std::size_t passes = 0;          // 1, or the element count when built element by element (memory bound)
+  double poses_per_second = 0;     // since the build started (0 until the first AR slice is done)
+  double eta_seconds = -1;         // remaining, at the current rate; -1 when unknown (queued, no rate yet), 0 final
+  std::optional<common::SystemTime> queued_at, started_at, finished_at;   // from the injected common::Clock
+  std::string error;               // failed: the message (e.g. the model lacks an element, a disk write failed)
+  std::string error_code;          // failed: common::Error code, or "internal"
+};
+
+struct MapBuildJobsOptions {
+  unsigned threads = 0;                                 // per build (0: hardware concurrency)
+  std::size_t memory_budget_bytes = std::size_t{256} << 20;   // MapSetBuildOptions::memory_budget_bytes
+  const common::Clock* clock = nullptr;                 // timestamps; nullptr: the system clock
+  // Called on every state change (queued, building, ready, failed, cancelled) of a job — not for a start() that
+  // found the set in the cache. Calls come in the order of the changes and never two at once, possibly from
+  // another thread than the one that made the change; the callback may call this object (status, start, cancel).
+  // It must stay callable until the destructor returns (which reports the cancellations it makes).
+  std::function<void(const JobStatus&)> on_change;
+};
+
+class MapBuildJobs {
+ public:
+  explicit MapBuildJobs(MapSetCache& cache, MapBuildJobsOptions options = {});
+  // Cancels every queued and building job (reported through on_change) and joins the worker.
+  ~MapBuildJobs();
+  MapBuildJobs(const MapBuildJobs&) = delete;
+  MapBuildJobs& operator=(const MapBuildJobs&) = delete;
+
+  // Returns at once. The spec is made canonical and validated, and the model checked to have every element
+  // (common::Error naming the field / model::ModelError naming the element; nothing is created then). Already
+  // in the cache: a ready status (from_cache, no job). A job of the same key queued or building: that job's
+  // status. Otherwise a new queued job (a failed or cancelled one of that key is replaced). `model` must be the
+  // file spec.model_sha256 names; the job holds it until it ends.
+  JobStatus start(std::shared_ptr<const model::Model> model, MapSetSpec spec);
+
+  // The newest job of that key, or ready from_cache when the set is on disk; nullopt when neither. A ready job
+  // whose set has been removed from the cache since is forgotten (nullopt).
+  std::optional<JobStatus> status(const std::string& key) const;
+  // Every job this object knows (queued and building first, in queue order; then finished ones by key).
+  std::vector<JobStatus> list() const;
+  // A queued job is dropped, a building one stops before its next AR slice; either ends cancelled and nothing
+  // of it is stored. False when no queued or building job has that key.
+  bool cancel(const std::string& key);
+  // Blocks until the key's job is final or `timeout` passes; returns its status then (nullopt as status()).
+  std::optional<JobStatus> wait(const std::string& key, std::chrono::milliseconds timeout) const;
+
+  MapSetCache& cache() const { return cache_; }
+
+ private:
+  struct Job;
+  void run();
+  void build(const std::shared_ptr<Job>& job);
+  JobStatus snapshot(const Job& job) const;   // needs mutex_
+  void notify(std::unique_lock<std::mutex>& lock, const std::shared_ptr<Job>& job);   // queue + deliver
+  common::SystemTime now() const;
+
+  MapSetCache& cache_;
+  MapBuildJobsOptions options_;
+  common::SystemClock system_clock_;
+  mutable std::mutex mutex_;
+  mutable std::condition_variable changed_;       // job state changes (wait) and queue pushes (worker)
+  std::deque<std::shared_ptr<Job>> queue_;        // queued jobs, oldest first
+  std::shared_ptr<Job> current_;                  // the building job
+  mutable std::map<std::string, std::shared_ptr<Job>> jobs_;   // newest job per key (status() forgets removed sets)
+  std::deque<JobStatus> events_;                  // state changes not yet delivered to on_change
+  bool delivering_ = false;
+  bool stopping_ = false;
+  std::uint64_t next_job_ = 1;
+  std::thread worker_;                            // last: started when everything above exists
+};
+
+}  // namespace cuffwatch::strain

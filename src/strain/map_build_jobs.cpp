@@ -1,0 +1,279 @@
+#include "cuffwatch/strain/map_build_jobs.hpp"
+
+#include <algorithm>
+#include <atomic>
+
+#include "cuffwatch/common/error.hpp"
+#include "cuffwatch/common/time_format.hpp"
+#include "cuffwatch/strain/live_strain.hpp"
+#include "cuffwatch/strain/map_set_build.hpp"
+
+namespace cuffwatch::strain {
+
+std::string_view name(JobState s) {
+  switch (s) {
+    case JobState::queued: return "queued";
+    case JobState::building: return "building";
+    case JobState::ready: return "ready";
+    case JobState::failed: return "failed";
+    case JobState::cancelled: return "cancelled";
+  }
+  return "unknown";
+}
+
+struct MapBuildJobs::Job {
+  std::uint64_t id = 0;
+  std::string key;
+  MapSetSpec spec;
+  std::shared_ptr<const model::Model> model;   // released when the job ends
+  std::atomic<bool> cancel{false};             // read by the builder before each AR slice
+  // The rest is guarded by MapBuildJobs::mutex_ (the builder's progress callback holds it for a few stores).
+  JobState state = JobState::queued;
+  std::size_t poses_done = 0, poses_total = 0, passes = 1;
+  double poses_per_second = 0;
+  std::optional<common::SystemTime> queued_at, started_at, finished_at;
+  std::string error, error_code;
+};
+
+namespace {
+
+JobStatus from_cache_status(const std::string& key, const MapSetManifest& m) {
+  JobStatus s;
+  s.key = key;
+  s.spec = m.spec;
+  s.state = JobState::ready;
+  s.from_cache = true;
+  s.percent = 100;
+  s.passes = 1;
+  s.poses_done = s.poses_total = m.spec.grid.size();
+  s.eta_seconds = 0;
+  if (auto t = common::parse_utc(m.created_at)) s.finished_at = *t;
+  return s;
+}
+
+}  // namespace
+
+MapBuildJobs::MapBuildJobs(MapSetCache& cache, MapBuildJobsOptions options) : cache_(cache), options_(std::move(options)) {
+  worker_ = std::thread([this] { run(); });
+}
+
+MapBuildJobs::~MapBuildJobs() {
+  {
+    std::unique_lock lock(mutex_);
+    stopping_ = true;
+    std::deque<std::shared_ptr<Job>> queued;
+    queued.swap(queue_);
+    if (current_) current_->cancel.store(true);
+    changed_.notify_all();
+    for (const auto& job : queued) {
+      job->state = JobState::cancelled;
+      job->finished_at = now();
+      job->model.reset();
+      notify(lock, job);
+    }
+  }
+  worker_.join();
+}
+
+common::SystemTime MapBuildJobs::now() const { return (options_.clock ? options_.clock : &system_clock_)->now(); }
+
+JobStatus MapBuildJobs::snapshot(const Job& job) const {
+  JobStatus s;
+  s.key = job.key;
+  s.spec = job.spec;
+  s.state = job.state;
+  s.job = job.id;
+  s.poses_done = job.poses_done;
+  s.poses_total = job.poses_total;
+  s.passes = job.passes;
+  s.poses_per_second = job.poses_per_second;
+  s.percent = job.state == JobState::ready ? 100.0
+              : job.poses_total      ? 100.0 * static_cast<double>(job.poses_done) / static_cast<double>(job.poses_total)
+                                     : 0.0;
+  if (is_final(job.state)) s.eta_seconds = 0;
+  else if (job.state == JobState::building && job.poses_per_second > 0)
+    s.eta_seconds = static_cast<double>(job.poses_total - job.poses_done) / job.poses_per_second;
+  s.queued_at = job.queued_at, s.started_at = job.started_at, s.finished_at = job.finished_at;
+  s.error = job.error, s.error_code = job.error_code;
+  return s;
+}
+
+void MapBuildJobs::notify(std::unique_lock<std::mutex>& lock, const std::shared_ptr<Job>& job) {
+  changed_.notify_all();
+  if (!options_.on_change) return;
+  events_.push_back(snapshot(*job));
+  // One deliverer at a time, in order; whoever is delivering also delivers what others queue meanwhile (so a
+  // callback that calls start() or cancel() does not deadlock or overtake).
+  if (delivering_) return;
+  delivering_ = true;
+  while (!events_.empty()) {
+    JobStatus e = std::move(events_.front());
+    events_.pop_front();
+    lock.unlock();
+    try {
+      options_.on_change(e);
+    } catch (...) {
+      // A failing observer must not stop the builds; the state itself is unaffected.
+    }
+    lock.lock();
+  }
+  delivering_ = false;
+}
+
+JobStatus MapBuildJobs::start(std::shared_ptr<const model::Model> model, MapSetSpec spec_in) {
+  const MapSetSpec spec = spec_in.canonical();
+  spec.validate();
+  const std::string key = map_set_key(spec);
+  if (!model) throw common::invalid_field("model", "map set build: no model given");
+  (void)LiveStrain(*model, spec.elements);   // the model has every element (ModelError naming it), before any job
+
+  const auto active_job = [&]() -> std::shared_ptr<Job> {
+    const auto it = jobs_.find(key);
+    return it != jobs_.end() && !is_final(it->second->state) ? it->second : nullptr;
+  };
+  {
+    std::unique_lock lock(mutex_);
+    if (stopping_) throw common::Error(common::ErrorKind::unavailable, "unavailable", "map build jobs are shutting down");
+    if (auto j = active_job()) return snapshot(*j);
+  }
+  const auto cached = cache_.find(key);   // file reads outside the lock (the builder updates progress under it)
+  std::unique_lock lock(mutex_);
+  if (stopping_) throw common::Error(common::ErrorKind::unavailable, "unavailable", "map build jobs are shutting down");
+  if (auto j = active_job()) return snapshot(*j);
+  if (cached) {
+    const auto it = jobs_.find(key);
+    if (it != jobs_.end() && it->second->state == JobState::ready) return snapshot(*it->second);
+    return from_cache_status(key, *cached);
+  }
+  auto job = std::make_shared<Job>();
+  job->id = next_job_++;
+  job->key = key;
+  job->spec = spec;
+  job->model = std::move(model);
+  job->passes = map_set_build_passes(spec, options_.memory_budget_bytes);
+  job->poses_total = spec.grid.size() * job->passes;
+  job->queued_at = now();
+  jobs_[key] = job;
+  queue_.push_back(job);
+  const JobStatus s = snapshot(*job);
+  notify(lock, job);
+  return s;
+}
+
+std::optional<JobStatus> MapBuildJobs::status(const std::string& key) const {
+  std::shared_ptr<Job> job;
+  {
+    std::lock_guard lock(mutex_);
+    const auto it = jobs_.find(key);
+    if (it != jobs_.end()) {
+      if (it->second->state != JobState::ready) return snapshot(*it->second);
+      job = it->second;
+    }
+  }
+  const auto cached = cache_.find(key);
+  if (job) {
+    if (cached) {
+      std::lock_guard lock(mutex_);
+      return snapshot(*job);
+    }
+    // The set was removed from the cache since the job built it: the job's "ready" would be a lie.
+    std::lock_guard lock(mutex_);
+    const auto it = jobs_.find(key);
+    if (it != jobs_.end() && it->second == job) jobs_.erase(it);
+    return std::nullopt;
+  }
+  if (cached) return from_cache_status(key, *cached);
+  return std::nullopt;
+}
+
+std::vector<JobStatus> MapBuildJobs::list() const {
+  std::lock_guard lock(mutex_);
+  std::vector<JobStatus> out;
+  if (current_) out.push_back(snapshot(*current_));
+  for (const auto& j : queue_) out.push_back(snapshot(*j));
+  for (const auto& [key, j] : jobs_)
+    if (is_final(j->state)) out.push_back(snapshot(*j));
+  return out;
+}
+
+bool MapBuildJobs::cancel(const std::string& key) {
+  std::unique_lock lock(mutex_);
+  const auto it = jobs_.find(key);
+  if (it == jobs_.end()) return false;
+  const std::shared_ptr<Job> job = it->second;
+  if (job->state == JobState::building) {
+    job->cancel.store(true);   // the worker reports `cancelled` once the builder has stopped
+    return true;
+  }
+  if (job->state != JobState::queued) return false;
+  queue_.erase(std::remove(queue_.begin(), queue_.end(), job), queue_.end());
+  job->state = JobState::cancelled;
+  job->finished_at = now();
+  job->model.reset();
+  notify(lock, job);
+  return true;
+}
+
+std::optional<JobStatus> MapBuildJobs::wait(const std::string& key, std::chrono::milliseconds timeout) const {
+  {
+    std::unique_lock lock(mutex_);
+    changed_.wait_for(lock, timeout, [&] {
+      const auto it = jobs_.find(key);
+      return it == jobs_.end() || is_final(it->second->state);
+    });
+  }
+  return status(key);
+}
+
+void MapBuildJobs::run() {
+  std::unique_lock lock(mutex_);
+  for (;;) {
+    changed_.wait(lock, [&] { return stopping_ || !queue_.empty(); });
+    if (stopping_) return;
+    const std::shared_ptr<Job> job = queue_.front();
+    queue_.pop_front();
+    current_ = job;
+    job->state = JobState::building;
+    job->started_at = now();
+    notify(lock, job);
+    lock.unlock();
+    build(job);
+    lock.lock();
+    current_.reset();
+    job->finished_at = now();
+    job->model.reset();
+    notify(lock, job);
+  }
+}
+
+// Runs without the lock; sets the job's final state (under the lock) for run() to report.
+void MapBuildJobs::build(const std::shared_ptr<Job>& job) {
+  const auto finish = [&](JobState state, std::string error = {}, std::string code = {}) {
+    std::lock_guard lock(mutex_);
+    job->state = state;
+    job->error = std::move(error);
+    job->error_code = std::move(code);
+    if (state == JobState::ready) job->poses_done = job->poses_total;
+  };
+  try {
+    // Built meanwhile by another process (or a job that ended just before this one was queued): nothing to do.
+    if (cache_.find(job->key)) return finish(JobState::ready);
+    MapSetBuildOptions o;
+    o.threads = options_.threads;
+    o.memory_budget_bytes = options_.memory_budget_bytes;
+    o.cancel = &job->cancel;
+    o.progress = [&](const MapBuildProgress& p) {
+      std::lock_guard lock(mutex_);
+      job->poses_done = p.done, job->poses_total = p.total;
+      job->poses_per_second = p.poses_per_second;
+    };
+    const MapSetBuildOutcome r = build_map_set(*job->model, job->spec, cache_, o);
+    finish(r.cancelled ? JobState::cancelled : JobState::ready);
+  } catch (const common::Error& e) {
+    finish(JobState::failed, e.what(), e.code());
+  } catch (const std::exception& e) {
+    finish(JobState::failed, e.what(), "internal");
+  }
+}
+
+}  // namespace cuffwatch::strain
