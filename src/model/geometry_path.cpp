@@ -199,6 +199,7 @@ int compute_path(const Model& model, const Data& data, const GeometryPath& path,
 }
 
 int compute_path_with_jacobians(const Model& model, Data& data, const GeometryPath& path, const Eigen::VectorXd& q) {
+  update_coordinate_motion(model, data, q);
   return build_path(model, data, path, q, data.path_nodes, &data);
 }
 

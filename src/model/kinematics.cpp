@@ -54,6 +54,7 @@ Transform joint_transform(const Model&, const Joint& j, const Eigen::VectorXd& q
 }
 
 void forward_kinematics(const Model& model, Data& data, const Eigen::VectorXd& q) {
+  ++data.kinematics_stamp;   // the point-Jacobian maps of the previous pose are stale
   data.body_pose[0] = Transform::Identity();
   for (std::size_t i = 0; i < model.joints.size(); ++i) {
     const auto& j = model.joints[i];
@@ -119,9 +120,112 @@ Vec3 joint_point_derivative(const Joint& j, const Eigen::VectorXd& q, int c, con
   return Vec3::Zero();
 }
 
+namespace {
+
+// joint_point_derivative(j, q, c, y) = D·y + e for each coordinate c of j (it is affine in y): the same terms,
+// gathered once per pose instead of once per point. Writes [D | e] of coordinate j.coordinates[k] to out[k].
+void joint_point_derivative_maps(const Joint& j, const Eigen::VectorXd& q, Eigen::Matrix<double, 3, 4>* out) {
+  const std::size_t n = j.coordinates.size();
+  for (std::size_t k = 0; k < n; ++k) out[k].setZero();
+  switch (j.type) {
+    case JointType::weld:
+    case JointType::free_of_kinematics:
+      return;
+    case JointType::pin: {
+      const int c = j.coordinates[0];
+      out[0].leftCols<3>() = Eigen::AngleAxisd(q[c], Vec3::UnitZ()).toRotationMatrix() * skew(Vec3::UnitZ());
+      return;
+    }
+    case JointType::scapulothoracic: {
+      const auto& cs = j.coordinates;
+      const Mat3 rw = Eigen::AngleAxisd(q[cs[3]], j.winging_axis).toRotationMatrix();
+      const Vec3 z0 = j.winging_origin - rw * j.winging_origin;   // z(y) = rw·y + z0
+      std::array<Mat3, 3> r;
+      for (int k = 0; k < 3; ++k) r[k] = Eigen::AngleAxisd(q[cs[k]], kScapulothoracicAxes[k]).toRotationMatrix();
+      const Mat3 re = r[0] * r[1] * r[2];
+      for (int i = 0; i < 3; ++i) {
+        Mat3 before = Mat3::Identity(), after = Mat3::Identity();
+        for (int k = 0; k < i; ++k) before = before * r[k];
+        for (int k = i; k < 3; ++k) after = after * r[k];
+        const Mat3 d = before * skew(kScapulothoracicAxes[i]) * after;
+        out[i].leftCols<3>() = d * rw;
+        out[i].col(3) = d * z0 + j.ellipsoid_radii.cwiseProduct(d.col(2));
+      }
+      const Mat3 w = re * skew(j.winging_axis) * rw;   // R_e·(u × rw·(y − o))
+      out[3].leftCols<3>() = w;
+      out[3].col(3) = -w * j.winging_origin;
+      return;
+    }
+    case JointType::custom: {
+      std::array<Mat3, 3> r;
+      for (int i = 0; i < 3; ++i) r[i] = Eigen::AngleAxisd(axis_amount(j.rotations[i], q), j.rotations[i].axis).toRotationMatrix();
+      for (std::size_t k = 0; k < n; ++k) {
+        const int c = j.coordinates[k];
+        for (int i = 0; i < 3; ++i) {
+          const auto& a = j.rotations[i];
+          if (a.coordinate != c) continue;
+          Mat3 before = Mat3::Identity(), after = Mat3::Identity();
+          for (int m = 0; m < i; ++m) before = before * r[m];
+          for (int m = i; m < 3; ++m) after = after * r[m];
+          out[k].leftCols<3>() += a.function.derivative(q[c]) * (before * skew(a.axis) * after);
+        }
+        for (const auto& a : j.translations)
+          if (a.coordinate == c) out[k].col(3) += a.function.derivative(q[c]) * a.axis;
+      }
+      return;
+    }
+  }
+}
+
+bool coordinate_motion_current(const Data& data, const Eigen::VectorXd& q) {
+  return data.coordinate_motion_stamp == data.kinematics_stamp && data.coordinate_motion_q.size() == q.size() &&
+         data.coordinate_motion_q == q;
+}
+
+}  // namespace
+
+void update_coordinate_motion(const Model& model, Data& data, const Eigen::VectorXd& q) {
+  if (coordinate_motion_current(data, q)) return;
+  data.coordinate_motion_stamp = ~0ULL;
+  if (data.coordinate_motion.size() != model.coordinates.size() || data.coordinate_motion_q.size() != q.size()) return;
+  std::array<Eigen::Matrix<double, 3, 4>, 8> local;
+  for (std::size_t ji = 0; ji < model.joints.size(); ++ji) {
+    const Joint& j = model.joints[ji];
+    if (j.coordinates.empty()) continue;
+    // A coordinate shared between joints, or a joint with more coordinates than this holds: leave the maps
+    // invalid, so that body_point_jacobian takes its general path.
+    if (j.coordinates.size() > local.size()) return;
+    for (int c : j.coordinates)
+      if (model.coordinates[static_cast<std::size_t>(c)].joint != static_cast<int>(ji)) return;
+    joint_point_derivative_maps(j, q, local.data());
+    // In ground: v = R_F·(D·(M⁻¹g) + e) = (R_F·D·M⁻¹_lin)·g + R_F·(D·M⁻¹_t + e).
+    const Mat3 rf = data.joint_parent_frame[ji].linear();
+    const Transform& minv = data.joint_frame_inverse[ji];
+    for (std::size_t k = 0; k < j.coordinates.size(); ++k) {
+      auto& m = data.coordinate_motion[static_cast<std::size_t>(j.coordinates[k])];
+      const Mat3 d = local[k].leftCols<3>();
+      m.leftCols<3>() = rf * d * minv.linear();
+      m.col(3) = rf * (d * minv.translation() + local[k].col(3));
+    }
+  }
+  data.coordinate_motion_q = q;
+  data.coordinate_motion_stamp = data.kinematics_stamp;
+}
+
 void body_point_jacobian(const Model& model, const Data& data, int body, const Vec3& ground_point, const Eigen::VectorXd& q,
                          Eigen::Matrix<double, 3, Eigen::Dynamic>& out) {
   out.setZero();
+  if (coordinate_motion_current(data, q)) {
+    for (int b = body; b != 0;) {
+      const Joint& j = model.joints[static_cast<std::size_t>(model.bodies[static_cast<std::size_t>(b)].parent_joint)];
+      for (int c : j.coordinates) {
+        const auto& m = data.coordinate_motion[static_cast<std::size_t>(c)];
+        out.col(c).noalias() += m.leftCols<3>() * ground_point + m.col(3);
+      }
+      b = j.parent_body;
+    }
+    return;
+  }
   for (int b = body; b != 0;) {
     const int ji = model.bodies[static_cast<std::size_t>(b)].parent_joint;
     const Joint& j = model.joints[static_cast<std::size_t>(ji)];

@@ -34,6 +34,8 @@ void Data::size_path_workspaces(const Model& m) {
   node_jacobians.assign(slots, Eigen::Matrix<double, 3, Eigen::Dynamic>::Zero(3, nq));
   arc_gradients.assign(wraps, Eigen::RowVectorXd::Zero(nq));
   path_nodes.reserve(slots);
+  coordinate_motion.assign(m.coordinates.size(), Eigen::Matrix<double, 3, 4>::Zero());
+  coordinate_motion_q = Eigen::VectorXd::Constant(nq, std::numeric_limits<double>::quiet_NaN());
 }
 
 }  // namespace cuffwatch::model

@@ -47,8 +47,13 @@ double path_length_derivative(const Model& model, Data& data, const GeometryPath
                               Eigen::Ref<Eigen::VectorXd> dl_dq);
 
 // d(position)/dq of a point fixed in `body` that is at `ground_point` now (3 × coordinates, written to `out`).
+// Fast (a 3×4 map per coordinate) once update_coordinate_motion(q) has run since the last forward_kinematics;
+// otherwise it walks the joints' derivatives itself. Same numbers either way (to rounding).
 void body_point_jacobian(const Model& model, const Data& data, int body, const Vec3& ground_point, const Eigen::VectorXd& q,
                          Eigen::Matrix<double, 3, Eigen::Dynamic>& out);
+// Gathers every joint's point derivative at q into data.coordinate_motion (a no-op when already current);
+// `data` must hold forward_kinematics(q). compute_path_with_jacobians calls it.
+void update_coordinate_motion(const Model& model, Data& data, const Eigen::VectorXd& q);
 // Adds a MovingPathPoint's own motion (its location functions; flat where its coordinate is clamped) to `out`.
 void add_moving_point_jacobian(const Data& data, const PathPoint& p, const Eigen::VectorXd& q, Eigen::Matrix<double, 3, Eigen::Dynamic>& out);
 

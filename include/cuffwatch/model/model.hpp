@@ -224,6 +224,12 @@ struct Data {
   // points of wrap w → points + 2w, +1), and d(surface length)/dq of each wrap.
   std::vector<Eigen::Matrix<double, 3, Eigen::Dynamic>> node_jacobians;
   std::vector<Eigen::RowVectorXd> arc_gradients;
+  // Per coordinate c: the velocity per unit q̇_c of a ground point g fixed on its joint's child side is
+  // [A | b]·(g, 1) — computed once per pose for the point Jacobians (kinematics.cpp), valid while
+  // kinematics_stamp (bumped by forward_kinematics) and q are those it was computed for.
+  std::vector<Eigen::Matrix<double, 3, 4>> coordinate_motion;
+  Eigen::VectorXd coordinate_motion_q;
+  unsigned long long kinematics_stamp = 0, coordinate_motion_stamp = ~0ULL;
   DynamicsWorkspace dynamics;                  // workspace of dynamics.hpp
 
  private:
