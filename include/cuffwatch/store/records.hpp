@@ -74,6 +74,45 @@ struct AuditRecord {
   std::string changes = "{}";      // JSON object
 };
 
+struct ModelRecord {
+  Id id = 0;
+  std::string name;
+  std::string kind = "uploaded";   // builtin | uploaded
+  std::string format;              // osim | cwmodel
+  std::string sha256;              // of the file's bytes, 64 lower-case hex digits
+  std::string file_name;           // as uploaded (or shipped)
+  std::string stored_path;         // relative to the data dir
+  std::int64_t size_bytes = 0;
+  std::string licence, attribution;
+  std::string summary = "{}";      // JSON object
+  std::optional<Id> uploaded_by;   // null for builtin models
+  std::string created_at;
+  bool archived = false;
+};
+
+struct MapSetRecord {
+  Id id = 0;
+  Id model_id = 0;
+  std::string cache_key;           // 64 lower-case hex digits
+  std::string kind = "passive";    // passive | active
+  std::string spec = "{}";         // JSON object
+  std::string status = "queued";   // queued | building | ready | failed | cancelled | interrupted
+  std::optional<std::string> error;
+  std::optional<Id> created_by;
+  std::string created_at;
+  std::optional<std::string> started_at, finished_at;
+  std::string directory;           // relative to the data dir
+};
+
+struct StrainSettingsRecord {
+  Id patient_id = 0;
+  std::optional<Id> model_id;      // null: the default model
+  std::string thresholds = "{}";   // JSON object per tendon {unsafe, damped}
+  std::string multipliers = "{}";  // JSON object per tendon
+  std::string updated_at;
+  std::int64_t version = 1;
+};
+
 // Keyset pagination: the sort key and id of the last row a page returned.
 struct Keyset {
   std::string key;
