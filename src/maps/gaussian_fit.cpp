@@ -233,40 +233,9 @@ SliceFit greedy_fit(const MapSlice& s, int K, const GaussianFitOptions& o) {
   return f;
 }
 
-void check_options(const GaussianFitOptions& o) {
-  auto bad = [](const char* field, const std::string& why) {
-    return common::invalid_field(std::string("gaussian_fit.") + field, std::string("Gaussian fit option ") + field + " " + why);
-  };
-  if (!(o.amplitude_bound > 0)) throw bad("amplitude_bound", "must be > 0");
-  if (!(o.sigma_min > 0) || !(o.sigma_max > o.sigma_min) || !std::isfinite(o.sigma_max))
-    throw bad("sigma_min", "must satisfy 0 < sigma_min < sigma_max < inf");
-  if (!(o.centre_margin >= 0) || !std::isfinite(o.centre_margin)) throw bad("centre_margin", "must be finite and >= 0");
-  if (o.max_iterations < 1) throw bad("max_iterations", "must be >= 1");
-  if (!(o.max_seconds_per_solve > 0)) throw bad("max_seconds_per_solve", "must be > 0");
-  if (!(o.initial_sigma > 0)) throw bad("initial_sigma", "must be > 0");
-}
-
 void check_k(int K) {
   if (K < 1)
     throw common::invalid_field("K", "Gaussian fit: the number of components K must be >= 1 (got " + std::to_string(K) + ")");
-}
-
-// The PE × SE slice at one AR index and level (render.hpp has a public one; kept local so the fit stands alone).
-MapSlice map_slice(const ScalarMap& map, int i_ar, int level) {
-  const auto& g = map.grid;
-  if (i_ar < 0 || i_ar >= g.ar.count)
-    throw MapError("Gaussian fit: AR index " + std::to_string(i_ar) + " outside 0.." + std::to_string(g.ar.count - 1), "ar");
-  if (level < 0 || level >= static_cast<int>(map.level_count()))
-    throw MapError("Gaussian fit: activation level " + std::to_string(level) + " outside 0.." +
-                       std::to_string(map.level_count() - 1), "activation");
-  MapSlice s;
-  s.pe_start_deg = g.pe.start_deg, s.pe_step_deg = g.pe.step_deg, s.pe_count = g.pe.count;
-  s.se_start_deg = g.se.start_deg, s.se_step_deg = g.se.step_deg, s.se_count = g.se.count;
-  s.values.resize(static_cast<std::size_t>(s.pe_count) * s.se_count);
-  for (int j = 0; j < s.pe_count; ++j)
-    for (int k = 0; k < s.se_count; ++k)
-      s.values[static_cast<std::size_t>(j) * s.se_count + k] = map.is_active() ? map.at(i_ar, j, k, level) : map.at(i_ar, j, k);
-  return s;
 }
 
 }  // namespace
@@ -289,9 +258,22 @@ double SliceFit::evaluate(double pe_deg, double se_deg, Eigen::Vector2d* grad, E
   return evaluate_sum(g, offset, pe_deg, se_deg, grad, hess);
 }
 
+void validate(const GaussianFitOptions& o) {
+  auto bad = [](const char* field, const std::string& why) {
+    return common::invalid_field(std::string("gaussian_fit.") + field, std::string("Gaussian fit option ") + field + " " + why);
+  };
+  if (!(o.amplitude_bound > 0)) throw bad("amplitude_bound", "must be > 0");
+  if (!(o.sigma_min > 0) || !(o.sigma_max > o.sigma_min) || !std::isfinite(o.sigma_max))
+    throw bad("sigma_min", "must satisfy 0 < sigma_min < sigma_max < inf");
+  if (!(o.centre_margin >= 0) || !std::isfinite(o.centre_margin)) throw bad("centre_margin", "must be finite and >= 0");
+  if (o.max_iterations < 1) throw bad("max_iterations", "must be >= 1");
+  if (!(o.max_seconds_per_solve > 0)) throw bad("max_seconds_per_solve", "must be > 0");
+  if (!(o.initial_sigma > 0)) throw bad("initial_sigma", "must be > 0");
+}
+
 SliceFit fit_slice(const MapSlice& slice, int K, const GaussianFitOptions& options, const SliceFit* warm_start) {
   check_k(K);
-  check_options(options);
+  validate(options);
   validate_slice(slice, "Gaussian fit slice");
   SliceFit best = greedy_fit(slice, K, options);
   if (warm_start && static_cast<int>(warm_start->g.size()) == K) {
@@ -301,32 +283,11 @@ SliceFit fit_slice(const MapSlice& slice, int K, const GaussianFitOptions& optio
   return best;
 }
 
-double MapFit::max_rmse_pp() const {
-  double m = 0;
-  for (const auto& s : slices) m = std::max(m, s.rmse_pp);
-  return m;
-}
-
-double MapFit::mean_rmse_pp() const {
-  double sum = 0;
-  for (const auto& s : slices) sum += s.rmse_pp;
-  return slices.empty() ? 0.0 : sum / static_cast<double>(slices.size());
-}
-
-MapFit fit_map(const ScalarMap& map, int K, const GaussianFitOptions& options) {
-  check_k(K);
-  map.validate("Gaussian fit map");
-  MapFit out;
-  out.K = K;
-  out.ar_count = map.grid.ar.count;
-  out.level_count = static_cast<int>(map.level_count());
-  out.slices.resize(static_cast<std::size_t>(out.ar_count) * out.level_count);
-  for (int l = 0; l < out.level_count; ++l)
-    for (int i = 0; i < out.ar_count; ++i) {
-      const SliceFit* warm = i > 0 ? &out.at(i - 1, l) : (l > 0 ? &out.at(0, l - 1) : nullptr);
-      out.slices[static_cast<std::size_t>(i) * out.level_count + l] = fit_slice(map_slice(map, i, l), K, options, warm);
-    }
-  return out;
+SliceFit refit_slice(const MapSlice& slice, const SliceFit& start, const GaussianFitOptions& options) {
+  check_k(static_cast<int>(start.g.size()));
+  validate(options);
+  validate_slice(slice, "Gaussian fit slice");
+  return solve(slice, start.g, start.offset, options);
 }
 
 KChoice choose_k(const ScalarMap& map, double max_rmse_pp, int k_max, const GaussianFitOptions& options) {

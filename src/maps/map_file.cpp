@@ -76,6 +76,50 @@ json header_json(const ScalarMap& map) {
   };
 }
 
+// The fit section: one row per slice ([AR][level] order) of 5K + 5 float64s: per component A, x0, y0, sx, sy;
+// then the offset, rmse_pp, max_abs_pp, iterations, converged (0/1).
+constexpr int kFitExtraColumns = 5;
+int fit_columns(int K) { return 5 * K + kFitExtraColumns; }
+
+json fit_options_json(const GaussianFitOptions& o) {
+  return {{"amplitude_bound", o.amplitude_bound}, {"sigma_min", o.sigma_min}, {"sigma_max", o.sigma_max},
+          {"centre_margin", o.centre_margin}, {"max_iterations", o.max_iterations},
+          {"max_seconds_per_solve", o.max_seconds_per_solve}, {"function_tolerance", o.function_tolerance},
+          {"gradient_tolerance", o.gradient_tolerance}, {"parameter_tolerance", o.parameter_tolerance},
+          {"initial_sigma", o.initial_sigma}};
+}
+
+json fit_header_json(const MapFit& f) {
+  json columns = json::array();
+  for (int k = 1; k <= f.K; ++k)
+    for (const char* c : {"A", "x0", "y0", "sx", "sy"}) columns.push_back(std::string(c) + "_" + std::to_string(k));
+  for (const char* c : {"offset", "rmse", "max_abs", "iterations", "converged"}) columns.push_back(c);
+  return {{"format", "cuffwatch.gaussian_fit"},
+          {"K", f.K},
+          {"normalisation", {{"pe_scale_deg", f.pe_scale_deg}, {"se_scale_deg", f.se_scale_deg}}},
+          {"slice_order", json::array({"ar", "activation"})},
+          {"slice_count", f.slices.size()},
+          {"columns", columns},
+          {"value_count", f.slices.size() * static_cast<std::size_t>(fit_columns(f.K))},
+          {"options", fit_options_json(f.options)}};
+}
+
+std::vector<double> fit_block(const MapFit& f) {
+  std::vector<double> out;
+  out.reserve(f.slices.size() * static_cast<std::size_t>(fit_columns(f.K)));
+  for (const SliceFit& s : f.slices) {
+    for (const auto& c : s.g) out.insert(out.end(), {c.A, c.x0, c.y0, c.sx, c.sy});
+    out.insert(out.end(), {s.offset, s.rmse_pp, s.max_abs_pp, static_cast<double>(s.iterations), s.converged ? 1.0 : 0.0});
+  }
+  return out;
+}
+
+void check_fit_belongs(const MapFit& f, const ScalarMap& map, const std::string& where) {
+  f.validate(where + ": fit");
+  if (!(f.ar == map.grid.ar)) throw MapError(where + ": fit: its AR axis is not the map's", "fit");
+  if (f.activation_levels != map.activation_levels) throw MapError(where + ": fit: its activation levels are not the map's", "fit");
+}
+
 // Field readers for the header: each failure names the file and the JSON path.
 struct HeaderReader {
   const std::string& source;
@@ -212,25 +256,33 @@ std::string read_whole_file(const std::string& path) {
 
 }  // namespace
 
-std::string encode_map(const ScalarMap& map) {
+std::string encode_map(const ScalarMap& map, const MapFit* fit) {
   map.validate("map " + map.info.element);
-  std::string header = header_json(map).dump();
+  json h = header_json(map);
+  std::vector<double> block;
+  if (fit) {
+    check_fit_belongs(*fit, map, "map " + map.info.element);
+    h["fit"] = fit_header_json(*fit);
+    block = fit_block(*fit);
+  }
+  std::string header = h.dump();
   // Pad the header with spaces (JSON whitespace) so the values start at a multiple of 8 bytes.
   while ((kPreamble + header.size()) % 8 != 0) header.push_back(' ');
   std::string out;
-  out.reserve(kPreamble + header.size() + map.values.size() * sizeof(double) + kChecksum);
+  out.reserve(kPreamble + header.size() + (map.values.size() + block.size()) * sizeof(double) + kChecksum);
   out.append(kMagic, 8);
   put_u32(out, kMapFileVersion);
   put_u64(out, header.size());
   out += header;
   append_values(out, map.values);
+  append_values(out, block);
   unsigned char sum[kChecksum];
   checksum(reinterpret_cast<const unsigned char*>(out.data()), out.size(), sum);
   out.append(reinterpret_cast<const char*>(sum), kChecksum);
   return out;
 }
 
-ScalarMap decode_map(const std::string& bytes, const std::string& source) {
+MapFileContents decode_map_file(const std::string& bytes, const std::string& source) {
   if (bytes.size() < kPreamble + kChecksum)
     throw MapError(source + ": truncated: " + std::to_string(bytes.size()) + " bytes, shorter than any map file (" +
                    std::to_string(kPreamble + kChecksum) + ")");
@@ -296,20 +348,86 @@ ScalarMap decode_map(const std::string& bytes, const std::string& source) {
   json want = json::array({map.grid.ar.count, map.grid.pe.count, map.grid.se.count});
   if (map.is_active()) want.push_back(map.activation_levels.size());
   if (shape != want) r.fail("'shape' is " + shape.dump() + " but the grid and activation levels make it " + want.dump());
+  // The optional fit section (docs/maps.md): its layout from the header, its numbers after the map's values.
+  MapFileContents out;
+  std::size_t fit_values = 0;
+  const auto fit_it = h.find("fit");
+  if (fit_it != h.end()) {
+    const json& fh = *fit_it;
+    if (!fh.is_object()) r.fail("'fit' must be an object");
+    if (r.text(fh, "format", "fit") != "cuffwatch.gaussian_fit") r.fail("'fit.format' must be \"cuffwatch.gaussian_fit\"");
+    MapFit f;
+    const std::int64_t K = r.integer(fh, "K", "fit");
+    if (K < 1 || K > 1000) r.fail("'fit.K' must be between 1 and 1000 (got " + std::to_string(K) + ")");
+    f.K = static_cast<int>(K);
+    const json& norm = r.member(fh, "normalisation", "fit");
+    f.pe_scale_deg = r.number(norm, "pe_scale_deg", "fit.normalisation");
+    f.se_scale_deg = r.number(norm, "se_scale_deg", "fit.normalisation");
+    if (r.member(fh, "slice_order", "fit") != json::array({"ar", "activation"})) r.fail("'fit.slice_order' must be [\"ar\", \"activation\"]");
+    f.ar = map.grid.ar;
+    f.ar_count = map.grid.ar.count;
+    f.activation_levels = map.activation_levels;
+    f.level_count = static_cast<int>(map.level_count());
+    const std::size_t slices = static_cast<std::size_t>(f.ar_count) * f.level_count;
+    if (r.integer(fh, "slice_count", "fit") != static_cast<std::int64_t>(slices))
+      r.fail("'fit.slice_count' must be " + std::to_string(slices) + " (AR × activation levels)");
+    fit_values = slices * static_cast<std::size_t>(fit_columns(f.K));
+    if (r.integer(fh, "value_count", "fit") != static_cast<std::int64_t>(fit_values))
+      r.fail("'fit.value_count' must be " + std::to_string(fit_values) + " (slice_count × (5K + 5))");
+    const json& opt = r.member(fh, "options", "fit");
+    f.options.amplitude_bound = r.number(opt, "amplitude_bound", "fit.options");
+    f.options.sigma_min = r.number(opt, "sigma_min", "fit.options");
+    f.options.sigma_max = r.number(opt, "sigma_max", "fit.options");
+    f.options.centre_margin = r.number(opt, "centre_margin", "fit.options");
+    const std::int64_t iters = r.integer(opt, "max_iterations", "fit.options");
+    if (iters < 1 || iters > 1'000'000'000) r.fail("'fit.options.max_iterations' must be between 1 and 1e9");
+    f.options.max_iterations = static_cast<int>(iters);
+    f.options.max_seconds_per_solve = r.number(opt, "max_seconds_per_solve", "fit.options");
+    f.options.function_tolerance = r.number(opt, "function_tolerance", "fit.options");
+    f.options.gradient_tolerance = r.number(opt, "gradient_tolerance", "fit.options");
+    f.options.parameter_tolerance = r.number(opt, "parameter_tolerance", "fit.options");
+    f.options.initial_sigma = r.number(opt, "initial_sigma", "fit.options");
+    f.slices.resize(slices);
+    out.fit = std::move(f);
+  }
   const std::size_t data_bytes = bytes.size() - kPreamble - kChecksum - header_len;
-  if (data_bytes != map.expected_size() * sizeof(double))
+  if (data_bytes != (map.expected_size() + fit_values) * sizeof(double))
     throw MapError(source + ": the file holds " + std::to_string(data_bytes / sizeof(double)) + " values, the header says " +
-                   std::to_string(count));
+                   std::to_string(count) + (fit_values ? " + " + std::to_string(fit_values) + " of the fit" : std::string()));
   map.values.resize(map.expected_size());
   read_values(bytes, kPreamble + header_len, map.values);
   map.validate(source, true);   // every value finite
-  return map;
+  if (out.fit) {
+    MapFit& f = *out.fit;
+    std::vector<double> block(fit_values);
+    read_values(bytes, kPreamble + header_len + map.values.size() * sizeof(double), block);
+    const std::size_t cols = static_cast<std::size_t>(fit_columns(f.K));
+    for (std::size_t n = 0; n < f.slices.size(); ++n) {
+      const double* row = block.data() + n * cols;
+      SliceFit& s = f.slices[n];
+      for (int k = 0; k < f.K; ++k) {
+        const double* c = row + 5 * k;
+        s.g.push_back({c[0], c[1], c[2], c[3], c[4]});
+      }
+      const double* e = row + 5 * f.K;
+      s.offset = e[0], s.rmse_pp = e[1], s.max_abs_pp = e[2];
+      if (!(e[3] >= 0 && e[3] <= 1e9 && e[3] == std::floor(e[3])) || !(e[4] == 0 || e[4] == 1))
+        throw MapError(source + ": fit: slice " + std::to_string(n) + ": iterations must be a whole number >= 0 and converged 0 or 1", "fit");
+      s.iterations = static_cast<int>(e[3]);
+      s.converged = e[4] == 1;
+    }
+    check_fit_belongs(f, map, source);
+  }
+  out.map = std::move(map);
+  return out;
 }
 
-void write_map_file(const std::string& path, const ScalarMap& map) {
+ScalarMap decode_map(const std::string& bytes, const std::string& source) { return decode_map_file(bytes, source).map; }
+
+void write_map_file(const std::string& path, const ScalarMap& map, const MapFit* fit) {
   std::string bytes;
   try {
-    bytes = encode_map(map);
+    bytes = encode_map(map, fit);
   } catch (const MapError& e) {
     throw MapError(path + ": not written: " + e.what(), e.field());
   }
@@ -317,6 +435,7 @@ void write_map_file(const std::string& path, const ScalarMap& map) {
 }
 
 ScalarMap read_map_file(const std::string& path) { return decode_map(read_whole_file(path), path); }
+MapFileContents read_map_file_with_fit(const std::string& path) { return decode_map_file(read_whole_file(path), path); }
 
 void export_npy(const ScalarMap& map, const std::string& path) {
   map.validate(path + ": not exported: map " + map.info.element);

@@ -2,9 +2,11 @@
 // authors' layout, and the cache key under which identical builds find the same file. Format: docs/maps.md.
 #pragma once
 
+#include <optional>
 #include <string>
 #include <vector>
 
+#include "cuffwatch/maps/gaussian_fit.hpp"
 #include "cuffwatch/maps/scalar_map.hpp"
 
 namespace cuffwatch::maps {
@@ -12,15 +14,26 @@ namespace cuffwatch::maps {
 inline constexpr int kMapFileVersion = 1;
 inline constexpr const char* kMapFileExtension = ".cwmap";
 
-// The file's bytes (magic, version, JSON header, float64 LE values, BLAKE2b-256 checksum) and back.
-// `source` names the bytes in error messages. Both throw MapError (the map is validated, values must be finite).
-std::string encode_map(const ScalarMap& map);
+// A map and, when the file has one, the Gaussian fit stored with it (the optional "fit" section, docs/maps.md).
+struct MapFileContents {
+  ScalarMap map;
+  std::optional<MapFit> fit;
+};
+
+// The file's bytes (magic, version, JSON header, float64 LE values, [fit block,] BLAKE2b-256 checksum) and back.
+// `source` names the bytes in error messages. Both throw MapError (the map is validated, values must be finite;
+// a fit must be valid and belong to the map: its AR axis and activation levels are the map's). Without a fit the
+// bytes are exactly those of a file written before fits were stored.
+std::string encode_map(const ScalarMap& map, const MapFit* fit = nullptr);
+MapFileContents decode_map_file(const std::string& bytes, const std::string& source);
+// The map alone (a stored fit is checked with the rest of the file, then dropped).
 ScalarMap decode_map(const std::string& bytes, const std::string& source);
 
 // Written to a temp file beside `path`, fsync'd, renamed over `path`, the directory fsync'd: a reader sees the old
 // file or the new one, never half of one. Throws MapError naming the file.
-void write_map_file(const std::string& path, const ScalarMap& map);
+void write_map_file(const std::string& path, const ScalarMap& map, const MapFit* fit = nullptr);
 ScalarMap read_map_file(const std::string& path);
+MapFileContents read_map_file_with_fit(const std::string& path);
 
 // .npy, float64 C order, shape [AR, PE, SE] (passive) or [AR, PE, SE, L] (active); written atomically too.
 void export_npy(const ScalarMap& map, const std::string& path);
