@@ -3,6 +3,8 @@
 //   cuffwatch-strain export-npy DIR --element NAME --out FILE.npy
 //   cuffwatch-strain render DIR --element NAME --ar DEG [--activation A] [--scale MIN,MAX] [--cividis] --out FILE.png
 //   cuffwatch-strain route DIR --ar DEG --waypoints "PE,SE;PE,SE;..." [--threshold PCT] [--element NAME]
+//   cuffwatch-strain fit MAPFILE [--k K] [--threads N] --out FILE   (the map with its Gaussian fit stored in it)
+//   build also takes --aggregate max|sum (how tendon and cuff maps combine their elements; default max)
 // DIR holds one map file per element/tendon/cuff (DIR/<name>.cwmap, the vocabulary's spelling) and DIR/index.json.
 // Exit codes: 0 done, 1 failure (unknown element, AR out of range, missing file, bad model), 2 usage,
 // 3 route: the waypoints cannot be joined below the threshold, 130 build cancelled (Ctrl-C).
@@ -24,6 +26,7 @@
 #include <nlohmann/json.hpp>
 
 #include "cuffwatch/common/error.hpp"
+#include "cuffwatch/maps/gaussian_fit.hpp"
 #include "cuffwatch/maps/map_file.hpp"
 #include "cuffwatch/maps/render.hpp"
 #include "cuffwatch/model/model_file.hpp"
@@ -40,6 +43,8 @@ constexpr const char* kUsage =
     "       cuffwatch-strain export-npy DIR --element NAME --out FILE.npy\n"
     "       cuffwatch-strain render DIR --element NAME --ar DEG [--activation A] [--scale MIN,MAX] [--cividis] --out FILE.png\n"
     "       cuffwatch-strain route DIR --ar DEG --waypoints \"PE,SE;PE,SE;...\" [--threshold PCT] [--element NAME]\n"
+    "       cuffwatch-strain fit MAPFILE [--k K] [--threads N] --out FILE\n"
+    "build also takes --aggregate max|sum (tendon and cuff maps: maximum or sum over their elements; default max)\n"
     "NAME: an element (Supraspinatus_A, ...), a tendon (supraspinatus, infraspinatus, subscapularis, teres_minor) or cuff\n";
 
 // Set by SIGINT/SIGTERM; the builder checks it before each AR slice (lock-free atomic: safe in a handler).
@@ -137,8 +142,9 @@ void print_progress(const strain::MapBuildProgress& p) {
 }
 
 int build_cmd(const std::string& model_path, const std::string& out_dir, const std::string& elements, bool active,
-              unsigned threads) {
+              unsigned threads, strain::Aggregate aggregate) {
   strain::MapBuildOptions o;
+  o.aggregate = aggregate;
   if (!elements.empty()) {
     o.elements.clear();
     for (const std::string& n : split(elements, ','))
@@ -220,6 +226,57 @@ int render_cmd(const std::string& dir, const std::string& name, double ar_deg, c
   const std::string png = maps::render_slice_png(maps::slice_of(m, i, l), o);
   write_atomically(out, png);
   std::printf("wrote %s (%zu bytes)\n", out.c_str(), png.size());
+  return 0;
+}
+
+// The build's bar for the fit, once per pass: pass 0 fits every slice on its own, later passes warm-start slices
+// from their neighbours' fits (maps/gaussian_fit.hpp).
+void print_fit_progress(const maps::MapFitProgress& p) {
+  const double frac = p.total ? double(p.done) / p.total : 0.0;
+  static const bool tty = ::isatty(2) != 0;
+  static int last_pass = -1, last_tenth = -1;
+  const double eta = p.slices_per_second > 0 ? (p.total - p.done) / p.slices_per_second : 0.0;
+  if (!tty) {
+    const int tenth = static_cast<int>(frac * 10);
+    if (p.pass == last_pass && tenth == last_tenth) return;
+    last_pass = p.pass, last_tenth = tenth;
+    std::fprintf(stderr, "fit pass %d: %5.1f %%  %6.1f slices/s  ETA %4.0f s\n", p.pass, 100.0 * frac, p.slices_per_second, eta);
+    return;
+  }
+  if (p.pass != last_pass && last_pass >= 0) std::fputc('\n', stderr);
+  last_pass = p.pass;
+  const int width = 30, filled = static_cast<int>(frac * width + 0.5);
+  std::fprintf(stderr, "\rfit pass %d [%.*s%*s] %5.1f %%  %6.1f slices/s  ETA %4.0f s", p.pass, filled,
+               "##############################", width - filled, "", 100.0 * frac, p.slices_per_second, eta);
+  std::fflush(stderr);
+}
+
+// Fits K Gaussians to every AR slice (and level) of a map file and writes the map with the fit stored in it.
+int fit_cmd(const std::string& map_path, int K, unsigned threads, const std::string& out) {
+  const maps::ScalarMap m = maps::read_map_file(map_path);
+  maps::MapFitOptions o;
+  o.threads = threads;
+  o.progress = print_fit_progress;
+  o.cancel = &g_cancel;
+  std::signal(SIGINT, on_signal);
+  std::signal(SIGTERM, on_signal);
+  const maps::MapFitRun r = maps::run_map_fit(m, K, o);
+  if (::isatty(2)) std::fputc('\n', stderr);
+  if (r.cancelled) {
+    std::fprintf(stderr, "cuffwatch-strain: fit cancelled; nothing written\n");
+    return 130;
+  }
+  maps::write_map_file(out, m, &r.fit);
+  std::size_t worst = 0;
+  for (std::size_t n = 0; n < r.fit.slices.size(); ++n)
+    if (r.fit.slices[n].rmse_pp > r.fit.slices[worst].rmse_pp) worst = n;
+  const int i_worst = static_cast<int>(worst) / r.fit.level_count;
+  std::printf("%s: K = %d, %zu slices, RMSE per slice max %.4f %s (AR %g deg%s), mean %.4f %s\n", m.info.element.c_str(), K,
+              r.fit.slices.size(), r.fit.max_rmse_pp(), m.info.units.c_str(), m.grid.ar.node(i_worst),
+              m.is_active() ? (", activation " + std::to_string(m.activation_levels[worst % r.fit.level_count])).c_str() : "",
+              r.fit.mean_rmse_pp(), m.info.units.c_str());
+  std::printf("fitted in %.2f s (%u threads, %d warm passes, %zu warm solves); wrote %s\n", r.seconds, r.threads, r.passes,
+              r.solves, out.c_str());
   return 0;
 }
 
@@ -323,6 +380,8 @@ int main(int argc, char** argv) {
   if (argc < 3) return std::fputs(kUsage, stderr), 2;
   const std::string command = argv[1], target = argv[2];
   std::string out, elements, element, waypoints, scale;
+  strain::Aggregate aggregate = strain::Aggregate::max;
+  double k_fit = 3;
   bool active = false, cividis = false, have_ar = false, have_activation = false;
   double ar = 0, activation = 0, threshold = 2.0, threads_d = 0;
   auto need_number = [&](int& i, double& v) {
@@ -345,6 +404,11 @@ int main(int argc, char** argv) {
       else if (a == "--ar") need_number(i, ar), have_ar = true;
       else if (a == "--activation") need_number(i, activation), have_activation = true;
       else if (a == "--threshold") need_number(i, threshold);
+      else if (a == "--aggregate" && has_value) aggregate = strain::aggregate_from_name(argv[++i], "aggregate");
+      else if (a == "--k") {
+        need_number(i, k_fit);
+        if (k_fit < 1 || k_fit > 20 || k_fit != std::floor(k_fit)) throw Usage{"--k needs a whole number 1 … 20"};
+      }
       else if (a == "--threads") {
         need_number(i, threads_d);
         if (threads_d < 1 || threads_d > 256 || threads_d != std::floor(threads_d)) throw Usage{"--threads needs a whole number 1 … 256"};
@@ -353,7 +417,11 @@ int main(int argc, char** argv) {
     }
     if (command == "build") {
       if (out.empty()) throw Usage{"build needs --out DIR"};
-      return build_cmd(target, out, elements, active, static_cast<unsigned>(threads_d));
+      return build_cmd(target, out, elements, active, static_cast<unsigned>(threads_d), aggregate);
+    }
+    if (command == "fit") {
+      if (out.empty()) throw Usage{"fit needs --out FILE"};
+      return fit_cmd(target, static_cast<int>(k_fit), static_cast<unsigned>(threads_d), out);
     }
     if (command == "export-npy") {
       if (out.empty() || element.empty()) throw Usage{"export-npy needs --element NAME and --out FILE.npy"};

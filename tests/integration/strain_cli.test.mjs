@@ -3,11 +3,12 @@
 // percentage points over the whole grid); render slices to PNG; on a full build, whether the seed's BATON route
 // (PE/SE 50,100 → 100,100 → 60,60 → 60,110 at AR −2°) can be joined through cuff cells below 2 % (issue item 4),
 // with every printed path checked against the exported cuff map; bad arguments get exit 2 (usage) or 1 (clear
-// message) and write nothing.
+// message) and write nothing; `--aggregate sum` makes a tendon map the sum of its element maps; `fit` stores a
+// Gaussian fit per AR slice with an unchanged map.
 import { test, before, after } from 'node:test';
 import assert from 'node:assert/strict';
 import { spawn, spawnSync } from 'node:child_process';
-import { existsSync, mkdtempSync, readFileSync, rmSync } from 'node:fs';
+import { existsSync, mkdirSync, mkdtempSync, readFileSync, rmSync } from 'node:fs';
 import { tmpdir } from 'node:os';
 import path from 'node:path';
 import { repoRoot, serverBinary } from '../support/server.mjs';
@@ -180,6 +181,87 @@ test('bad arguments: usage errors exit 2, bad values exit 1 with a clear message
   }
   assert.ok(!existsSync(out));
   assert.ok(!existsSync(path.join(dir, 'nope')));
+});
+
+// A .cwmap's JSON header and where its float64 block starts (docs/maps.md, "The map file").
+function readMapHeader(file) {
+  const b = readFileSync(file);
+  const length = Number(b.readBigUInt64LE(12));
+  return { header: JSON.parse(b.subarray(20, 20 + length).toString('utf8')), bytes: b, dataStart: 20 + length };
+}
+
+test('build --aggregate sum: the tendon map is the sum of its element maps, and the stored map says sum', () => {
+  const sumDir = path.join(dir, 'ss_sum');
+  const r = run(['build', model, '--out', sumDir, '--elements', 'supraspinatus', '--aggregate', 'sum', '--threads', '2']);
+  assert.equal(r.status, 0, r.stderr);
+  assert.match(r.stdout, /supraspinatus\s+sum\s/);
+  const index = JSON.parse(readFileSync(path.join(sumDir, 'index.json'), 'utf8'));
+  assert.deepEqual(index.maps.map((m) => [m.name, m.aggregate]),
+    [['Supraspinatus_A', 'element'], ['Supraspinatus_P', 'element'], ['supraspinatus', 'sum']]);
+  assert.equal(readMapHeader(path.join(sumDir, 'supraspinatus.cwmap')).header.info.aggregate, 'sum');
+  const maps = ['Supraspinatus_A', 'Supraspinatus_P', 'supraspinatus'].map((n) => {
+    const f = path.join(dir, `sum_${n}.npy`);
+    assert.equal(run(['export-npy', sumDir, '--element', n, '--out', f]).status, 0);
+    return readNpy(f).data;
+  });
+  let strictlyAbove = 0;
+  for (let n = 0; n < maps[2].length; ++n) {
+    // The builder adds in element order, A then P: the same double as A + P here, bit for bit.
+    assert.equal(maps[2][n], maps[0][n] + maps[1][n], `value ${n}`);
+    if (maps[2][n] > Math.max(maps[0][n], maps[1][n])) ++strictlyAbove;
+  }
+  assert.ok(strictlyAbove > 0, 'the sum map equals the max map everywhere: not a sum');
+  // The default is still the maximum: the tendon map of the first build is max(A, P).
+  const maxIndex = JSON.parse(readFileSync(path.join(ssDir, 'index.json'), 'utf8'));
+  assert.equal(maxIndex.maps.find((m) => m.name === 'supraspinatus').aggregate, 'max');
+  // An aggregate outside the vocabulary is refused with the accepted names; nothing is written.
+  const bad = run(['build', model, '--out', path.join(dir, 'nope'), '--elements', 'supraspinatus', '--aggregate', 'mean']);
+  assert.equal(bad.status, 1);
+  assert.match(bad.stderr, /unknown aggregate 'mean' \(accepted: max, sum\)/);
+  assert.ok(!existsSync(path.join(dir, 'nope')));
+});
+
+test('fit: every AR slice of a map file fitted, progress shown, the fit stored with the unchanged map', () => {
+  const input = path.join(ssDir, 'Supraspinatus_A.cwmap');
+  const fitDir = path.join(dir, 'fitted');
+  mkdirSync(fitDir);
+  const out = path.join(fitDir, 'Supraspinatus_A.cwmap');
+  const r = run(['fit', input, '--k', '1', '--threads', '2', '--out', out]);
+  assert.equal(r.status, 0, r.stderr);
+  assert.match(r.stderr, /fit pass 0: +100\.0 %/);
+  assert.match(r.stdout, /Supraspinatus_A: K = 1, 48 slices, RMSE per slice max [\d.]+ percent \(AR -?\d+ deg\), mean [\d.]+ percent/);
+  console.log(r.stdout.trim());
+  const before = readMapHeader(input), after = readMapHeader(out);
+  assert.equal(before.header.fit, undefined);
+  assert.equal(after.header.fit.K, 1);
+  assert.equal(after.header.fit.slice_count, 48);
+  assert.deepEqual(after.header.fit.normalisation, { pe_scale_deg: 160, se_scale_deg: 144 });
+  assert.equal(after.header.fit.value_count, 48 * 10);
+  // The map's values are the input's bytes; the fit's rows follow them, then the 32-byte checksum.
+  const n = 48 * 45 * 36 * 8;
+  assert.ok(after.bytes.subarray(after.dataStart, after.dataStart + n).equals(before.bytes.subarray(before.dataStart, before.dataStart + n)));
+  assert.equal(after.bytes.length - after.dataStart - n - 32, 48 * 10 * 8);
+  // Each slice's stored RMSE (column 'rmse') is a finite, small, non-negative error; max |err| ≥ RMSE.
+  const cols = after.header.fit.columns;
+  const rows = new Float64Array(after.bytes.buffer.slice(after.bytes.byteOffset + after.dataStart + n, after.bytes.byteOffset + after.bytes.length - 32));
+  for (let s = 0; s < 48; ++s) {
+    const rmse = rows[s * cols.length + cols.indexOf('rmse')], maxAbs = rows[s * cols.length + cols.indexOf('max_abs')];
+    assert.ok(Number.isFinite(rmse) && rmse >= 0 && rmse < 1 && maxAbs >= rmse, `slice ${s}: rmse ${rmse}, max ${maxAbs}`);
+  }
+  // The file with its fit is still a map to every other command: its export equals the unfitted map's.
+  const [fitted, plain] = [[fitDir, 'ssa_fitted.npy'], [ssDir, 'ssa_plain.npy']].map(([d, f]) => {
+    assert.equal(run(['export-npy', d, '--element', 'Supraspinatus_A', '--out', path.join(dir, f)]).status, 0);
+    return readFileSync(path.join(dir, f));
+  });
+  assert.ok(fitted.equals(plain));
+  for (const args of [['fit', input, '--k', '0', '--out', out], ['fit', input, '--k', '2.5', '--out', out], ['fit', input]]) {
+    const bad = run(args);
+    assert.equal(bad.status, 2, `${args.join(' ')}: ${bad.stderr}`);
+  }
+  const missing = run(['fit', path.join(dir, 'none.cwmap'), '--out', path.join(dir, 'none_fit.cwmap')]);
+  assert.equal(missing.status, 1);
+  assert.match(missing.stderr, /none\.cwmap: cannot open the file/);
+  assert.ok(!existsSync(path.join(dir, 'none_fit.cwmap')));
 });
 
 test('Ctrl-C cancels a build: exit 130, said on stderr, nothing written', async () => {
