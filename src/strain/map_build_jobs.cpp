@@ -118,6 +118,7 @@ void MapBuildJobs::notify(std::unique_lock<std::mutex>& lock, const std::shared_
     lock.lock();
   }
   delivering_ = false;
+  changed_.notify_all();   // wait() returns once the final state's callback has run
 }
 
 JobStatus MapBuildJobs::start(std::shared_ptr<const model::Model> model, MapSetSpec spec_in) {
@@ -219,7 +220,7 @@ std::optional<JobStatus> MapBuildJobs::wait(const std::string& key, std::chrono:
     std::unique_lock lock(mutex_);
     changed_.wait_for(lock, timeout, [&] {
       const auto it = jobs_.find(key);
-      return it == jobs_.end() || is_final(it->second->state);
+      return (it == jobs_.end() || is_final(it->second->state)) && events_.empty() && !delivering_;
     });
   }
   return status(key);
@@ -237,23 +238,24 @@ void MapBuildJobs::run() {
     job->started_at = now();
     notify(lock, job);
     lock.unlock();
-    build(job);
+    const Outcome r = build(job);
     lock.lock();
+    // The final state and its event in one critical section: wait() never sees the one without the other.
     current_.reset();
+    job->state = r.state;
+    job->error = r.error;
+    job->error_code = r.error_code;
+    if (r.state == JobState::ready) job->poses_done = job->poses_total;
     job->finished_at = now();
     job->model.reset();
     notify(lock, job);
   }
 }
 
-// Runs without the lock; sets the job's final state (under the lock) for run() to report.
-void MapBuildJobs::build(const std::shared_ptr<Job>& job) {
-  const auto finish = [&](JobState state, std::string error = {}, std::string code = {}) {
-    std::lock_guard lock(mutex_);
-    job->state = state;
-    job->error = std::move(error);
-    job->error_code = std::move(code);
-    if (state == JobState::ready) job->poses_done = job->poses_total;
+// Runs without the lock; returns the final state for run() to set and report.
+MapBuildJobs::Outcome MapBuildJobs::build(const std::shared_ptr<Job>& job) {
+  const auto finish = [](JobState state, std::string error = {}, std::string code = {}) {
+    return Outcome{state, std::move(error), std::move(code)};
   };
   try {
     // Built meanwhile by another process (or a job that ended just before this one was queued): nothing to do.
@@ -268,11 +270,11 @@ void MapBuildJobs::build(const std::shared_ptr<Job>& job) {
       job->poses_per_second = p.poses_per_second;
     };
     const MapSetBuildOutcome r = build_map_set(*job->model, job->spec, cache_, o);
-    finish(r.cancelled ? JobState::cancelled : JobState::ready);
+    return finish(r.cancelled ? JobState::cancelled : JobState::ready);
   } catch (const common::Error& e) {
-    finish(JobState::failed, e.what(), e.code());
+    return finish(JobState::failed, e.what(), e.code());
   } catch (const std::exception& e) {
-    finish(JobState::failed, e.what(), "internal");
+    return finish(JobState::failed, e.what(), "internal");
   }
 }
 

@@ -78,7 +78,8 @@ class MapBuildJobs {
   // A queued job is dropped, a building one stops before its next AR slice; either ends cancelled and nothing
   // of it is stored. False when no queued or building job has that key.
   bool cancel(const std::string& key);
-  // Blocks until the key's job is final or `timeout` passes; returns its status then (nullopt as status()).
+  // Blocks until the key's job is final and on_change has been called with that state (or `timeout` passes);
+  // returns its status then (nullopt as status()).
   std::optional<JobStatus> wait(const std::string& key, std::chrono::milliseconds timeout) const;
 
   MapSetCache& cache() const { return cache_; }
@@ -86,7 +87,11 @@ class MapBuildJobs {
  private:
   struct Job;
   void run();
-  void build(const std::shared_ptr<Job>& job);
+  struct Outcome {
+    JobState state;
+    std::string error, error_code;
+  };
+  Outcome build(const std::shared_ptr<Job>& job);
   JobStatus snapshot(const Job& job) const;   // needs mutex_
   void notify(std::unique_lock<std::mutex>& lock, const std::shared_ptr<Job>& job);   // queue + deliver
   common::SystemTime now() const;
