@@ -5,11 +5,13 @@
 //   cuffwatch-strain route DIR --ar DEG --waypoints "PE,SE;PE,SE;..." [--threshold PCT] [--element NAME]
 //   cuffwatch-strain fit MAPFILE [--k K] [--threads N] --out FILE   (the map with its Gaussian fit stored in it)
 //   build also takes --aggregate max|sum (how tendon and cuff maps combine their elements; default max)
+//   and --cache DIR (a map-set cache: reused when the set's key is there, else built into it, then copied to --out)
 // DIR holds one map file per element/tendon/cuff (DIR/<name>.cwmap, the vocabulary's spelling) and DIR/index.json.
 // Exit codes: 0 done, 1 failure (unknown element, AR out of range, missing file, bad model), 2 usage,
 // 3 route: the waypoints cannot be joined below the threshold, 130 build cancelled (Ctrl-C).
 #include <algorithm>
 #include <atomic>
+#include <chrono>
 #include <cmath>
 #include <csignal>
 #include <cstdio>
@@ -17,6 +19,7 @@
 #include <deque>
 #include <filesystem>
 #include <fstream>
+#include <memory>
 #include <queue>
 #include <sstream>
 #include <string>
@@ -30,6 +33,7 @@
 #include "cuffwatch/maps/map_file.hpp"
 #include "cuffwatch/maps/render.hpp"
 #include "cuffwatch/model/model_file.hpp"
+#include "cuffwatch/strain/map_build_jobs.hpp"
 #include "cuffwatch/strain/map_builder.hpp"
 #include "cuffwatch/strain/vocabulary.hpp"
 
@@ -45,6 +49,7 @@ constexpr const char* kUsage =
     "       cuffwatch-strain route DIR --ar DEG --waypoints \"PE,SE;PE,SE;...\" [--threshold PCT] [--element NAME]\n"
     "       cuffwatch-strain fit MAPFILE [--k K] [--threads N] --out FILE\n"
     "build also takes --aggregate max|sum (tendon and cuff maps: maximum or sum over their elements; default max)\n"
+    "  and --cache DIR (reuse the map set cached there under its key, else build it into that cache first)\n"
     "NAME: an element (Supraspinatus_A, ...), a tendon (supraspinatus, infraspinatus, subscapularis, teres_minor) or cuff\n";
 
 // Set by SIGINT/SIGTERM; the builder checks it before each AR slice (lock-free atomic: safe in a handler).
@@ -141,8 +146,58 @@ void print_progress(const strain::MapBuildProgress& p) {
   std::fflush(stderr);
 }
 
+// --cache DIR: the set comes from the map-set cache when its key is there (said on stderr), else it is built
+// through MapBuildJobs into the cache (the same progress bar; Ctrl-C cancels, nothing stored) and read back.
+strain::MapBuildResult build_through_cache(const model::Model& m, const strain::MapBuildOptions& o, const std::string& cache_dir) {
+  strain::MapSetSpec spec;
+  spec.model_sha256 = o.model_sha256;
+  spec.elements = o.elements;
+  spec.aggregate = o.aggregate;
+  spec.grid = o.grid;
+  spec.activation_levels = o.activation_levels;
+  strain::MapSetCache cache(cache_dir);
+  const std::string key = strain::map_set_key(spec);
+  strain::MapBuildResult r;
+  r.poses_total = spec.grid.size();
+  if (cache.contains(key)) {
+    std::fprintf(stderr, "cuffwatch-strain: map set %s is in the cache %s: reused, not rebuilt\n", key.c_str(), cache_dir.c_str());
+  } else {
+    strain::MapBuildJobsOptions jo;
+    jo.threads = o.threads;
+    strain::MapBuildJobs jobs(cache, jo);
+    jobs.start(std::shared_ptr<const model::Model>(&m, [](const model::Model*) {}), spec);   // m outlives jobs
+    for (;;) {
+      const auto s = jobs.wait(key, std::chrono::milliseconds(200));
+      if (!s) throw common::Error(common::ErrorKind::internal, "internal", "map set " + key + ": the build job vanished");
+      if (g_cancel.load() && !strain::is_final(s->state)) jobs.cancel(key);
+      if (s->poses_done > 0 || s->state == strain::JobState::ready) {
+        strain::MapBuildProgress p;
+        p.done = s->state == strain::JobState::ready ? s->poses_total : s->poses_done;
+        p.total = s->poses_total;
+        p.poses_per_second = s->poses_per_second;
+        print_progress(p);
+      }
+      if (s->state == strain::JobState::cancelled) {
+        r.cancelled = true;
+        r.poses_done = s->poses_done, r.poses_total = s->poses_total;
+        return r;
+      }
+      if (s->state == strain::JobState::failed) throw common::Error(common::ErrorKind::internal, s->error_code, s->error);
+      if (s->state == strain::JobState::ready) break;
+    }
+    std::fprintf(stderr, "%scuffwatch-strain: map set %s built into the cache %s\n", ::isatty(2) ? "\n" : "", key.c_str(), cache_dir.c_str());
+  }
+  const strain::MapSet set = cache.load(key);
+  for (const std::string& n : set.names()) r.maps.push_back(*set.map(n));
+  r.poses_done = r.poses_total;
+  r.seconds = set.manifest().build_seconds;
+  r.threads = set.manifest().build_threads;
+  r.unconverged = set.manifest().unconverged;
+  return r;
+}
+
 int build_cmd(const std::string& model_path, const std::string& out_dir, const std::string& elements, bool active,
-              unsigned threads, strain::Aggregate aggregate) {
+              unsigned threads, strain::Aggregate aggregate, const std::string& cache_dir = {}) {
   strain::MapBuildOptions o;
   o.aggregate = aggregate;
   if (!elements.empty()) {
@@ -164,7 +219,7 @@ int build_cmd(const std::string& model_path, const std::string& out_dir, const s
   o.cancel = &g_cancel;
   std::signal(SIGINT, on_signal);
   std::signal(SIGTERM, on_signal);
-  const strain::MapBuildResult r = strain::build_strain_maps(m, o);
+  const strain::MapBuildResult r = cache_dir.empty() ? strain::build_strain_maps(m, o) : build_through_cache(m, o, cache_dir);
   if (::isatty(2)) std::fputc('\n', stderr);
   if (r.cancelled) {
     std::fprintf(stderr, "cuffwatch-strain: build cancelled after %zu of %zu poses; nothing written\n", r.poses_done, r.poses_total);
@@ -379,7 +434,7 @@ int route_cmd(const std::string& dir, const std::string& name, double ar_deg, co
 int main(int argc, char** argv) {
   if (argc < 3) return std::fputs(kUsage, stderr), 2;
   const std::string command = argv[1], target = argv[2];
-  std::string out, elements, element, waypoints, scale;
+  std::string out, elements, element, waypoints, scale, cache_dir;
   strain::Aggregate aggregate = strain::Aggregate::max;
   double k_fit = 3;
   bool active = false, cividis = false, have_ar = false, have_activation = false;
@@ -395,6 +450,7 @@ int main(int argc, char** argv) {
       const std::string a = argv[i];
       const bool has_value = i + 1 < argc;
       if (a == "--out" && has_value) out = argv[++i];
+      else if (a == "--cache" && has_value) cache_dir = argv[++i];
       else if (a == "--elements" && has_value) elements = argv[++i];
       else if (a == "--element" && has_value) element = argv[++i];
       else if (a == "--waypoints" && has_value) waypoints = argv[++i];
@@ -417,7 +473,7 @@ int main(int argc, char** argv) {
     }
     if (command == "build") {
       if (out.empty()) throw Usage{"build needs --out DIR"};
-      return build_cmd(target, out, elements, active, static_cast<unsigned>(threads_d), aggregate);
+      return build_cmd(target, out, elements, active, static_cast<unsigned>(threads_d), aggregate, cache_dir);
     }
     if (command == "fit") {
       if (out.empty()) throw Usage{"fit needs --out FILE"};

@@ -221,6 +221,35 @@ test('build --aggregate sum: the tendon map is the sum of its element maps, and 
   assert.ok(!existsSync(path.join(dir, 'nope')));
 });
 
+test('build --cache: the second run reuses the cached map set (no rebuild) and writes identical files', () => {
+  const cache = path.join(dir, 'cache');
+  const args = (out) => ['build', model, '--out', out, '--elements', 'supraspinatus', '--threads', '2', '--cache', cache];
+  const first = run(args(path.join(dir, 'cached_1')));
+  assert.equal(first.status, 0, first.stderr);
+  assert.match(first.stderr, /100\.0 %/);   // built, through a build job, with the progress report
+  const built = first.stderr.match(/map set ([0-9a-f]{64}) built into the cache/);
+  assert.ok(built, first.stderr);
+  const key = built[1];
+  // The set in the cache (docs/strain.md): <cache>/<key>/ with one file per map and the manifest, written last.
+  const manifest = JSON.parse(readFileSync(path.join(cache, key, 'manifest.json'), 'utf8'));
+  assert.equal(manifest.key, key);
+  assert.deepEqual(manifest.maps.map((m) => m.name), ['Supraspinatus_A', 'Supraspinatus_P', 'supraspinatus']);
+  const second = run(args(path.join(dir, 'cached_2')));
+  assert.equal(second.status, 0, second.stderr);
+  assert.match(second.stderr, new RegExp(`map set ${key} is in the cache .*: reused, not rebuilt`));
+  assert.doesNotMatch(second.stderr, /progress|poses\/s\s+ETA/);
+  for (const f of ['Supraspinatus_A.cwmap', 'Supraspinatus_P.cwmap', 'supraspinatus.cwmap', 'index.json'])
+    assert.ok(readFileSync(path.join(dir, 'cached_1', f)).equals(readFileSync(path.join(dir, 'cached_2', f))), `${f} differs`);
+  // The maps equal a build without the cache, byte for byte (index.json differs there: its timing is the run's).
+  for (const f of ['Supraspinatus_A.cwmap', 'Supraspinatus_P.cwmap', 'supraspinatus.cwmap'])
+    assert.ok(readFileSync(path.join(ssDir, f)).equals(readFileSync(path.join(dir, 'cached_2', f))), `${f} differs from the direct build`);
+  // Another spec (the sum aggregate) is another set: built, not reused.
+  const sum = run([...args(path.join(dir, 'cached_sum')), '--aggregate', 'sum']);
+  assert.equal(sum.status, 0, sum.stderr);
+  assert.doesNotMatch(sum.stderr, /reused/);
+  assert.doesNotMatch(sum.stderr, new RegExp(key));
+});
+
 test('fit: every AR slice of a map file fitted, progress shown, the fit stored with the unchanged map', () => {
   const input = path.join(ssDir, 'Supraspinatus_A.cwmap');
   const fitDir = path.join(dir, 'fitted');
