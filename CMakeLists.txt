@@ -11,6 +11,8 @@ endif()
 # Where the server finds web/ when no config key says otherwise: the source tree for a build-tree run;
 # the Dockerfile installs web/ and passes its own path.
 set(CUFFWATCH_WEB_ROOT "${CMAKE_SOURCE_DIR}/web" CACHE PATH "default web root compiled into the server")
+# Likewise the shipped model files (data/models), registered as builtin models on every start.
+set(CUFFWATCH_MODELS_DIR "${CMAKE_SOURCE_DIR}/data/models" CACHE PATH "default builtin-models folder compiled into the server")
 
 find_package(PkgConfig REQUIRED)
 find_package(Threads REQUIRED)
@@ -70,13 +72,14 @@ add_library(cuffwatch_server STATIC ${CW_SERVER_SOURCES})
 target_include_directories(cuffwatch_server PUBLIC server)
 target_link_libraries(cuffwatch_server PUBLIC cuffwatch_core Boost::headers)
 target_compile_definitions(cuffwatch_server PUBLIC BOOST_ASIO_NO_DEPRECATED BOOST_BEAST_USE_STD_STRING_VIEW
-  PRIVATE CUFFWATCH_WEB_ROOT="${CUFFWATCH_WEB_ROOT}")
+  PRIVATE CUFFWATCH_WEB_ROOT="${CUFFWATCH_WEB_ROOT}" CUFFWATCH_MODELS_DIR="${CUFFWATCH_MODELS_DIR}")
 
 add_executable(cuffwatch server/main.cpp)
 target_link_libraries(cuffwatch PRIVATE cuffwatch_server)
 set_target_properties(cuffwatch PROPERTIES RUNTIME_OUTPUT_DIRECTORY "${CMAKE_BINARY_DIR}/server")
 install(TARGETS cuffwatch RUNTIME DESTINATION bin)
 install(DIRECTORY web/ DESTINATION share/cuffwatch/web)
+install(DIRECTORY data/models/ DESTINATION share/cuffwatch/models FILES_MATCHING PATTERN "*.cwmodel.json" PATTERN "README.md")
 
 add_subdirectory(tools)
 

@@ -10,7 +10,8 @@ RUN bash -c 'source /src/scripts/lib.sh \
     && rm -rf /var/lib/apt/lists/*'
 COPY . /src
 RUN cmake -S /src -B /build -DCMAKE_BUILD_TYPE=Release -DBUILD_TESTING=OFF -DCUFFWATCH_BUILD_BENCH=OFF \
-      -DCUFFWATCH_WEB_ROOT=/usr/local/share/cuffwatch/web -DCMAKE_INSTALL_PREFIX=/usr/local \
+      -DCUFFWATCH_WEB_ROOT=/usr/local/share/cuffwatch/web -DCUFFWATCH_MODELS_DIR=/usr/local/share/cuffwatch/models \
+      -DCMAKE_INSTALL_PREFIX=/usr/local \
     && cmake --build /build -j "$(nproc)" --target cuffwatch \
     && cmake --install /build --strip
 

@@ -31,6 +31,7 @@ App::App(common::Config config, std::shared_ptr<common::Clock> clock, std::files
       static_files_(resolve_web_root(config_)),
       started_(clock_->monotonic_seconds()) {
   register_routes();
+  register_builtin_models(*this);
 }
 
 void App::register_routes() {
@@ -41,6 +42,8 @@ void App::register_routes() {
   register_patient_routes(router_, *this);
   register_session_routes(router_, *this);
   register_audit_routes(router_, *this);
+  register_model_routes(router_, *this);
+  register_strain_settings_routes(router_, *this);
 }
 
 auth::KdfLimits App::kdf() const {
@@ -57,6 +60,18 @@ RouteMatch App::route(const Request& req) const {
   auto decoded = percent_decode(path);
   if (!decoded) return {};
   return router_.match(req.method(), *decoded);
+}
+
+std::uint64_t App::body_limit(const Request& req) const {
+  const auto match = route(req);
+  if (match.route && match.route->body_limit_bytes > 0) return match.route->body_limit_bytes;
+  return static_cast<std::uint64_t>(config_.server.body_limit_bytes);
+}
+
+std::uint64_t App::max_body_limit() const {
+  auto limit = static_cast<std::uint64_t>(config_.server.body_limit_bytes);
+  for (const auto& r : router_.routes()) limit = std::max(limit, r.body_limit_bytes);
+  return limit;
 }
 
 auth::Principal App::authenticate(const Request& req, std::string& bearer) {
@@ -119,8 +134,13 @@ Response App::handle(const Request& req, const RouteMatch& match) {
         std::string type(req[http::field::content_type].substr(0, req[http::field::content_type].find(';')));
         while (!type.empty() && (type.back() == ' ' || type.back() == '\t')) type.pop_back();
         for (auto& ch : type) ch = static_cast<char>(std::tolower(static_cast<unsigned char>(ch)));
-        if (type != "application/json")
-          throw Error(ErrorKind::unsupported_media_type, "unsupported_media_type", "request bodies must be application/json");
+        const auto& accepted = match.route->media_types;
+        if (accepted.empty() ? type != "application/json" : std::find(accepted.begin(), accepted.end(), type) == accepted.end()) {
+          std::string list;
+          for (const auto& t : accepted) list += (list.empty() ? "" : ", ") + t;
+          throw Error(ErrorKind::unsupported_media_type, "unsupported_media_type",
+                      accepted.empty() ? "request bodies must be application/json" : "this endpoint takes bodies of type " + list);
+        }
       }
       if (match.route->access == Access::authenticated) ctx->principal = authenticate(req, ctx->bearer);
       res = match.route->handler(*ctx);

@@ -26,6 +26,9 @@ class App {
 
   // Routing decision for a request (the connection uses it to choose the thread that runs the handler).
   RouteMatch route(const Request& req) const;
+  // The largest body this request's route takes (server.body_limit_bytes unless the route says otherwise).
+  std::uint64_t body_limit(const Request& req) const;
+  std::uint64_t max_body_limit() const;   // over every route
   // Full handling: never throws; every failure becomes a JSON error response.
   Response handle(const Request& req, const RouteMatch& match);
   // A response for a request the connection rejected before routing (too large, malformed, shutting down).

@@ -21,6 +21,8 @@ enum Permission : std::uint32_t {
   kSessionsWrite = 1u << 6,   // create and edit session records
   kSessionsRun = 1u << 7,     // start, finish, abort
   kCliniciansList = 1u << 8,
+  kModelsRead = 1u << 11,     // list and read musculoskeletal models (no personal data)
+  kModelsWrite = 1u << 12,    // upload models
 };
 
 bool is_role(std::string_view role);

@@ -13,5 +13,9 @@ void register_service_token_routes(Router& r, App& app);
 void register_patient_routes(Router& r, App& app);
 void register_session_routes(Router& r, App& app);
 void register_audit_routes(Router& r, App& app);
+void register_model_routes(Router& r, App& app);
+void register_strain_settings_routes(Router& r, App& app);
+// Registers the shipped model files (models.builtin_dir) as builtin models if missing; idempotent.
+void register_builtin_models(App& app);
 
 }  // namespace cuffwatch::server

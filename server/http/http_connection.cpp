@@ -42,9 +42,22 @@ void HttpConnection::read_request() {
   const auto& cfg = app_.config().server;
   parser_.emplace();
   parser_->header_limit(static_cast<std::uint32_t>(cfg.header_limit_bytes));
-  parser_->body_limit(static_cast<std::uint64_t>(cfg.body_limit_bytes));
+  // Beast checks a Content-Length against the limit while parsing the header, before the route is known: start
+  // with the largest limit of any route, and narrow it to the route's once the header is in.
+  body_limit_ = app_.max_body_limit();
+  parser_->body_limit(body_limit_);
   stream_.expires_after(std::chrono::seconds(cfg.read_timeout_seconds));
-  http::async_read(stream_, buffer_, *parser_, [self = shared_from_this()](beast::error_code ec, std::size_t) { self->on_read(ec); });
+  // The header first: the route it names decides how large a body may be (model uploads take more).
+  http::async_read_header(stream_, buffer_, *parser_,
+                          [self = shared_from_this()](beast::error_code ec, std::size_t) { self->on_header(ec); });
+}
+
+void HttpConnection::on_header(beast::error_code ec) {
+  if (ec) return on_read(ec);
+  body_limit_ = app_.body_limit(parser_->get());
+  if (const auto length = parser_->content_length(); length && *length > body_limit_) return on_read(http::error::body_limit);
+  parser_->body_limit(body_limit_);   // chunked bodies are checked as they arrive
+  http::async_read(stream_, buffer_, *parser_, [self = shared_from_this()](beast::error_code e, std::size_t) { self->on_read(e); });
 }
 
 void HttpConnection::on_read(beast::error_code ec) {
@@ -58,7 +71,7 @@ void HttpConnection::on_read(beast::error_code ec) {
     const Request* partial = parser_->is_header_done() ? &parser_->get() : nullptr;
     if (ec == http::error::body_limit)
       return send(app_.reject(partial, http::status::payload_too_large, "body_too_large",
-                              "the request body is larger than " + std::to_string(app_.config().server.body_limit_bytes) + " bytes"));
+                              "the request body is larger than " + std::to_string(body_limit_) + " bytes"));
     if (ec == http::error::header_limit)
       return send(app_.reject(nullptr, http::status::request_header_fields_too_large, "headers_too_large", "the request headers are too large"));
     return send(app_.reject(nullptr, http::status::bad_request, "malformed_request", "the request is not valid HTTP/1.1"));

@@ -32,6 +32,7 @@ class HttpConnection : public std::enable_shared_from_this<HttpConnection> {
 
  private:
   void read_request();
+  void on_header(beast::error_code ec);
   void on_read(beast::error_code ec);
   void send(Response res);
   void on_write(beast::error_code ec, bool keep_alive);
@@ -46,6 +47,7 @@ class HttpConnection : public std::enable_shared_from_this<HttpConnection> {
   ConnectionTracker& tracker_;
   boost::asio::thread_pool& blocking_;
   std::array<char, 16384> discard_{};
+  std::uint64_t body_limit_ = 0;   // of the request being read: its route's, decided once the header is in
   bool busy_ = false;   // between a complete request and the end of its response (strand-confined)
   bool closing_ = false;  // close() has started (strand-confined)
 };

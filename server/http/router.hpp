@@ -24,6 +24,10 @@ struct Route {
   Handler handler;
   Access access = Access::authenticated;
   bool blocking = false;
+  // Request bodies this route takes: media types (empty: application/json only) and a size limit in bytes
+  // (0: server.body_limit_bytes). Model uploads take XML or bytes, and more of them.
+  std::vector<std::string> media_types;
+  std::uint64_t body_limit_bytes = 0;
 };
 
 struct RouteMatch {

@@ -177,6 +177,8 @@ Config load_config(const ConfigSources& sources) {
   c.log.level = one_of(merged, "log.level", {"debug", "info", "warn", "error"});
   c.log.requests = merged.at(pointer_of("log.requests")).get<bool>();
   c.demo_create = merged.at(pointer_of("demo.create")).get<bool>();
+  c.models.builtin_dir = merged.at(pointer_of("models.builtin_dir")).get<std::string>();
+  c.models.upload_limit_bytes = int_in(merged, "models.upload_limit_bytes", 1024, 1 << 30);
   return c;
 }
 

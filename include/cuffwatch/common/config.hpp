@@ -40,6 +40,11 @@ struct LogConfig {
   bool requests = true;
 };
 
+struct ModelsConfig {
+  std::string builtin_dir;         // empty: the data/models folder compiled in
+  int upload_limit_bytes = 8 << 20;
+};
+
 struct Config {
   ServerConfig server;
   DatabaseConfig database;
@@ -47,6 +52,7 @@ struct Config {
   AuthConfig auth;
   LogConfig log;
   bool demo_create = true;
+  ModelsConfig models;
 };
 
 // Start-up cannot go on: the message names the key, the source and what is wrong.
