@@ -5,6 +5,7 @@
 #include "cuffwatch/store/user_repository.hpp"
 #include "cuffwatch/store/session_repository.hpp"
 #include "handlers/handlers.hpp"
+#include "map_sets/map_set_service.hpp"
 #include "http/responses.hpp"
 #include "http/url.hpp"
 
@@ -23,16 +24,24 @@ bool is_api(std::string_view path) { return path == "/api" || path.rfind("/api/"
 
 }  // namespace
 
-App::App(common::Config config, std::shared_ptr<common::Clock> clock, std::filesystem::path database_path, int pool_size)
+App::App(common::Config config, std::shared_ptr<common::Clock> clock, std::filesystem::path database_path, int pool_size,
+         std::filesystem::path data_dir)
     : config_(std::move(config)),
       clock_(std::move(clock)),
+      data_dir_(std::move(data_dir)),
       pool_(store::DatabaseOptions{database_path.string(), config_.database.busy_timeout_ms, config_.database.synchronous},
             pool_size),
       static_files_(resolve_web_root(config_)),
       started_(clock_->monotonic_seconds()) {
   register_routes();
   register_builtin_models(*this);
+  map_sets_ = std::make_unique<MapSetService>(pool_, *clock_, MapSetServiceOptions{data_dir_});
+  if (const int n = map_sets_->resume()) common::log_info("map set builds resumed", {{"count", n}});
 }
+
+App::~App() { stop_background_work(); }
+
+void App::stop_background_work() { map_sets_.reset(); }
 
 void App::register_routes() {
   register_health_routes(router_, *this);
@@ -42,6 +51,7 @@ void App::register_routes() {
   register_patient_routes(router_, *this);
   register_session_routes(router_, *this);
   register_audit_routes(router_, *this);
+  register_map_set_routes(router_, *this);
   register_model_routes(router_, *this);
   register_strain_settings_routes(router_, *this);
 }

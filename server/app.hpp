@@ -20,9 +20,14 @@
 
 namespace cuffwatch::server {
 
+class MapSetService;
+
 class App {
  public:
-  App(common::Config config, std::shared_ptr<common::Clock> clock, std::filesystem::path database_path, int pool_size);
+  // data_dir: where the server keeps its files (uploaded models, the map-set cache); database_path may lie elsewhere.
+  App(common::Config config, std::shared_ptr<common::Clock> clock, std::filesystem::path database_path, int pool_size,
+      std::filesystem::path data_dir);
+  ~App();
 
   // Routing decision for a request (the connection uses it to choose the thread that runs the handler).
   RouteMatch route(const Request& req) const;
@@ -43,6 +48,10 @@ class App {
   void set_draining() { draining_ = true; }
   bool draining() const { return draining_; }
   void close_database() { pool_.close(); }
+  const std::filesystem::path& data_dir() const { return data_dir_; }
+  MapSetService& map_sets() { return *map_sets_; }
+  // Before close_database(): stops the map builds (their sets resume on the next start).
+  void stop_background_work();
 
  private:
   void register_routes();
@@ -51,11 +60,13 @@ class App {
 
   common::Config config_;
   std::shared_ptr<common::Clock> clock_;
+  std::filesystem::path data_dir_;
   store::ConnectionPool pool_;
   Router router_;
   StaticFiles static_files_;
   double started_;
   std::atomic<bool> draining_{false};
+  std::unique_ptr<MapSetService> map_sets_;
 };
 
 // Writes an audit row inside the caller's transaction.

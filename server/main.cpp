@@ -118,13 +118,14 @@ int main(int argc, char** argv) {
     const unsigned cores = std::max(1u, std::thread::hardware_concurrency());
     const int io_threads = config.server.threads > 0 ? config.server.threads : static_cast<int>(cores);
     const int blocking_threads = static_cast<int>(std::max(2u, cores));
-    server::App app(config, std::make_shared<common::SystemClock>(), db_path, io_threads + blocking_threads + 1);
+    server::App app(config, std::make_shared<common::SystemClock>(), db_path, io_threads + blocking_threads + 1, data_dir);
     server::HttpServer http(app, io_threads, blocking_threads);
     const auto port = http.listen(config.server.host, static_cast<unsigned short>(config.server.port));
     std::printf("listening on http://%s:%u\n", config.server.host.c_str(), static_cast<unsigned>(port));
     std::fflush(stdout);
     common::log_info("started", {{"version", kVersion}, {"port", port}, {"threads", io_threads}, {"database", db_path.string()}});
     http.run();
+    app.stop_background_work();
     app.close_database();
     common::log_info("stopped");
   } catch (const std::exception& e) {

@@ -7,11 +7,12 @@ bool is_role(std::string_view r) { return r == "admin" || r == "clinician" || r 
 std::uint32_t permissions_of(std::string_view role) {
   if (role == "admin")
     return kSelf | kUsersAdmin | kAuditRead | kPatientsRead | kPatientsWrite | kSessionsRead | kSessionsWrite | kSessionsRun |
-           kCliniciansList | kModelsRead | kModelsWrite;
+           kCliniciansList | kMapsRead | kMapsBuild | kModelsRead | kModelsWrite;
   if (role == "clinician")
     return kSelf | kPatientsRead | kPatientsWrite | kSessionsRead | kSessionsWrite | kSessionsRun | kCliniciansList |
-           kModelsRead | kModelsWrite;
-  if (role == "teleoperator") return kSelf | kPatientsRead | kSessionsRead | kSessionsRun | kCliniciansList | kModelsRead;
+           kMapsRead | kMapsBuild | kModelsRead | kModelsWrite;
+  if (role == "teleoperator")
+    return kSelf | kPatientsRead | kSessionsRead | kSessionsRun | kCliniciansList | kMapsRead | kModelsRead;
   if (role == "device") return kSelf | kModelsRead;
   return 0;
 }

@@ -21,6 +21,8 @@ enum Permission : std::uint32_t {
   kSessionsWrite = 1u << 6,   // create and edit session records
   kSessionsRun = 1u << 7,     // start, finish, abort
   kCliniciansList = 1u << 8,
+  kMapsRead = 1u << 9,        // strain-map sets and their slices (not personal data; a patient's view checks access)
+  kMapsBuild = 1u << 10,      // request and cancel map-set builds
   kModelsRead = 1u << 11,     // list and read musculoskeletal models (no personal data)
   kModelsWrite = 1u << 12,    // upload models
 };

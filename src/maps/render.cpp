@@ -156,7 +156,12 @@ std::string render_slice_png(const MapSlice& slice, const RenderOptions& o) {
   cv::resize(coloured, plot, plot.size(), 0, 0, cv::INTER_NEAREST);
 
   if (o.show_zones) {
-    const ZoneSet zs = compute_zones(slice, o.thresholds);
+    if (o.zones && (o.zones->slice.pe_count != np || o.zones->slice.se_count != ns ||
+                    o.zones->slice.pe_start_deg != slice.pe_start_deg || o.zones->slice.se_start_deg != slice.se_start_deg ||
+                    o.zones->slice.pe_step_deg != slice.pe_step_deg || o.zones->slice.se_step_deg != slice.se_step_deg))
+      throw common::Error(common::ErrorKind::invalid_input, "invalid_input", "render_slice_png: the zones given are of a slice with other axes", "zones");
+    const ZoneSet computed = o.zones ? ZoneSet{} : compute_zones(slice, o.thresholds);
+    const ZoneSet& zs = o.zones ? *o.zones : computed;
     // The damped band's boundary: cell edges between a band cell and a non-band cell (crisp, on the grid).
     auto band = [&](int i, int j) { return i >= 0 && j >= 0 && i < np && j < ns && zs.damped_band[zs.cell(i, j)] != 0; };
     const cv::Scalar band_ink(255, 255, 255);

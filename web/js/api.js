@@ -89,9 +89,45 @@ export async function request(method, path, { query, body, signal } = {}) {
   throw error;
 }
 
+/**
+ * A map slice in the API's float32 form (docs/api.md "Map slices"): a little-endian uint32 header length N, N bytes
+ * of JSON header (space-padded so the data is 4-byte aligned), then the values as float32 [PE][SE].
+ * Returns { header, values: Float32Array }. Errors come back as JSON like every other request.
+ */
+export async function getSlice(path, query, signal) {
+  const headers = { Accept: 'application/octet-stream' };
+  const sentToken = token;
+  if (sentToken) headers.Authorization = `Bearer ${sentToken}`;
+  let res;
+  try {
+    res = await fetch(BASE + path + queryString({ ...query, format: 'f32' }), {
+      method: 'GET', headers, signal, cache: 'no-store', credentials: 'omit', redirect: 'error',
+    });
+  } catch (err) {
+    if (err && err.name === 'AbortError') throw err;
+    throw new ApiError(0, 'network_error', 'Cannot reach the cuffwatch server. Check the connection and try again.');
+  }
+  if (!res.ok) {
+    let e = {};
+    try { e = (await res.json()).error || {}; } catch { e = {}; }
+    const error = new ApiError(res.status, e.code || `http_${res.status}`, e.message || FALLBACK_MESSAGES[res.status] || `Request failed (HTTP ${res.status}).`, e.field);
+    if (res.status === 401 && sentToken && unauthorizedHandler) {
+      if (token === sentToken) unauthorizedHandler(error);
+      error.handled = true;
+    }
+    throw error;
+  }
+  const buf = await res.arrayBuffer();
+  const n = new DataView(buf).getUint32(0, true);
+  const header = JSON.parse(new TextDecoder().decode(new Uint8Array(buf, 4, n)));
+  const values = new Float32Array(buf, 4 + n, (buf.byteLength - 4 - n) / 4);
+  return { header, values };
+}
+
 export const get = (path, query, signal) => request('GET', path, { query, signal });
 export const post = (path, body, signal) => request('POST', path, { body, signal });
 export const patch = (path, body, signal) => request('PATCH', path, { body, signal });
+export const put = (path, body, signal) => request('PUT', path, { body, signal });
 
 /** Fetches a page: { items, next_cursor }. */
 export const list = (path, query, signal) => get(path, query, signal);

@@ -9,6 +9,7 @@ import * as patientDetailView from './views/patient_detail.js';
 import * as patientFormView from './views/patient_form.js';
 import * as sessionFormView from './views/session_form.js';
 import * as accountView from './views/account.js';
+import * as strainMapsView from './views/strain_maps.js';
 import * as notFoundView from './views/not_found.js';
 
 const EXPIRED = 'Your session has expired, please log in again';
@@ -22,6 +23,8 @@ const ROUTES = [
   { path: '/patients/:id/edit', view: patientFormView, nav: 'patients' },
   { path: '/sessions/new', view: sessionFormView, nav: 'patients' },
   { path: '/sessions/:id/edit', view: sessionFormView, nav: 'patients' },
+  { path: '/patients/:id/maps', view: strainMapsView, nav: 'patients' },
+  { path: '/maps', view: strainMapsView, nav: 'maps' },
   { path: '/account', view: accountView, nav: 'account' },
 ];
 

@@ -21,6 +21,9 @@ struct RenderOptions {
   std::optional<double> scale_min, scale_max;
   bool show_zones = true;             // unsafe ellipses and the damped band's boundary (compute_zones)
   ZoneThresholds thresholds;          // 2 % / 1.5 % by default
+  // Zones to outline instead of compute_zones(slice, thresholds) — e.g. a patient's cuff zones, which come from
+  // per-tendon thresholds (strain::patient_zones). Their slice must have this slice's axes. Not owned.
+  const ZoneSet* zones = nullptr;
   std::string title;                  // ASCII (OpenCV's Hershey fonts); e.g. "supraspinatus  AR -2 deg  passive"
   std::string units = "percent";      // shown on the legend ("percent" as "%")
 };

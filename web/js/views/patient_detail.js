@@ -51,7 +51,7 @@ export async function render(ctx) {
     clear(h1, 'Patient ', h('span', { class: 'pseudonym' }, patient.pseudonym),
       patient.archived ? h('span', { class: 'badge badge-muted' }, 'archived') : null);
     archiveBtn.textContent = patient.archived ? 'Unarchive' : 'Archive';
-    clear(headActions, canEdit ? [
+    clear(headActions, h('a', { id: 'patient-maps', class: 'button', href: `#/patients/${patient.id}/maps` }, 'Strain maps'), canEdit ? [
       h('a', { id: 'edit-patient', class: 'button', href: `#/patients/${patient.id}/edit` }, 'Edit'),
       archiveBtn,
       patient.archived ? null : h('a', { id: 'new-session', class: 'button primary', href: `#/sessions/new?patient=${patient.id}` }, 'New session'),

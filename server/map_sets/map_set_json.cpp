@@ -1,0 +1,59 @@
+#include "map_sets/map_set_json.hpp"
+
+#include "cuffwatch/common/time_format.hpp"
+#include "cuffwatch/strain/map_set.hpp"
+#include "map_sets/map_set_service.hpp"
+
+namespace cuffwatch::server {
+
+namespace {
+
+nlohmann::json opt(const std::optional<std::string>& s) { return s ? nlohmann::json(*s) : nlohmann::json(nullptr); }
+
+bool is_final(const std::string& status) { return status != "queued" && status != "building"; }
+
+}  // namespace
+
+nlohmann::json map_set_json(App& app, const store::MapSetRecord& s, const store::ModelRecord* model) {
+  const auto spec = strain::map_set_spec_from_json(nlohmann::json::parse(s.spec));
+  auto spec_json = strain::map_set_spec_json(spec);
+  spec_json.erase("model_sha256");   // shown with the model
+  nlohmann::json j = {
+      {"id", s.id},
+      {"model", model ? nlohmann::json{{"id", model->id}, {"name", model->name}, {"sha256", model->sha256}}
+                      : nlohmann::json{{"id", s.model_id}}},
+      {"kind", s.kind},
+      {"cache_key", s.cache_key},
+      {"spec", spec_json},
+      {"aggregate", spec_json["aggregate"]},
+      {"grid", spec_json["grid"]},
+      {"activation_levels", spec_json["activation_levels"]},
+      {"maps", strain::map_set_map_names(spec)},
+      {"status", s.status},
+      {"error", opt(s.error)},
+      {"created_by", s.created_by ? nlohmann::json(*s.created_by) : nlohmann::json(nullptr)},
+      {"created_at", s.created_at},
+      {"started_at", opt(s.started_at)},
+      {"finished_at", opt(s.finished_at)},
+  };
+  nlohmann::json progress = {{"percent", s.status == "ready" ? 100.0 : 0.0}, {"poses_done", nullptr},
+                             {"poses_total", nullptr}, {"poses_per_second", nullptr}, {"eta_seconds", nullptr}};
+  // While it runs the job is the truth (the row follows it a moment later); once final, the row is.
+  if (auto job = app.map_sets().job_status(s.cache_key); job && job->spec == spec) {
+    if (!is_final(s.status)) {
+      j["status"] = std::string(strain::name(job->state));
+      if (job->started_at && !s.started_at) j["started_at"] = common::format_utc(*job->started_at);
+    }
+    if (!is_final(s.status) || s.status == "ready") {
+      progress = {{"percent", j["status"] == "ready" ? 100.0 : job->percent},
+                  {"poses_done", job->poses_done},
+                  {"poses_total", job->poses_total},
+                  {"poses_per_second", job->poses_per_second},
+                  {"eta_seconds", job->eta_seconds < 0 ? nlohmann::json(nullptr) : nlohmann::json(job->eta_seconds)}};
+    }
+  }
+  j["progress"] = std::move(progress);
+  return j;
+}
+
+}  // namespace cuffwatch::server

@@ -1,0 +1,234 @@
+#include "map_sets/map_set_service.hpp"
+
+#include "cuffwatch/common/error.hpp"
+#include "cuffwatch/common/log.hpp"
+#include "cuffwatch/common/time_format.hpp"
+#include "cuffwatch/model/model_file.hpp"
+#include "cuffwatch/store/map_set_repository.hpp"
+#include "cuffwatch/store/model_repository.hpp"
+#include "cuffwatch/strain/vocabulary.hpp"
+
+namespace cuffwatch::server {
+
+using common::Error;
+using common::ErrorKind;
+
+namespace {
+
+std::string status_name(strain::JobState s) { return std::string(strain::name(s)); }
+
+bool is_running(const std::string& status) { return status == "queued" || status == "building"; }
+
+}  // namespace
+
+MapSetService::MapSetService(store::ConnectionPool& pool, const common::Clock& clock, MapSetServiceOptions options)
+    : pool_(pool), clock_(clock), options_(std::move(options)), cache_((options_.data_dir / "map-sets").string(), &clock) {
+  strain::MapBuildJobsOptions jo;
+  jo.threads = options_.build_threads;
+  jo.clock = &clock_;
+  jo.on_change = [this](const strain::JobStatus& s) { on_job_change(s); };
+  jobs_ = std::make_unique<strain::MapBuildJobs>(cache_, std::move(jo));
+}
+
+MapSetService::~MapSetService() {
+  // The jobs' destructor cancels what runs; those rows must come back on the next start, not read 'cancelled'.
+  stopping_ = true;
+  jobs_.reset();
+}
+
+std::string MapSetService::directory_of(const std::string& cache_key) const { return "map-sets/" + cache_key; }
+
+std::shared_ptr<const model::Model> MapSetService::model(const store::ModelRecord& row) {
+  std::lock_guard lock(models_mutex_);
+  if (auto it = models_.find(row.sha256); it != models_.end()) return it->second;
+  const auto path = options_.data_dir / row.stored_path;
+  std::shared_ptr<const model::Model> m;
+  try {
+    m = std::make_shared<const model::Model>(model::read_model_file(path.string()));
+  } catch (const std::exception& e) {
+    // The row was validated when it was stored: a file that no longer loads is the server's problem.
+    throw Error(ErrorKind::internal, "model_unavailable",
+                "model " + std::to_string(row.id) + " (" + row.name + ") cannot be loaded from its file: " + e.what());
+  }
+  models_.emplace(row.sha256, m);
+  return m;
+}
+
+store::MapSetRecord MapSetService::request(const store::ModelRecord& model_row, strain::MapSetSpec spec,
+                                           std::optional<store::Id> user) {
+  spec.model_sha256 = model_row.sha256;
+  spec = spec.canonical();
+  spec.validate();
+  const auto key = strain::map_set_key(spec);
+  auto m = model(model_row);
+  try {
+    strain::model_muscle_indices(*m, spec.elements);   // a model without an element is a bad request, up front
+  } catch (const std::exception& e) {
+    throw common::invalid_field("elements", e.what());
+  }
+
+  store::MapSetRecord row;
+  {
+    auto conn = pool_.acquire();
+    store::MapSetRepository repo(*conn);
+    auto found = repo.find_by_cache_key(key);
+    if (!found) {
+      row.model_id = model_row.id;
+      row.cache_key = key;
+      row.kind = spec.is_active() ? "active" : "passive";
+      row.spec = strain::map_set_spec_json(spec).dump();
+      row.status = "queued";
+      row.created_by = user;
+      row.created_at = common::format_utc(clock_.now());
+      row.directory = directory_of(key);
+      try {
+        row.id = repo.create(row);
+      } catch (const Error& e) {
+        if (e.kind() != ErrorKind::conflict) throw;
+        found = repo.find_by_cache_key(key);   // a concurrent request of the same set won the insert
+        if (!found) throw;
+        row = *found;
+      }
+    } else {
+      row = *found;
+    }
+    const auto job = jobs_->status(key);
+    const bool job_alive = job && !strain::is_final(job->state);
+    if (row.status == "ready" && cache_.contains(key)) return row;
+    if (is_running(row.status) && job_alive) return row;
+    if (row.status != "queued") {
+      store::MapSetStatusUpdate u;
+      u.status = "queued";
+      u.expected_status = row.status;
+      u.at = common::format_utc(clock_.now());
+      repo.update_status(row.id, u);
+      row.status = "queued";
+      row.error.reset();
+    }
+  }
+  start_job(row, model_row);
+  auto conn = pool_.acquire();
+  auto now_row = store::MapSetRepository(*conn).find(row.id);
+  return now_row ? *now_row : row;
+}
+
+void MapSetService::start_job(const store::MapSetRecord& row, const store::ModelRecord& model_row) {
+  auto spec = strain::map_set_spec_from_json(nlohmann::json::parse(row.spec));
+  const auto st = jobs_->start(model(model_row), std::move(spec));
+  if (st.from_cache) on_job_change(st);   // found on disk: no job runs, so no callback comes
+}
+
+void MapSetService::on_job_change(const strain::JobStatus& s) {
+  store::MapSetStatusUpdate u;
+  u.status = stopping_ && s.state == strain::JobState::cancelled ? "interrupted" : status_name(s.state);
+  if (s.state == strain::JobState::failed) u.error = s.error;
+  const auto at = s.state == strain::JobState::building ? s.started_at : s.finished_at;
+  u.at = common::format_utc(at ? *at : clock_.now());
+  try {
+    auto conn = pool_.acquire();
+    store::MapSetRepository repo(*conn);
+    if (auto row = repo.find_by_cache_key(s.key)) repo.update_status(row->id, u);
+  } catch (const std::exception& e) {
+    // The job's outcome is on disk either way; the row is corrected by resume() on the next start.
+    common::log_error("map set status not recorded", {{"key", s.key}, {"status", u.status}, {"error", e.what()}});
+  }
+  if (s.state == strain::JobState::failed)
+    common::log_error("map set build failed", {{"key", s.key}, {"error", s.error}});
+}
+
+int MapSetService::resume() {
+  std::vector<store::MapSetRecord> todo;
+  {
+    auto conn = pool_.acquire();
+    store::MapSetRepository repo(*conn);
+    store::MapSetQuery q;
+    q.limit = 200;
+    for (;;) {
+      auto page = repo.list(q);
+      for (auto& s : page.items) {
+        const bool files_gone = s.status == "ready" && !cache_.contains(s.cache_key);
+        if (is_running(s.status) || s.status == "interrupted" || files_gone) todo.push_back(s);
+      }
+      if (!page.next) break;
+      q.after = page.next;
+    }
+  }
+  int queued = 0;
+  for (auto& s : todo) {
+    try {
+      store::ModelRecord model_row;
+      {
+        auto conn = pool_.acquire();
+        auto found = store::ModelRepository(*conn).find(s.model_id);
+        if (!found) continue;
+        model_row = *found;
+        store::MapSetStatusUpdate u;
+        u.status = "queued";
+        u.expected_status = s.status;
+        u.at = common::format_utc(clock_.now());
+        store::MapSetRepository(*conn).update_status(s.id, u);
+      }
+      start_job(s, model_row);
+      ++queued;
+    } catch (const std::exception& e) {
+      common::log_error("map set not resumed", {{"map_set_id", s.id}, {"error", e.what()}});
+    }
+  }
+  return queued;
+}
+
+std::optional<strain::JobStatus> MapSetService::job_status(const std::string& cache_key) const {
+  return jobs_->status(cache_key);
+}
+
+void MapSetService::wait(const std::string& cache_key, std::chrono::milliseconds timeout) const {
+  jobs_->wait(cache_key, timeout);
+}
+
+bool MapSetService::cancel(const store::MapSetRecord& set) {
+  if (jobs_->cancel(set.cache_key)) return true;
+  if (!is_running(set.status)) return false;
+  // A row left running with no job behind it (the server restarted and could not resume it).
+  auto conn = pool_.acquire();
+  store::MapSetStatusUpdate u;
+  u.status = "cancelled";
+  u.expected_status = set.status;
+  u.at = common::format_utc(clock_.now());
+  return store::MapSetRepository(*conn).update_status(set.id, u);
+}
+
+std::shared_ptr<const maps::ScalarMap> MapSetService::map(const store::MapSetRecord& set, std::string_view name) {
+  bool ready = set.status == "ready";
+  if (!ready && is_running(set.status)) {
+    // The job may have finished a moment before its row was updated (the callback runs after the state change).
+    const auto job = jobs_->status(set.cache_key);
+    ready = job && job->state == strain::JobState::ready;
+  }
+  if (!ready)
+    throw Error(ErrorKind::conflict, "map_set_not_ready", "map set " + std::to_string(set.id) + " is " + set.status +
+                                                              ", not ready: its maps cannot be read yet");
+  const std::string lru_key = set.cache_key + "/" + std::string(name);
+  {
+    std::lock_guard lock(maps_mutex_);
+    for (auto it = lru_.begin(); it != lru_.end(); ++it)
+      if (it->key == lru_key) {
+        lru_.splice(lru_.begin(), lru_, it);
+        return it->map;
+      }
+  }
+  // Outside the lock: a 4-D map is tens of MB to read and verify, and other slices must not wait for it.
+  auto loaded = cache_.load(set.cache_key).map(name);
+  std::lock_guard lock(maps_mutex_);
+  for (auto it = lru_.begin(); it != lru_.end(); ++it)
+    if (it->key == lru_key) return it->map;   // loaded meanwhile by another request
+  const std::size_t bytes = loaded->values.size() * sizeof(double);
+  lru_.push_front({lru_key, loaded, bytes});
+  lru_bytes_ += bytes;
+  while (lru_bytes_ > options_.memory_cache_bytes && lru_.size() > 1) {
+    lru_bytes_ -= lru_.back().bytes;
+    lru_.pop_back();
+  }
+  return loaded;
+}
+
+}  // namespace cuffwatch::server

@@ -1,0 +1,47 @@
+// One PE × SE slice of a map set as the API serves it: the slice query (AR, activation, format) read strictly
+// against the set's grid and levels, and the slice or its zones answered as JSON, PNG or float32.
+#pragma once
+
+#include <optional>
+#include <string>
+
+#include <nlohmann/json.hpp>
+
+#include "cuffwatch/maps/map_slice.hpp"
+#include "cuffwatch/maps/zones.hpp"
+#include "cuffwatch/strain/map_set.hpp"
+#include "http/request_context.hpp"
+#include "http/types.hpp"
+
+namespace cuffwatch::server {
+
+enum class SliceFormat { json, png, f32 };
+
+// Which slice: the AR node nearest `ar` (default: the node nearest 0°; ties to the lower node, as
+// PoseGrid::nearest_node), the activation level nearest `activation` on an active set (default its first level;
+// refused on a passive set), the format (default json). invalid_query naming the parameter when one is out of
+// the set's range, not a number, or unknown.
+struct SliceQuery {
+  int i_ar = 0;
+  int level = 0;
+  double ar_deg = 0;
+  std::optional<double> activation;
+  SliceFormat format = SliceFormat::json;
+};
+SliceQuery read_slice_query(const RequestContext& ctx, const strain::MapSetSpec& spec, bool with_format);
+
+// The header of both the JSON and the float32 forms (maps::slice_f32's), with `extra` fields merged in.
+struct SliceLabelsExtra {
+  std::string map_name;
+  std::optional<long long> map_set_id, patient_id;
+};
+
+// `zones` (optional) are outlined on a PNG instead of the zones of `thresholds` (a patient's cuff zones).
+Response slice_response(const maps::MapSlice& slice, const SliceQuery& q, const SliceLabelsExtra& labels,
+                        const maps::ZoneThresholds& thresholds, const maps::ZoneSet* zones = nullptr);
+// `thresholds`: what the zones were computed against, as the response states it ({"unsafe", "damped"} in strain %,
+// or a patient's per-tendon thresholds for their cuff zones); null: zones.thresholds.
+Response zones_response(const maps::ZoneSet& zones, const SliceQuery& q, const SliceLabelsExtra& labels,
+                        const nlohmann::json& thresholds = nullptr);
+
+}  // namespace cuffwatch::server

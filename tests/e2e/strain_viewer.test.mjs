@@ -1,0 +1,136 @@
+// Browser test of the strain-map viewer (issue 5, must-show 6) in headless Debian Chromium against the real server:
+// the viewer draws the cuff map of a ready set; changing AR redraws the canvas (its pixels change); hovering a grid
+// node reads out that node's pose and the value the API's JSON slice holds there. A set that is still building shows
+// its progress. No console errors, CSP violations or HTTP errors on the way.
+import { test, before, after } from 'node:test';
+import assert from 'node:assert/strict';
+import { mkdtempSync, mkdirSync, rmSync } from 'node:fs';
+import { tmpdir } from 'node:os';
+import path from 'node:path';
+import { chromium } from 'playwright-core';
+import { startServer, api, login, ADMIN_PASSWORD, artifactsDir } from '../support/server.mjs';
+
+const TIMEOUT = 120_000;
+const CHROMIUM_ARGS = ['--headless', '--no-sandbox', '--disable-gpu', '--disable-quic', '--disable-background-networking',
+  '--disable-component-update', '--disable-sync', '--no-first-run'];
+const CELL_PX = 12;   // web/js/views/strain_maps.js
+
+let server;
+let context;
+let page;
+let profileDir;
+let token;
+let setId;
+const consoleErrors = [];
+const cspViolations = [];
+const httpErrors = [];
+
+before(async () => {
+  server = await startServer({ args: ['--no-demo'] });
+  token = await login(server.base, 'admin', ADMIN_PASSWORD);
+  const models = await api(server.base, 'GET', '/api/v1/models', { token });
+  const generic = models.body.items.find((m) => m.file_name === 'thoracoscapular_generic.cwmodel.json');
+  assert.ok(generic, models.text);
+  const built = await api(server.base, 'POST', '/api/v1/map-sets', { token, body: { model_id: generic.id } });
+  assert.ok([200, 202].includes(built.status), built.text);
+  setId = built.body.id;
+
+  profileDir = mkdtempSync(path.join(tmpdir(), 'cuffwatch-e2e-chromium-'));
+  context = await chromium.launchPersistentContext(profileDir, {
+    executablePath: '/usr/bin/chromium', headless: true, args: CHROMIUM_ARGS, viewport: { width: 1280, height: 1000 },
+  });
+  await context.exposeFunction('__cuffwatchCspViolation', (v) => { cspViolations.push(v); });
+  await context.addInitScript(() => {
+    document.addEventListener('securitypolicyviolation', (e) => {
+      window.__cuffwatchCspViolation(`${e.violatedDirective} blocked ${e.blockedURI || '(inline)'} at ${e.sourceFile}:${e.lineNumber}`);
+    });
+  });
+  page = context.pages()[0] || await context.newPage();
+  page.setDefaultTimeout(30_000);
+  page.on('console', (msg) => { if (msg.type() === 'error') consoleErrors.push(msg.text()); });
+  page.on('pageerror', (err) => consoleErrors.push(`uncaught: ${err.message}`));
+  page.on('response', (res) => { if (res.status() >= 400) httpErrors.push(`${res.request().method()} ${res.url()} ${res.status()}`); });
+}, { timeout: TIMEOUT });
+
+after(async () => {
+  try {
+    await context?.close();
+  } finally {
+    await server?.stop();
+    if (profileDir) rmSync(profileDir, { recursive: true, force: true });
+  }
+}, { timeout: TIMEOUT });
+
+/** A digest of the canvas pixels (its PNG data URL). */
+const canvasPixels = () => page.evaluate(() => document.getElementById('strain-canvas').toDataURL());
+
+test('the viewer shows the build\'s progress, then the cuff map; changing AR redraws it', { timeout: TIMEOUT }, async () => {
+  await page.goto(`${server.base}/`);
+  await page.fill('#login-username', 'admin');
+  await page.fill('#login-password', ADMIN_PASSWORD);
+  await page.click('#login-submit');
+  await page.locator('#patient-list').waitFor();
+
+  await page.click('#main-nav a[data-nav="maps"]');
+  // Either still building (progress shown) or already done: both end in a drawn map.
+  await page.locator('#strain-canvas[data-drawn]').waitFor({ timeout: 90_000 });
+  assert.equal(await page.locator('#map-name').inputValue(), 'cuff', 'the cuff map is shown by default');
+  assert.equal(await page.locator('#strain-canvas').getAttribute('data-ar'), '-2', 'AR starts at the node nearest 0°');
+  const size = await page.evaluate(() => { const c = document.getElementById('strain-canvas'); return [c.width, c.height, c.clientWidth, c.clientHeight]; });
+  assert.deepEqual(size, [45 * CELL_PX, 36 * CELL_PX, 45 * CELL_PX, 36 * CELL_PX], 'one cell per node, PE across, SE up');
+  const atMinus2 = await canvasPixels();
+
+  await page.locator('#ar').fill('50');
+  await page.locator('#ar').dispatchEvent('change');
+  await page.locator('#strain-canvas[data-ar="50"]').waitFor();
+  const at50 = await canvasPixels();
+  assert.notEqual(at50, atMinus2, 'the canvas changes when AR changes');
+  assert.equal((await page.locator('#ar-value').textContent()).trim(), '50°');
+
+  mkdirSync(artifactsDir, { recursive: true });
+  await page.screenshot({ path: path.join(artifactsDir, 'e2e-strain-viewer.png'), fullPage: true });
+});
+
+test('hovering a node reads out its pose and the value the API returns for it', { timeout: TIMEOUT }, async () => {
+  const slice = await api(server.base, 'GET', `/api/v1/map-sets/${setId}/maps/cuff?ar=50`, { token });
+  assert.equal(slice.status, 200, slice.text);
+  // The canvas's content box on the page (its border excluded).
+  const box = await page.evaluate(() => {
+    const c = document.getElementById('strain-canvas');
+    const r = c.getBoundingClientRect();
+    return { x: r.left + c.clientLeft, y: r.top + c.clientTop };
+  });
+  for (const [pe, se] of [[40, 60], [100, 20], [-20, 0], [156, 140]]) {
+    const i = (pe + 20) / 4;
+    const j = se / 4;
+    await page.mouse.move(box.x + (i + 0.5) * CELL_PX, box.y + (36 - j - 0.5) * CELL_PX);
+    const readout = page.locator('#hover-readout');
+    await page.locator(`#hover-readout[data-pe="${pe}"][data-se="${se}"]`).waitFor();
+    const shown = Number(await readout.getAttribute('data-value'));
+    const expected = slice.body.values[i][j];
+    // The viewer reads the float32 form of the slice: equal to the JSON value rounded to float32.
+    assert.equal(shown, Math.fround(expected), `PE ${pe} SE ${se}`);
+    const text = await readout.textContent();
+    assert.ok(text.includes(`PE ${pe}°, SE ${se}°, AR 50°`), text);
+    assert.ok(text.includes(`${expected.toFixed(3)} %`), `${text} shows ${expected.toFixed(3)} %`);
+  }
+});
+
+test('the zones of the slice are listed with the thresholds the API used', { timeout: TIMEOUT }, async () => {
+  const zones = await api(server.base, 'GET', `/api/v1/map-sets/${setId}/maps/cuff/zones?ar=50`, { token });
+  const info = (await page.locator('#zones-info').textContent()).trim();
+  const n = zones.body.zones.length;
+  assert.ok(n > 0, 'the cuff map at AR 50° has unsafe zones (its maximum is above 2 %)');
+  assert.ok(info.startsWith(`${n} unsafe zone${n === 1 ? "" : "s"} above 2 %`), `${info} (API: ${n} zones)`);
+  // Switching zones off redraws without the outlines.
+  const withZones = await canvasPixels();
+  await page.locator('#show-zones').uncheck();
+  await page.locator('#zones-info', { hasText: 'Safety zones hidden.' }).waitFor();
+  assert.notEqual(await canvasPixels(), withZones, 'the outlines are drawn on the canvas');
+});
+
+test('no console errors, CSP violations or HTTP errors happened', { timeout: TIMEOUT }, async () => {
+  assert.deepEqual(cspViolations, []);
+  assert.deepEqual(consoleErrors, []);
+  assert.deepEqual(httpErrors, []);
+});
