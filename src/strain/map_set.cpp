@@ -187,13 +187,16 @@ const MapSetEntry* MapSetManifest::entry(std::string_view name) const {
 struct MapSet::Shared {
   std::string directory;
   MapSetManifest manifest;
-  mutable std::mutex mutex;   // guards `loaded`; held while one map is read, so two readers never read it twice
-  mutable std::vector<std::weak_ptr<const maps::ScalarMap>> loaded;   // per manifest entry
+  // Per manifest entry: its lock (held while that map is read, so two readers never read it twice, and readers
+  // of other maps do not wait) and the map while someone holds it.
+  mutable std::vector<std::mutex> locks;
+  mutable std::vector<std::weak_ptr<const maps::ScalarMap>> loaded;
 };
 
 MapSet::MapSet(std::string directory, MapSetManifest manifest) : shared_(std::make_shared<Shared>()) {
   shared_->directory = std::move(directory);
   shared_->manifest = std::move(manifest);
+  shared_->locks = std::vector<std::mutex>(shared_->manifest.maps.size());
   shared_->loaded.resize(shared_->manifest.maps.size());
 }
 
@@ -213,8 +216,9 @@ bool MapSet::contains(std::string_view name) const { return shared_->manifest.en
 bool MapSet::is_loaded(std::string_view name) const {
   const MapSetEntry* e = shared_->manifest.entry(name);
   if (!e) return false;
-  std::lock_guard lock(shared_->mutex);
-  return !shared_->loaded[static_cast<std::size_t>(e - shared_->manifest.maps.data())].expired();
+  const std::size_t slot = static_cast<std::size_t>(e - shared_->manifest.maps.data());
+  std::lock_guard lock(shared_->locks[slot]);
+  return !shared_->loaded[slot].expired();
 }
 
 std::shared_ptr<const maps::ScalarMap> MapSet::map(std::string_view name) const {
@@ -227,7 +231,7 @@ std::shared_ptr<const maps::ScalarMap> MapSet::map(std::string_view name) const 
     return s;
   }() + ")");
   const std::size_t slot = static_cast<std::size_t>(e - mf.maps.data());
-  std::lock_guard lock(shared_->mutex);
+  std::lock_guard lock(shared_->locks[slot]);
   if (auto have = shared_->loaded[slot].lock()) return have;
   const std::string path = (std::filesystem::path(shared_->directory) / e->file).string();
   auto m = std::make_shared<maps::ScalarMap>(maps::read_map_file(path));   // MapError naming the file

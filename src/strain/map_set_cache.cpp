@@ -184,27 +184,29 @@ MapSetCache::MapSetCache(std::string root, const common::Clock* clock) : root_(s
   std::error_code ec;
   fs::create_directories(root_, ec);
   if (!fs::is_directory(root_)) io_error("map-set cache: cannot create the directory " + root_ + (ec ? ": " + ec.message() : ""));
-  for (const auto& d : fs::directory_iterator(root_, ec)) {
-    if (!d.is_directory(ec)) continue;
-    const std::string n = d.path().filename().string();
+  std::vector<fs::path> entries;   // listed first: removing while iterating a directory is unspecified
+  for (const auto& d : fs::directory_iterator(root_, ec))
+    if (d.is_directory(ec)) entries.push_back(d.path());
+  for (const fs::path& d : entries) {
+    const std::string n = d.filename().string();
     bool dead = false;
     if (n.rfind(kRemovingPrefix, 0) == 0) {
       dead = true;
     } else if (n.rfind(kStagingPrefix, 0) == 0) {
       // The writer holds an flock on its lock file while it lives; the kernel drops it when the process dies.
-      const fs::path lock = d.path() / kLock;
+      const fs::path lock = d / kLock;
       const int fd = ::open(lock.c_str(), O_RDWR | O_CLOEXEC);
       if (fd >= 0) {
         dead = ::flock(fd, LOCK_EX | LOCK_NB) == 0;
         ::close(fd);
       } else {
-        dead = older_than(d.path(), kUnlockedStagingAge);
+        dead = older_than(d, kUnlockedStagingAge);
       }
     } else if (is_key(n)) {
-      dead = !fs::exists(d.path() / kManifest, ec);   // sets are renamed into place with their manifest
+      dead = !fs::exists(d / kManifest, ec);   // sets are renamed into place with their manifest
     }
     if (dead) {
-      fs::remove_all(d.path(), ec);
+      fs::remove_all(d, ec);
       if (!ec) ++cleaned_;
     }
   }

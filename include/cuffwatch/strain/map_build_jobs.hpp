@@ -79,7 +79,7 @@ class MapBuildJobs {
   // of it is stored. False when no queued or building job has that key.
   bool cancel(const std::string& key);
   // Blocks until the key's job is final and on_change has been called with that state (or `timeout` passes);
-  // returns its status then (nullopt as status()).
+  // returns its status then (nullopt as status()). Not from inside on_change (it would wait for itself).
   std::optional<JobStatus> wait(const std::string& key, std::chrono::milliseconds timeout) const;
 
   MapSetCache& cache() const { return cache_; }
