@@ -7,6 +7,7 @@
 #include <cmath>
 #include <limits>
 #include <numbers>
+#include <type_traits>
 
 #include <Eigen/LU>
 
@@ -252,90 +253,185 @@ void damped_tangent_point(Eigen::Vector4d& x, const Vec3& p, const Vec3& a2, con
 
 // The fan: the sum of the unit vectors from 298 points along the segment r1 → r1 + d to their closest points on
 // the surface (a point whose Newton does not converge contributes from the origin, as in OpenSim).
-// Neighbouring samples are close, so each Newton starts from the previous sample's root (see ellipsoid_parameter).
+// Neighbouring samples are close, so each Newton starts from the previous samples' roots (fan_closest_point); the
+// root on (−min a², ∞) is unique, so it is the one OpenSim's cold start finds (see ellipsoid_parameter).
 template <typename S>
 WrapVec3<S> fan_sum(const WrapVec3<S>& s, const WrapVec3<S>& r1, const WrapVec3<S>& d);
 
-// One fan sample's closest point c (general case: t from a warm start, then the last Newton step as closest_point
-// takes it) and, when `dc` is given, ∂c/∂q. False for a coordinate-plane special case (the caller uses
-// closest_point) or when Newton does not converge (c stays as given).
-bool fan_closest_point(const Vec3& a2, const Vec3& sv, const Vec3& q, double& warm, Vec3& c, Mat3* dc) {
-  if ((q.array().abs() <= kRoundoff).any()) return false;
-  double t = 0;
-  if (!ellipsoid_parameter(sv[0], sv[1], sv[2], q[0], q[1], q[2], t, warm)) {
-    warm = std::numeric_limits<double>::quiet_NaN();
-    return true;   // OpenSim: not converged, the point stays where it was (the origin for a fan sample)
-  }
-  warm = t;
-  const double P = t + a2[0], Q = t + a2[1], R = t + a2[2];
-  double dF;
-  t -= eberly_polynomial<double>(t, sv[0], sv[1], sv[2], q[0], q[1], q[2], dF) / dF;
-  for (int i = 0; i < 3; ++i) c[i] = a2[i] * q[i] / (t + a2[i]);
-  if (dc) {
-    const Vec3 Fp(-2 * a2[0] * q[0] * Q * Q * R * R, -2 * a2[1] * q[1] * P * P * R * R, -2 * a2[2] * q[2] * P * P * Q * Q);
-    const Vec3 dt = -Fp / dF;
-    for (int i = 0; i < 3; ++i) {
-      const double den = t + a2[i];
-      dc->row(i) = (-a2[i] * q[i] / (den * den)) * dt.transpose();
-      (*dc)(i, i) += a2[i] / den;
+// The fan's closest points. Sample k's parameter t is the root of G(t) = Σ(aᵢqᵢ/(t+aᵢ²))² − 1 (q = r1 + τ_k·d),
+// found by Newton on G rather than on Eberly's polynomial F = −G·P²Q²R²: the same root, but G is convex and strictly
+// decreasing on (−min a², ∞), with no near-double root near the interior's medial surface, so the step size bounds
+// the error (below). t(τ) is smooth along the segment, so each Newton starts from a cubic extrapolation of the four
+// samples before it (error O(h⁴), h = 1/300) and usually needs one or two steps. A sample's Newton depends on the
+// one before, so the 298 samples are cut into kLanes runs solved side by side: independent chains the processor
+// overlaps instead of waiting on each division in turn.
+
+// What for_each_fan_sample reports for one sample.
+struct FanSample {
+  double tau = 0;
+  Vec3 q = Vec3::Zero(), c = Vec3::Zero();
+  Eigen::Array3d inv = Eigen::Array3d::Zero();   // 1/(t + aᵢ²)
+  Eigen::Array3d dt = Eigen::Array3d::Zero();    // ∂t/∂q (implicit function theorem: −G_q/G_t)
+  bool special = false;   // on a coordinate plane: the caller takes closest_point's special case
+  bool solved = false;    // false (and not special): OpenSim's Newton did not converge, c stays at the origin
+};
+
+template <int kLanes, class Visit>
+void for_each_fan_sample(const Vec3& sv, const Vec3& r1, const Vec3& d, Visit&& visit) {
+  const Vec3 a2 = sv.cwiseProduct(sv);
+  const double pole = -a2.minCoeff();
+  constexpr int first = 1, count = kFanSamples - 2, run = (count + kLanes - 1) / kLanes;
+  std::array<std::array<double, 4>, kLanes> history{};   // per lane: the last roots, newest first
+  std::array<int, kLanes> known{};
+  for (int step = 0; step < run; ++step) {
+    std::array<FanSample, kLanes> out;
+    std::array<double, kLanes> t{}, lo{};
+    std::array<bool, kLanes> active{}, done{};
+    for (int l = 0; l < kLanes; ++l) {
+      const int k = first + l * run + step;
+      active[l] = l * run + step < count;
+      done[l] = true;
+      if (!active[l]) continue;
+      FanSample& f = out[static_cast<std::size_t>(l)];
+      f.tau = static_cast<double>(k) / kFanSamples;
+      f.q = r1 + f.tau * d;
+      if ((f.q.array().abs() <= kRoundoff).any()) {
+        f.special = true;
+        known[l] = 0;
+        continue;
+      }
+      // At the root every term of G is at most 1, so t ≥ aᵢ|qᵢ| − aᵢ² for each i: a bound > −min a² (q is off the
+      // coordinate planes) where G ≥ 0, from which Newton climbs monotonically to the root.
+      lo[l] = (sv.cwiseProduct(f.q.cwiseAbs()) - a2).maxCoeff();
+      const auto& h = history[static_cast<std::size_t>(l)];
+      double guess = known[l] >= 4 ? 4 * h[0] - 6 * h[1] + 4 * h[2] - h[3]
+                     : known[l] == 3 ? 3 * h[0] - 3 * h[1] + h[2]
+                     : known[l] == 2 ? 2 * h[0] - h[1]
+                     : known[l] == 1 ? h[0]
+                                     : lo[l];
+      t[l] = guess > lo[l] ? guess : lo[l];   // (also when the guess is NaN)
+      done[l] = false;
+    }
+    for (int i = 0; i < 60; ++i) {
+      bool all = true;
+      for (int l = 0; l < kLanes; ++l) {
+        if (done[l]) continue;
+        const FanSample& f = out[static_cast<std::size_t>(l)];
+        const Eigen::Array3d inv = (t[l] + a2.array()).inverse(), g = sv.array() * f.q.array() * inv;
+        const double G = g.square().sum() - 1, half_slope = (g.square() * inv).sum();   // G' = −2·half_slope
+        const double dt = -G / (2 * half_slope);
+        // Quadratic convergence with |G''/2G'| ≤ 1.5/(t − pole): after a step below 1e-8·(t − pole) the error is
+        // below 1.5e-16·(t − pole), i.e. every t + aᵢ² to machine precision.
+        done[l] = std::abs(dt) <= 1e-8 * (t[l] - pole);
+        const double next = t[l] - dt;
+        t[l] = next > lo[l] ? next : 0.5 * (t[l] + lo[l]);   // an overshoot from the right lands between bound and t
+        all = all && done[l];
+      }
+      if (all) break;
+    }
+    for (int l = 0; l < kLanes; ++l) {
+      FanSample& f = out[static_cast<std::size_t>(l)];
+      if (!active[l]) continue;
+      if (!f.special) {
+        auto& h = history[static_cast<std::size_t>(l)];
+        double root = t[l];
+        if (done[l]) {
+          h = {root, h[0], h[1], h[2]};
+          known[l] = std::min(known[l] + 1, 4);
+          f.solved = true;
+        } else {   // OpenSim's own (cold, Eberly) iteration decides
+          known[l] = 0;
+          f.solved = ellipsoid_parameter(sv[0], sv[1], sv[2], f.q[0], f.q[1], f.q[2], root);
+          if (f.solved) {
+            double dF;
+            root -= eberly_polynomial<double>(root, sv[0], sv[1], sv[2], f.q[0], f.q[1], f.q[2], dF) / dF;
+          }
+        }
+        if (f.solved) {
+          f.inv = (root + a2.array()).inverse();
+          f.c = (a2.array() * f.q.array() * f.inv).matrix();
+          const Eigen::Array3d g = sv.array() * f.q.array() * f.inv;
+          f.dt = a2.array() * f.q.array() * f.inv.square() / (g.square() * f.inv).sum();
+        }
+      }
+      visit(f);
     }
   }
-  return true;
 }
 
 template <>
 WrapVec3<double> fan_sum<double>(const WrapVec3<double>& s, const WrapVec3<double>& r1, const WrapVec3<double>& d) {
-  const Vec3 a2 = s.cwiseProduct(s);
   Vec3 sum = Vec3::Zero();
-  double warm = std::numeric_limits<double>::quiet_NaN();
-  for (int k = 1; k < kFanSamples - 1; ++k) {
-    const Vec3 q = r1 + (static_cast<double>(k) / kFanSamples) * d;
-    Vec3 c = Vec3::Zero();
-    if (!fan_closest_point(a2, s, q, warm, c, nullptr)) closest_point<double>(s, q, -1, c);
-    sum += unit<double>(Vec3(c - q));
-  }
+  for_each_fan_sample<4>(s, r1, d, [&](FanSample& f) {
+    if (f.special) closest_point<double>(s, f.q, -1, f.c);
+    sum += unit<double>(Vec3(f.c - f.q));
+  });
   return sum;
 }
 
+// A fan sample on a coordinate plane, with dual numbers (closest_point's special cases): adds its unit vector to
+// `sum`, its ∂unit/∂q to `all` and τ times that to `toward_r2`. Rare, so kept out of the main loop.
+[[gnu::noinline]] void special_fan_sample(const WrapVec3<WrapDual>& s, const FanSample& f, Vec3& sum, Mat3& all, Mat3& toward_r2) {
+  WrapVec3<WrapDual> qd;
+  for (int i = 0; i < 3; ++i) qd[i] = WrapDual(f.q[i], 6, i);
+  WrapVec3<WrapDual> cd = WrapVec3<WrapDual>::Zero();
+  closest_point<WrapDual>(s, qd, -1, cd);
+  Vec3 c;
+  Mat3 dc;
+  for (int i = 0; i < 3; ++i) c[i] = cd[i].value(), dc.row(i) = cd[i].derivatives().head<3>().transpose();
+  const Vec3 w = c - f.q;
+  const double n = w.norm();
+  if (n < std::numeric_limits<double>::epsilon()) return;
+  const Vec3 e = w / n;
+  sum += e;
+  const Mat3 de = (Mat3::Identity() - e * e.transpose()) / n * (dc - Mat3::Identity());
+  all += de;
+  toward_r2 += f.tau * de;
+}
+
 // With dual numbers the fan would cost 298 dual closest-point solves; instead each sample's 3×3 Jacobian comes in
-// closed form from the implicit function theorem (∂t/∂p = −F_p/F_t), and the sums Σ(1−τ)J, ΣτJ chain to r1 and
-// r1 + d. Same values, same derivatives, a fraction of the work.
+// closed form from the implicit function theorem, and the sums Σ(1−τ)J, ΣτJ chain to r1 and r1 + d. Same values,
+// same derivatives, a fraction of the work.
 template <>
 WrapVec3<WrapDual> fan_sum<WrapDual>(const WrapVec3<WrapDual>& s, const WrapVec3<WrapDual>& r1, const WrapVec3<WrapDual>& d) {
   const Vec3 sv(s[0].value(), s[1].value(), s[2].value()), r1v(r1[0].value(), r1[1].value(), r1[2].value()),
       dv(d[0].value(), d[1].value(), d[2].value());
   const Vec3 a2 = sv.cwiseProduct(sv);
   Vec3 sum = Vec3::Zero();
-  Mat3 toward_r1 = Mat3::Zero(), toward_r2 = Mat3::Zero();   // Σ (1−τ)·∂unit/∂q and Σ τ·∂unit/∂q
-  double warm = std::numeric_limits<double>::quiet_NaN();
-  for (int k = 1; k < kFanSamples - 1; ++k) {
-    const double tau = static_cast<double>(k) / kFanSamples;
-    const Vec3 q = r1v + tau * dv;
-    Vec3 c = Vec3::Zero();
-    Mat3 dc = Mat3::Zero();
-    if (!fan_closest_point(a2, sv, q, warm, c, &dc)) {   // a coordinate-plane special case: let the duals do it
-      WrapVec3<WrapDual> qd;
-      for (int i = 0; i < 3; ++i) qd[i] = WrapDual(q[i], 6, i);
-      WrapVec3<WrapDual> cd = WrapVec3<WrapDual>::Zero();
-      closest_point<WrapDual>(s, qd, -1, cd);
-      for (int i = 0; i < 3; ++i) c[i] = cd[i].value(), dc.row(i) = cd[i].derivatives().head<3>().transpose();
+  Mat3 all = Mat3::Zero(), toward_r2 = Mat3::Zero();   // Σ ∂unit/∂q and Σ τ·∂unit/∂q
+  for_each_fan_sample<4>(sv, r1v, dv, [&](const FanSample& f) {
+    if (f.special) {   // a coordinate-plane special case: let the duals do it
+      special_fan_sample(s, f, sum, all, toward_r2);
+      return;
     }
-    const Vec3 u = c - q;
+    const Vec3 u = f.c - f.q;
     const double n = u.norm();
-    if (n < std::numeric_limits<double>::epsilon()) continue;
+    if (n < std::numeric_limits<double>::epsilon()) return;
     const Vec3 e = u / n;
     sum += e;
-    const Mat3 de = (Mat3::Identity() - e * e.transpose()) / n * (dc - Mat3::Identity());
-    toward_r1 += (1 - tau) * de;
-    toward_r2 += tau * de;
-  }
+    // ∂e/∂q = P·(∂c/∂q − I) with P = (I − eeᵀ)/n and ∂c/∂q = diag(α) − v·∂tᵀ (α = a²/(t+a²), v = a²q/(t+a²)²), so
+    // ∂e/∂q = P·diag(α − 1) − (P·v)·∂tᵀ; a sample whose Newton failed (c at the origin) has ∂c/∂q = 0.
+    Eigen::Array3d alpha_1 = -Eigen::Array3d::Ones();
+    Vec3 pv = Vec3::Zero();
+    if (f.solved) {
+      alpha_1 = a2.array() * f.inv - 1;
+      const Vec3 v = (a2.array() * f.q.array() * f.inv.square()).matrix();
+      pv = (v - e * e.dot(v)) / n;
+    }
+    const double inv_n = 1 / n;
+    Mat3 de;
+    for (int j = 0; j < 3; ++j)
+      for (int i = 0; i < 3; ++i) de(i, j) = ((i == j ? 1.0 : 0.0) - e[i] * e[j]) * inv_n * alpha_1[j] - pv[i] * f.dt[j];
+    all += de;
+    toward_r2 += f.tau * de;
+  });
   // q = (1−τ)·r1 + τ·(r1 + d): chain to the derivatives of r1 and r1 + d.
   Eigen::Matrix<double, 3, 6> dr1, dr2;
   for (int i = 0; i < 3; ++i) {
     dr1.row(i) = r1[i].derivatives().transpose();
     dr2.row(i) = (r1[i].derivatives() + d[i].derivatives()).transpose();
   }
-  const Eigen::Matrix<double, 3, 6> dsum = toward_r1 * dr1 + toward_r2 * dr2;
+  const Eigen::Matrix<double, 3, 6> dsum = (all - toward_r2) * dr1 + toward_r2 * dr2;
   WrapVec3<WrapDual> out;
   for (int i = 0; i < 3; ++i) out[i] = WrapDual(sum[i], dsum.row(i).transpose());
   return out;
@@ -370,9 +466,19 @@ void tangent_point(const S& pe, WrapVec3<S>& r, const WrapVec3<S>& p, const Wrap
   for (int i = 0; i < 4; ++i) xs[i] = S(x[i]);
   const WrapVec3<S> a2s = s.cwiseProduct(s);
   const V4 e = tangent_residuals<S>(xs, p, a2s, vs, vs4);
-  const Eigen::Matrix<S, 4, 4> Jt = tangent_jacobian<S>(xs, p, a2s, vs).transpose();
-  xs -= Jt.inverse() * e;
-  r = xs.template head<3>();
+  if constexpr (std::is_same_v<S, WrapDual>) {
+    // The same step with the Jacobian in plain numbers: at the root the step's derivative is −J⁻¹·∂e/∂(inputs)
+    // (the implicit function theorem; J's own derivative multiplies the residual, which is at rounding level).
+    const Eigen::PartialPivLU<Eigen::Matrix4d> lu(tangent_jacobian<double>(x, pv, a2, vsv).transpose());
+    Eigen::Matrix<double, 4, 7> rhs;   // value and six derivatives of e
+    for (int i = 0; i < 4; ++i) rhs(i, 0) = e[i].value(), rhs.row(i).tail<6>() = e[i].derivatives().transpose();
+    const Eigen::Matrix<double, 4, 7> step = lu.solve(rhs);
+    for (int i = 0; i < 3; ++i) r[i] = WrapDual(x[i] - step(i, 0), -step.row(i).tail<6>().transpose());
+  } else {
+    const Eigen::Matrix<S, 4, 4> Jt = tangent_jacobian<S>(xs, p, a2s, vs).transpose();
+    xs -= Jt.inverse() * e;
+    r = xs.template head<3>();
+  }
 }
 
 // Length of the surface path r1 → r2 in the plane (vs, vs4); `far_side` goes the other way round.
