@@ -77,6 +77,55 @@ void BM_FitSliceK3(benchmark::State& state) {
 }
 BENCHMARK(BM_FitSliceK3)->Unit(benchmark::kMillisecond);
 
+// A map's fit evaluated between AR slices and activation levels (MapFit::evaluate): the blend of four K = 3 slice
+// fits, value + gradient (AR, PE, SE) + Hessian (PE, SE) + d/d activation. What a controller calls off the nodes.
+void BM_MapFitEvaluateBetweenSlicesK3(benchmark::State& state) {
+  MapFit f;
+  f.K = 3;
+  f.ar = {-90, 4, 48};
+  f.ar_count = 48;
+  f.activation_levels = {0.0, 0.1, 0.2};
+  f.level_count = 3;
+  for (int n = 0; n < 48 * 3; ++n) {
+    SliceFit s = three_components();
+    s.g[0].A += 0.01 * n;
+    f.slices.push_back(s);
+  }
+  const Poses q(4096);
+  std::mt19937_64 rng(11);
+  std::uniform_real_distribution<double> ar(-90, 98), act(0, 0.2);
+  std::vector<double> ars, acts;
+  for (int i = 0; i < 4096; ++i) ars.push_back(ar(rng)), acts.push_back(act(rng));
+  std::size_t i = 0;
+  for (auto _ : state) {
+    const FitSample s = f.evaluate(ars[i], q.pe[i], q.se[i], acts[i]);
+    benchmark::DoNotOptimize(s);
+    i = (i + 1) & 4095;
+  }
+}
+BENCHMARK(BM_MapFitEvaluateBetweenSlicesK3)->Unit(benchmark::kNanosecond);
+
+// The same on a passive map's fit (two slices blended along AR): the planners' and controllers' common case.
+void BM_MapFitEvaluatePassiveK3(benchmark::State& state) {
+  MapFit f;
+  f.K = 3;
+  f.ar = {-90, 4, 48};
+  f.ar_count = 48;
+  for (int n = 0; n < 48; ++n) f.slices.push_back(three_components());
+  const Poses q(4096);
+  std::mt19937_64 rng(13);
+  std::uniform_real_distribution<double> ar(-90, 98);
+  std::vector<double> ars;
+  for (int i = 0; i < 4096; ++i) ars.push_back(ar(rng));
+  std::size_t i = 0;
+  for (auto _ : state) {
+    const FitSample s = f.evaluate(ars[i], q.pe[i], q.se[i]);
+    benchmark::DoNotOptimize(s);
+    i = (i + 1) & 4095;
+  }
+}
+BENCHMARK(BM_MapFitEvaluatePassiveK3)->Unit(benchmark::kNanosecond);
+
 }  // namespace
 
 BENCHMARK_MAIN();
