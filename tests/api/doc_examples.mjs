@@ -39,6 +39,11 @@ export const CONTRACT_ENDPOINTS = [
   ['POST', '/api/v1/sessions/{id}/abort'],
   ['POST', '/api/v1/sessions/{id}/archive'],
   ['GET', '/api/v1/audit'],
+  ['GET', '/api/v1/models'],
+  ['POST', '/api/v1/models'],
+  ['GET', '/api/v1/models/{id}'],
+  ['GET', '/api/v1/patients/{id}/strain-settings'],
+  ['PUT', '/api/v1/patients/{id}/strain-settings'],
 ];
 
 const FENCE_OPEN = /^(`{3,})\s*([A-Za-z0-9_+-]*)\s*$/;

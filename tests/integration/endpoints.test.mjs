@@ -3,7 +3,7 @@
 // on each other's records (users, patients, sessions); the audit checks at the end read what they did.
 import { test, describe, before, after } from 'node:test';
 import assert from 'node:assert/strict';
-import { login } from '../support/server.mjs';
+import { login, SCHEMA_VERSION } from '../support/server.mjs';
 import {
   bootServer, shutdown, call, serverErrors, assertError, assertStatus, assertSecurityHeaders, header,
   userWithToken, createUser, createPatient, createSession, patientBody, walk, uniq, sql, sqlTry, count, ISO_MS,
@@ -96,7 +96,7 @@ describe('REST API endpoints: happy paths and access rules', () => {
     assert.equal(r.body.version, '0.1.0');
     assert.equal(typeof r.body.uptime_seconds, 'number');
     assert.ok(r.body.uptime_seconds >= 0);
-    assert.deepEqual(r.body.database, { status: 'ok', schema_version: 1 });
+    assert.deepEqual(r.body.database, { status: 'ok', schema_version: SCHEMA_VERSION });
   });
 
   // -------------------------------------------------------------------------------------------- auth

@@ -9,7 +9,7 @@ import { existsSync, mkdtempSync, readFileSync, rmSync, statSync, writeFileSync 
 import { tmpdir } from 'node:os';
 import path from 'node:path';
 import { setTimeout as sleep } from 'node:timers/promises';
-import { startServer, api, login, ADMIN_PASSWORD, serverBinary } from '../support/server.mjs';
+import { startServer, api, login, ADMIN_PASSWORD, serverBinary, SCHEMA_VERSION, MIGRATION_NAMES } from '../support/server.mjs';
 
 const tempDirs = [];
 const running = new Set();
@@ -265,24 +265,25 @@ describe('configuration errors stop start-up', () => {
 });
 
 describe('schema migrations', () => {
-  test('0001_initial is recorded once, a restart applies nothing, journal_mode is wal', async () => {
+  test('every migration is recorded once, a restart applies nothing, journal_mode is wal', async () => {
+    const applied = MIGRATION_NAMES.map((n) => `${Number(n.slice(0, 4))}|${n}`).join('\n');
     const dataDir = tempDir();
     const db = dbOf(dataDir);
     let s = await start({ dataDir });
     await stop(s);
-    assert.equal(sql(db, 'SELECT version, name FROM schema_migrations ORDER BY version'), '1|0001_initial');
+    assert.equal(sql(db, 'SELECT version, name FROM schema_migrations ORDER BY version'), applied);
     assert.equal(sql(db, 'PRAGMA journal_mode'), 'wal');
-    assert.equal(sql(db, 'PRAGMA user_version'), '1');
+    assert.equal(sql(db, 'PRAGMA user_version'), String(SCHEMA_VERSION));
     s = await start({ dataDir });
     try {
       await sleep(100);
       assert.doesNotMatch(s.stderr(), /migration applied/, `restart applied a migration:\n${s.stderr()}`);
       const h = await api(s.base, 'GET', '/api/v1/health');
-      assert.equal(h.body?.database?.schema_version, 1);
+      assert.equal(h.body?.database?.schema_version, SCHEMA_VERSION);
     } finally {
       await stop(s);
     }
-    assert.equal(sql(db, 'SELECT version, name FROM schema_migrations ORDER BY version'), '1|0001_initial');
+    assert.equal(sql(db, 'SELECT version, name FROM schema_migrations ORDER BY version'), applied);
     assert.equal(sql(db, 'PRAGMA journal_mode'), 'wal');
   });
 
@@ -303,7 +304,7 @@ describe('schema migrations', () => {
 
     assert.equal(sha(), shaBefore, 'the database file changed');
     assert.equal(sql(db, '.dump'), dumpBefore, 'the database content changed');
-    assert.equal(sql(db, 'SELECT version FROM schema_migrations ORDER BY version'), '1\n9999');
+    assert.equal(sql(db, 'SELECT version FROM schema_migrations ORDER BY version'), [...MIGRATION_NAMES.map((n) => Number(n.slice(0, 4))), 9999].join('\n'));
     assert.equal(sql(db, 'PRAGMA integrity_check'), 'ok');
   });
 });
@@ -375,7 +376,7 @@ describe('health', () => {
       assert.ok(v.stdout.includes(r.body.version), `--version says ${v.stdout}, health says ${r.body.version}`);
       assert.equal(typeof r.body.uptime_seconds, 'number');
       assert.ok(Number.isFinite(r.body.uptime_seconds) && r.body.uptime_seconds >= 0);
-      assert.deepEqual(r.body.database, { status: 'ok', schema_version: 1 });
+      assert.deepEqual(r.body.database, { status: 'ok', schema_version: SCHEMA_VERSION });
       await sleep(1100);
       const later = await api(s.base, 'GET', '/api/v1/health');
       assert.ok(later.body.uptime_seconds > r.body.uptime_seconds, 'uptime_seconds does not advance');

@@ -1,7 +1,7 @@
 // Starts the real cuffwatch server on a free loopback port with its own temporary data directory,
 // and stops it again (also when a test fails: call stop() from an after/finally hook).
 import { spawn } from 'node:child_process';
-import { mkdtempSync, rmSync, existsSync } from 'node:fs';
+import { mkdtempSync, rmSync, existsSync, readdirSync } from 'node:fs';
 import { tmpdir } from 'node:os';
 import path from 'node:path';
 import { fileURLToPath } from 'node:url';
@@ -11,6 +11,12 @@ export const serverBinary = process.env.CUFFWATCH_BIN || path.join(repoRoot, 'bu
 export const artifactsDir = path.join(repoRoot, 'tests', 'artifacts');
 
 export const ADMIN_PASSWORD = 'admin-password-for-tests';
+
+/** The migrations a fresh server applies (migrations/NNNN_name.sql, names without .sql, in order) and the schema
+ * version it then reports (the number of the last one). */
+export const MIGRATION_NAMES = readdirSync(path.join(repoRoot, 'migrations'))
+  .filter((f) => /^\d{4}_.*\.sql$/.test(f)).sort().map((f) => f.slice(0, -4));
+export const SCHEMA_VERSION = Number(MIGRATION_NAMES[MIGRATION_NAMES.length - 1].slice(0, 4));
 
 /**
  * options.dataDir: reuse a directory (for restart tests); default: a fresh temp dir.
