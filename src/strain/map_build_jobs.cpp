@@ -21,6 +21,27 @@ std::string_view name(JobState s) {
   return "unknown";
 }
 
+nlohmann::json job_status_json(const JobStatus& s) {
+  const auto time = [](const std::optional<common::SystemTime>& t) { return t ? nlohmann::json(common::format_utc(*t)) : nlohmann::json(); };
+  const auto text = [](const std::string& t) { return t.empty() ? nlohmann::json() : nlohmann::json(t); };
+  return {{"key", s.key},
+          {"state", std::string(name(s.state))},
+          {"job", s.job},
+          {"from_cache", s.from_cache},
+          {"percent", s.percent},
+          {"poses_done", s.poses_done},
+          {"poses_total", s.poses_total},
+          {"passes", s.passes},
+          {"poses_per_second", s.poses_per_second},
+          {"eta_seconds", s.eta_seconds < 0 ? nlohmann::json() : nlohmann::json(s.eta_seconds)},
+          {"queued_at", time(s.queued_at)},
+          {"started_at", time(s.started_at)},
+          {"finished_at", time(s.finished_at)},
+          {"error", text(s.error)},
+          {"error_code", text(s.error_code)},
+          {"spec", map_set_spec_json(s.spec)}};
+}
+
 struct MapBuildJobs::Job {
   std::uint64_t id = 0;
   std::string key;

@@ -565,6 +565,14 @@ TEST(MapBuildJobs, ProgressIsMonotoneAndReaches100Percent) {
   // Timestamps are the injected clock's: started before the 5 s advance, finished after it.
   EXPECT_EQ(common::format_utc(*seen.back().started_at), "2026-12-13T10:00:00.000Z");
   EXPECT_EQ(common::format_utc(*seen.back().finished_at), "2026-12-13T10:00:05.000Z");
+  // As the API shows it: ISO times, null for what is unknown.
+  const nlohmann::json j = job_status_json(seen.back());
+  EXPECT_EQ(j["state"], "ready");
+  EXPECT_EQ(j["finished_at"], "2026-12-13T10:00:05.000Z");
+  EXPECT_EQ(j["percent"], 100.0);
+  EXPECT_TRUE(j["error"].is_null());
+  EXPECT_EQ(j["spec"]["elements"].size(), 8u);
+  EXPECT_TRUE(job_status_json(s)["eta_seconds"].is_null());   // queued: no rate yet
 }
 
 TEST(MapBuildJobs, BadSpecsFailAtStartAndCreateNothing) {

@@ -44,6 +44,11 @@ struct JobStatus {
   std::string error_code;          // failed: common::Error code, or "internal"
 };
 
+// The status as the API shows it: {"key", "state", "job", "from_cache", "percent", "poses_done", "poses_total",
+// "passes", "poses_per_second", "eta_seconds" (null when unknown), "queued_at"/"started_at"/"finished_at" (ISO-8601
+// UTC or null), "error"/"error_code" (null unless failed), "spec" (map_set_spec_json)}.
+nlohmann::json job_status_json(const JobStatus& s);
+
 struct MapBuildJobsOptions {
   unsigned threads = 0;                                 // per build (0: hardware concurrency)
   std::size_t memory_budget_bytes = std::size_t{256} << 20;   // MapSetBuildOptions::memory_budget_bytes
