@@ -255,7 +255,11 @@ Response upload_model(App& app, RequestContext& ctx) {
   m.format = format;
   m.sha256 = model::sha256_hex(body);
   m.name = name_q.value_or(loaded.model.name.empty() ? source : loaded.model.name);
-  if (m.name.size() > 200) m.name.resize(200);
+  if (m.name.size() > 200) {   // a model's own name can be long: cut on a UTF-8 character boundary
+    std::size_t n = 200;
+    while (n > 0 && (static_cast<unsigned char>(m.name[n]) & 0xC0) == 0x80) --n;
+    m.name.resize(n);
+  }
   m.file_name = file_q.value_or((loaded.model.name.empty() ? std::string("model") : loaded.model.name) + extension_of(format));
   m.stored_path = "models/" + m.sha256 + extension_of(format);
   m.size_bytes = static_cast<std::int64_t>(body.size());

@@ -11,7 +11,7 @@ import { tmpdir } from 'node:os';
 import path from 'node:path';
 import { repoRoot } from '../support/server.mjs';
 import {
-  bootServer, shutdown, call, raw, serverErrors, assertError, assertStatus, userWithToken, createPatient, walk, sql, count, snapshot, ISO_MS,
+  bootServer, shutdown, call, raw, serverErrors, assertError, assertStatus, userWithToken, createPatient, createSession, walk, sql, count, snapshot, ISO_MS,
 } from './lib/fixtures.mjs';
 
 const SHARED_MODELS = path.join(repoRoot, '..', 'shared', 'models');
@@ -255,6 +255,13 @@ describe('models and strain settings: happy paths, roles, restart', () => {
     // A teleoperator who does not operate the patient's sessions sees nothing; a device has no patient access.
     assertError(await call(ctx.base, 'GET', url, { token: t1.token }), 403, 'forbidden');
     assertError(await call(ctx.base, 'GET', url, { token: d1.token }), 403, 'forbidden');
+    // Once they operate one of the patient's sessions they read the settings, as they read the patient; never write.
+    await createSession(ctx, A, { patient_id: PA.id, teleoperator_id: t1.id });
+    const seen = await call(ctx.base, 'GET', url, { token: t1.token });
+    assertStatus(seen, 200);
+    assert.deepEqual(seen.body, r.body);
+    assertError(await call(ctx.base, 'PUT', url, { token: t1.token, body: stored }), 403, 'forbidden');
+    assert.equal((await call(ctx.base, 'GET', url, { token: A })).body.version, 2);
   });
 
   test('after a restart on the same data dir: the same models, files and settings; builtins still once each', async () => {
