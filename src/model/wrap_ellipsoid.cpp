@@ -267,13 +267,14 @@ WrapVec3<S> fan_sum(const WrapVec3<S>& s, const WrapVec3<S>& r1, const WrapVec3<
 // overlaps instead of waiting on each division in turn.
 
 // What for_each_fan_sample reports for one sample.
+// (Plain members, set where they mean something: this is built 298 times per fan.)
 struct FanSample {
-  double tau = 0;
-  Vec3 q = Vec3::Zero(), c = Vec3::Zero();
-  Eigen::Array3d inv = Eigen::Array3d::Zero();   // 1/(t + aᵢ²)
-  Eigen::Array3d dt = Eigen::Array3d::Zero();    // ∂t/∂q (implicit function theorem: −G_q/G_t)
-  bool special = false;   // on a coordinate plane: the caller takes closest_point's special case
-  bool solved = false;    // false (and not special): OpenSim's Newton did not converge, c stays at the origin
+  double tau;
+  Vec3 q, c;
+  Eigen::Array3d inv;   // 1/(t + aᵢ²), when solved
+  Eigen::Array3d dt;    // ∂t/∂q (implicit function theorem: −G_q/G_t), when solved
+  bool special;         // on a coordinate plane: the caller takes closest_point's special case
+  bool solved;          // false (and not special): OpenSim's Newton did not converge, c stays at the origin
 };
 
 template <int kLanes, class Visit>
@@ -283,76 +284,90 @@ void for_each_fan_sample(const Vec3& sv, const Vec3& r1, const Vec3& d, Visit&& 
   constexpr int first = 1, count = kFanSamples - 2, run = (count + kLanes - 1) / kLanes;
   std::array<std::array<double, 4>, kLanes> history{};   // per lane: the last roots, newest first
   std::array<int, kLanes> known{};
+  // The lanes' Newton in structure-of-arrays form, without branches per lane (all lanes step until every lane's
+  // step is small: one more step at the root changes nothing), so that the compiler can pair lanes in SIMD
+  // registers and the processor never guesses which lane is done.
+  std::array<double, kLanes> t{}, lo{}, q0{}, q1{}, q2{}, i0{}, i1{}, i2{}, last_step{};
+  std::array<bool, kLanes> newton{}, done{};
+  std::array<FanSample, kLanes> out;
   for (int step = 0; step < run; ++step) {
-    std::array<FanSample, kLanes> out;
-    std::array<double, kLanes> t{}, lo{};
-    std::array<bool, kLanes> active{}, done{};
     for (int l = 0; l < kLanes; ++l) {
       const int k = first + l * run + step;
-      active[l] = l * run + step < count;
-      done[l] = true;
-      if (!active[l]) continue;
       FanSample& f = out[static_cast<std::size_t>(l)];
       f.tau = static_cast<double>(k) / kFanSamples;
       f.q = r1 + f.tau * d;
-      if ((f.q.array().abs() <= kRoundoff).any()) {
-        f.special = true;
-        known[l] = 0;
-        continue;
-      }
+      f.c = Vec3::Zero();
+      f.special = f.solved = false;
+      newton[l] = l * run + step < count && !(f.q.array().abs() <= kRoundoff).any();
+      // A lane past its run's end or on a coordinate plane steps along on a harmless point (half-way to the
+      // surface along the axes) and is not read.
+      const Vec3 q = newton[l] ? f.q : Vec3(0.5 * sv);
+      q0[l] = q[0], q1[l] = q[1], q2[l] = q[2];
+      if (!newton[l]) known[l] = 0;
       // At the root every term of G is at most 1, so t ≥ aᵢ|qᵢ| − aᵢ² for each i: a bound > −min a² (q is off the
       // coordinate planes) where G ≥ 0, from which Newton climbs monotonically to the root.
-      lo[l] = (sv.cwiseProduct(f.q.cwiseAbs()) - a2).maxCoeff();
+      lo[l] = (sv.cwiseProduct(q.cwiseAbs()) - a2).maxCoeff();
       const auto& h = history[static_cast<std::size_t>(l)];
-      double guess = known[l] >= 4 ? 4 * h[0] - 6 * h[1] + 4 * h[2] - h[3]
-                     : known[l] == 3 ? 3 * h[0] - 3 * h[1] + h[2]
-                     : known[l] == 2 ? 2 * h[0] - h[1]
-                     : known[l] == 1 ? h[0]
-                                     : lo[l];
+      const double guess = known[l] >= 4 ? 4 * h[0] - 6 * h[1] + 4 * h[2] - h[3]
+                           : known[l] == 3 ? 3 * h[0] - 3 * h[1] + h[2]
+                           : known[l] == 2 ? 2 * h[0] - h[1]
+                           : known[l] == 1 ? h[0]
+                                           : lo[l];
       t[l] = guess > lo[l] ? guess : lo[l];   // (also when the guess is NaN)
-      done[l] = false;
     }
-    for (int i = 0; i < 60; ++i) {
-      bool all = true;
+    bool converged = false;
+    for (int i = 0; i < 60 && !converged; ++i) {
+      converged = true;
       for (int l = 0; l < kLanes; ++l) {
-        if (done[l]) continue;
-        const FanSample& f = out[static_cast<std::size_t>(l)];
-        const Eigen::Array3d inv = (t[l] + a2.array()).inverse(), g = sv.array() * f.q.array() * inv;
-        const double G = g.square().sum() - 1, half_slope = (g.square() * inv).sum();   // G' = −2·half_slope
+        const double s0 = t[l] + a2[0], s1 = t[l] + a2[1], s2 = t[l] + a2[2];
+        const double r = 1 / (s0 * s1 * s2);   // one division for the three reciprocals
+        i0[l] = s1 * s2 * r, i1[l] = s0 * s2 * r, i2[l] = s0 * s1 * r;
+        const double g0 = sv[0] * q0[l] * i0[l], g1 = sv[1] * q1[l] * i1[l], g2 = sv[2] * q2[l] * i2[l];
+        const double G = g0 * g0 + g1 * g1 + g2 * g2 - 1;
+        const double half_slope = g0 * g0 * i0[l] + g1 * g1 * i1[l] + g2 * g2 * i2[l];   // G' = −2·half_slope
         const double dt = -G / (2 * half_slope);
+        last_step[l] = dt;
+        // An overshoot from the right is held at the midpoint between the bound and t (G is convex, so from
+        // there on Newton climbs monotonically).
+        const double next = t[l] - dt, mid = 0.5 * (t[l] + lo[l]);
         // Quadratic convergence with |G''/2G'| ≤ 1.5/(t − pole): after a step below 1e-8·(t − pole) the error is
         // below 1.5e-16·(t − pole), i.e. every t + aᵢ² to machine precision.
-        done[l] = std::abs(dt) <= 1e-8 * (t[l] - pole);
-        const double next = t[l] - dt;
-        t[l] = next > lo[l] ? next : 0.5 * (t[l] + lo[l]);   // an overshoot from the right lands between bound and t
-        all = all && done[l];
+        done[l] = std::abs(dt) <= 1e-8 * (t[l] - pole) && next >= mid;
+        converged &= done[l] || !newton[l];
+        t[l] = std::max(next, mid);
       }
-      if (all) break;
     }
     for (int l = 0; l < kLanes; ++l) {
       FanSample& f = out[static_cast<std::size_t>(l)];
-      if (!active[l]) continue;
-      if (!f.special) {
-        auto& h = history[static_cast<std::size_t>(l)];
-        double root = t[l];
-        if (done[l]) {
-          h = {root, h[0], h[1], h[2]};
-          known[l] = std::min(known[l] + 1, 4);
-          f.solved = true;
-        } else {   // OpenSim's own (cold, Eberly) iteration decides
-          known[l] = 0;
-          f.solved = ellipsoid_parameter(sv[0], sv[1], sv[2], f.q[0], f.q[1], f.q[2], root);
-          if (f.solved) {
-            double dF;
-            root -= eberly_polynomial<double>(root, sv[0], sv[1], sv[2], f.q[0], f.q[1], f.q[2], dF) / dF;
-          }
-        }
+      if (l * run + step >= count) continue;
+      if (!newton[l]) {
+        f.special = true;
+        visit(f);
+        continue;
+      }
+      auto& h = history[static_cast<std::size_t>(l)];
+      double root = t[l];
+      if (done[l]) {
+        h = {root, h[0], h[1], h[2]};
+        known[l] = std::min(known[l] + 1, 4);
+        f.solved = true;
+        // 1/(s − δ) = (1/s)(1 + x + x²) to O(x³), x = δ/s ≤ 1e-8: the last step's reciprocals, updated.
+        const Eigen::Array3d inv_s(i0[l], i1[l], i2[l]);
+        const Eigen::Array3d x = last_step[l] * inv_s;
+        f.inv = inv_s * (1 + x * (1 + x));
+      } else {   // OpenSim's own (cold, Eberly) iteration decides
+        known[l] = 0;
+        f.solved = ellipsoid_parameter(sv[0], sv[1], sv[2], f.q[0], f.q[1], f.q[2], root);
         if (f.solved) {
+          double dF;
+          root -= eberly_polynomial<double>(root, sv[0], sv[1], sv[2], f.q[0], f.q[1], f.q[2], dF) / dF;
           f.inv = (root + a2.array()).inverse();
-          f.c = (a2.array() * f.q.array() * f.inv).matrix();
-          const Eigen::Array3d g = sv.array() * f.q.array() * f.inv;
-          f.dt = a2.array() * f.q.array() * f.inv.square() / (g.square() * f.inv).sum();
         }
+      }
+      if (f.solved) {
+        f.c = (a2.array() * f.q.array() * f.inv).matrix();
+        const Eigen::Array3d g = sv.array() * f.q.array() * f.inv;
+        f.dt = a2.array() * f.q.array() * f.inv.square() * (1 / (g.square() * f.inv).sum());
       }
       visit(f);
     }
@@ -364,7 +379,9 @@ WrapVec3<double> fan_sum<double>(const WrapVec3<double>& s, const WrapVec3<doubl
   Vec3 sum = Vec3::Zero();
   for_each_fan_sample<4>(s, r1, d, [&](FanSample& f) {
     if (f.special) closest_point<double>(s, f.q, -1, f.c);
-    sum += unit<double>(Vec3(f.c - f.q));
+    const Vec3 u = f.c - f.q;   // unit(), written out: it is not inlined here
+    const double n = u.norm();
+    if (!(n < std::numeric_limits<double>::epsilon())) sum += u * (1 / n);
   });
   return sum;
 }
@@ -407,7 +424,8 @@ WrapVec3<WrapDual> fan_sum<WrapDual>(const WrapVec3<WrapDual>& s, const WrapVec3
     const Vec3 u = f.c - f.q;
     const double n = u.norm();
     if (n < std::numeric_limits<double>::epsilon()) return;
-    const Vec3 e = u / n;
+    const double inv_n = 1 / n;
+    const Vec3 e = u * inv_n;
     sum += e;
     // ∂e/∂q = P·(∂c/∂q − I) with P = (I − eeᵀ)/n and ∂c/∂q = diag(α) − v·∂tᵀ (α = a²/(t+a²), v = a²q/(t+a²)²), so
     // ∂e/∂q = P·diag(α − 1) − (P·v)·∂tᵀ; a sample whose Newton failed (c at the origin) has ∂c/∂q = 0.
@@ -416,9 +434,8 @@ WrapVec3<WrapDual> fan_sum<WrapDual>(const WrapVec3<WrapDual>& s, const WrapVec3
     if (f.solved) {
       alpha_1 = a2.array() * f.inv - 1;
       const Vec3 v = (a2.array() * f.q.array() * f.inv.square()).matrix();
-      pv = (v - e * e.dot(v)) / n;
+      pv = (v - e * e.dot(v)) * inv_n;
     }
-    const double inv_n = 1 / n;
     Mat3 de;
     for (int j = 0; j < 3; ++j)
       for (int i = 0; i < 3; ++i) de(i, j) = ((i == j ? 1.0 : 0.0) - e[i] * e[j]) * inv_n * alpha_1[j] - pv[i] * f.dt[j];
