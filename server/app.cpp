@@ -52,6 +52,7 @@ void App::register_routes() {
   register_session_routes(router_, *this);
   register_audit_routes(router_, *this);
   register_map_set_routes(router_, *this);
+  register_patient_map_set_routes(router_, *this);
   register_model_routes(router_, *this);
   register_strain_settings_routes(router_, *this);
 }

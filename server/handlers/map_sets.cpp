@@ -10,6 +10,7 @@
 #include "cuffwatch/store/model_repository.hpp"
 #include "handlers/common.hpp"
 #include "handlers/handlers.hpp"
+#include "handlers/models.hpp"
 #include "http/responses.hpp"
 #include "map_sets/map_set_json.hpp"
 #include "map_sets/map_set_service.hpp"
@@ -66,11 +67,18 @@ Response create_map_set(App& app, RequestContext& ctx) {
   require(ctx, auth::kMapsBuild);
   ctx.allow_query({});
   auto body = api::parse_object(ctx.request.body());
-  if (!body.contains("model_id")) throw common::missing_field("model_id");
-  if (!body["model_id"].is_number_integer() || body["model_id"].get<std::int64_t>() < 1)
-    throw common::invalid_field("model_id", "'model_id' must be a positive integer");
-  const auto model_id = body["model_id"].get<std::int64_t>();
-  body.erase("model_id");
+  std::optional<std::int64_t> model_id;
+  if (body.contains("model_id")) {
+    if (!body["model_id"].is_number_integer() || body["model_id"].get<std::int64_t>() < 1)
+      throw common::invalid_field("model_id", "'model_id' must be a positive integer");
+    model_id = body["model_id"].get<std::int64_t>();
+    body.erase("model_id");
+  } else {
+    // No model named: the default model for strain (the generic Thoracoscapular model, handlers/models.hpp).
+    auto conn = app.pool().acquire();
+    model_id = default_strain_model_id(*conn);
+    if (!model_id) throw common::missing_field("model_id");
+  }
   if (body.contains("model_sha256"))
     throw common::invalid_field("model_sha256", "name the model by 'model_id'; its file hash is the server's to fill in");
   // "activation_levels": "default" asks for DESIGN.md §3's 100 levels 0 … 0.495.
@@ -82,10 +90,10 @@ Response create_map_set(App& app, RequestContext& ctx) {
   store::ModelRecord model_row;
   {
     auto conn = app.pool().acquire();
-    auto m = store::ModelRepository(*conn).find(model_id);
+    auto m = store::ModelRepository(*conn).find(*model_id);
     if (!m) throw common::Error(common::ErrorKind::not_found, "model_not_found",
-                                "model " + std::to_string(model_id) + " does not exist", "model_id");
-    if (m->archived) throw common::invalid_field("model_id", "model " + std::to_string(model_id) + " is archived");
+                                "model " + std::to_string(*model_id) + " does not exist", "model_id");
+    if (m->archived) throw common::invalid_field("model_id", "model " + std::to_string(*model_id) + " is archived");
     model_row = *m;
   }
   const auto set = app.map_sets().request(model_row, spec, ctx.who().user.id);

@@ -38,6 +38,16 @@ export const CONTRACT_ENDPOINTS = [
   ['POST', '/api/v1/sessions/{id}/finish'],
   ['POST', '/api/v1/sessions/{id}/abort'],
   ['POST', '/api/v1/sessions/{id}/archive'],
+  ['POST', '/api/v1/map-sets'],
+  ['GET', '/api/v1/map-sets'],
+  ['GET', '/api/v1/map-sets/{id}'],
+  ['POST', '/api/v1/map-sets/{id}/cancel'],
+  ['GET', '/api/v1/map-sets/{id}/maps/{name}'],
+  ['GET', '/api/v1/map-sets/{id}/maps/{name}/zones'],
+  ['GET', '/api/v1/patients/{id}/map-set'],
+  ['POST', '/api/v1/patients/{id}/map-set'],
+  ['GET', '/api/v1/patients/{id}/map-set/maps/{name}'],
+  ['GET', '/api/v1/patients/{id}/map-set/maps/{name}/zones'],
   ['GET', '/api/v1/audit'],
   ['GET', '/api/v1/models'],
   ['POST', '/api/v1/models'],
@@ -197,9 +207,10 @@ export function requestOf(command) {
   else if (/(?:^|\s)(?:-G|--get)(?:\s|$)/.test(flat)) method = 'GET';
   else if (/(?:^|\s)(?:-d|--data(?:-raw|-binary|-urlencode)?|--json|-F|--form)(?:\s|=)/.test(flat)) method = 'POST';
   else method = 'GET';
+  // Ids (a number or a saved variable) become {id}; the segment after "maps" is a map name: {name}.
   const route = url[1]
     .split('/')
-    .map((seg) => (/^(\$\{?[A-Za-z_][A-Za-z0-9_]*\}?|\d+)$/.test(seg) ? '{id}' : seg))
+    .map((seg, i, all) => (all[i - 1] === 'maps' ? '{name}' : /^(\$\{?[A-Za-z_][A-Za-z0-9_]*\}?|\d+)$/.test(seg) ? '{id}' : seg))
     .join('/');
   return { method, route };
 }

@@ -129,6 +129,44 @@ test('the zones of the slice are listed with the thresholds the API used', { tim
   assert.notEqual(await canvasPixels(), withZones, 'the outlines are drawn on the canvas');
 });
 
+test('a patient\'s view shows their multiplied map: hover reads the patient API\'s value', { timeout: TIMEOUT }, async () => {
+  const created = await api(server.base, 'POST', '/api/v1/patients', { token, body: {
+    pseudonym: `VIEW-${Date.now()}`, name: 'Viewer Patient', date_of_birth: '1958-02-01', sex: 'male', affected_side: 'right' } });
+  assert.equal(created.status, 201, created.text);
+  const pid = created.body.id;
+  const even = { unsafe: 2, damped: 1.5 };
+  const put = await api(server.base, 'PUT', `/api/v1/patients/${pid}/strain-settings`, { token, body: {
+    model_id: null, version: 0,
+    thresholds: { supraspinatus: { unsafe: 3, damped: 2 }, infraspinatus: even, subscapularis: even, teres_minor: even },
+    multipliers: { supraspinatus: 1.5, infraspinatus: 1, subscapularis: 1, teres_minor: 1 } } });
+  assert.equal(put.status, 200, put.text);
+
+  await page.goto(`${server.base}/#/patients/${pid}`);
+  await page.click('#patient-maps');
+  await page.locator('#strain-canvas[data-drawn]').waitFor();
+  assert.match(page.url(), new RegExp(`#/patients/${pid}/maps$`));
+  await page.selectOption('#map-name', 'supraspinatus');
+  await page.locator('#strain-canvas[data-map="supraspinatus"]').waitFor();
+
+  const mine = await api(server.base, 'GET', `/api/v1/patients/${pid}/map-set/maps/supraspinatus?ar=-2`, { token });
+  const plain = await api(server.base, 'GET', `/api/v1/map-sets/${setId}/maps/supraspinatus?ar=-2`, { token });
+  const box = await page.evaluate(() => {
+    const c = document.getElementById('strain-canvas');
+    const r = c.getBoundingClientRect();
+    return { x: r.left + c.clientLeft, y: r.top + c.clientTop };
+  });
+  const [i, j] = [(80 + 20) / 4, 40 / 4];   // PE 80°, SE 40°
+  await page.mouse.move(box.x + (i + 0.5) * CELL_PX, box.y + (36 - j - 0.5) * CELL_PX);
+  await page.locator('#hover-readout[data-pe="80"][data-se="40"]').waitFor();
+  const shown = Number(await page.locator('#hover-readout').getAttribute('data-value'));
+  assert.equal(shown, Math.fround(mine.body.values[i][j]));
+  assert.equal(mine.body.values[i][j], 1.5 * plain.body.values[i][j], 'the patient sees supraspinatus × 1.5');
+  const info = (await page.locator('#zones-info').textContent()).trim();
+  assert.ok(info.endsWith('above 3 %; damped above 2 %.'), `the patient's supraspinatus thresholds: ${info}`);
+  const settings = (await page.locator('#patient-settings').textContent()).trim();
+  assert.ok(settings.includes('supraspinatus ×1.5') && settings.includes('supraspinatus unsafe 3 %, damped 2 %'), settings);
+});
+
 test('no console errors, CSP violations or HTTP errors happened', { timeout: TIMEOUT }, async () => {
   assert.deepEqual(cspViolations, []);
   assert.deepEqual(consoleErrors, []);

@@ -69,6 +69,18 @@ export async function render(ctx) {
     return;
   }
 
+  if (patientId && loaded.patient) {
+    // Say what the patient's view changes: the model, the multiplied tendons and thresholds that differ from 2 % / 1.5 %.
+    const st = loaded.patient.settings;
+    const scaled = Object.entries(st.multipliers).filter(([, m]) => m !== 1).map(([t, m]) => `${t} ×${m}`);
+    const own = Object.entries(st.thresholds).filter(([, th]) => th.unsafe !== 2 || th.damped !== 1.5)
+      .map(([t, th]) => `${t} unsafe ${th.unsafe} %, damped ${th.damped} %`);
+    ctx.main.querySelector('.page-head').after(h('p', { id: 'patient-settings', class: 'muted small' },
+      `Model: ${loaded.patient.model.name}. `,
+      scaled.length ? `Multipliers: ${scaled.join(', ')}. ` : 'No tendon multipliers. ',
+      own.length ? `Own thresholds: ${own.join('; ')}.` : 'Default thresholds (unsafe 2 %, damped 1.5 %).'));
+  }
+
   const wanted = Number(ctx.query.get('set')) || null;
   state.set = loaded.sets.find((s) => s.id === wanted) || loaded.sets.find((s) => s.status === 'ready') || loaded.sets[0] || null;
 

@@ -1,0 +1,324 @@
+// Strain-map sets over the API (issue 5): a build is a background job with progress; two identical requests share
+// one job; a ready set serves PE × SE slices as JSON, float32 and PNG and the zones of a slice; the slices are the
+// model core's maps (the supraspinatus slice matches OpenSim's published SS_0 map); a cancelled build leaves
+// nothing; a server killed mid-build finishes the build after restart, and a finished set is found again without
+// rebuilding. Bad requests get clear 4xx answers and change nothing.
+import { test, describe, before, after } from 'node:test';
+import assert from 'node:assert/strict';
+import path from 'node:path';
+import { rmSync } from 'node:fs';
+import { readNpy } from '../support/files.mjs';
+import { repoRoot } from '../support/server.mjs';
+import { bootServer, shutdown, call, serverErrors, assertError, sleep, sql, count, createPatient, userWithToken, uniq } from './lib/fixtures.mjs';
+
+const GENERIC = 'thoracoscapular_generic.cwmodel.json';
+// A coarse grid (AR −90, −2, 86; PE/SE every 16°) keeps the job tests to a second or two; the OpenSim check
+// uses the standard grid.
+const COARSE = { ar: { start_deg: -90, step_deg: 88, count: 3 }, pe: { start_deg: -20, step_deg: 16, count: 12 }, se: { start_deg: 0, step_deg: 16, count: 9 } };
+
+let ctx;
+let generic;
+const leftovers = [];   // data dirs of killed servers (a killed server cannot remove its own)
+
+async function waitFinal(id, { timeoutMs = 120_000 } = {}) {
+  const seen = [];
+  const t0 = Date.now();
+  for (;;) {
+    const r = await call(ctx.base, 'GET', `/api/v1/map-sets/${id}`, { token: ctx.adminToken });
+    assert.equal(r.status, 200, r.text);
+    seen.push(r.body);
+    if (!['queued', 'building'].includes(r.body.status)) return { set: r.body, seen };
+    if (Date.now() - t0 > timeoutMs) throw new Error(`map set ${id} still ${r.body.status} after ${timeoutMs} ms`);
+    await sleep(100);
+  }
+}
+
+function parseF32(buf) {
+  const n = buf.readUInt32LE(0);
+  const header = JSON.parse(buf.subarray(4, 4 + n).toString('utf8'));
+  assert.equal((4 + n) % 4, 0, 'values start 4-byte aligned');
+  const values = new Float32Array(buf.buffer.slice(buf.byteOffset + 4 + n, buf.byteOffset + buf.length));
+  return { header, values };
+}
+
+async function getBinary(url) {
+  const res = await fetch(ctx.base + url, { headers: { Authorization: `Bearer ${ctx.adminToken}` } });
+  return { status: res.status, type: res.headers.get('content-type'), buf: Buffer.from(await res.arrayBuffer()) };
+}
+
+before(async () => {
+  ctx = await bootServer();
+  const models = await call(ctx.base, 'GET', '/api/v1/models', { token: ctx.adminToken });
+  assert.equal(models.status, 200, models.text);
+  generic = models.body.items.find((m) => m.file_name === GENERIC);
+  assert.ok(generic, `the shipped generic model is listed: ${models.text}`);
+});
+
+after(async () => {
+  await shutdown(ctx);
+  for (const d of leftovers) rmSync(d, { recursive: true, force: true });
+  assert.deepEqual(serverErrors, [], 'no request answered 5xx');
+});
+
+describe('a passive map set of the generic model', () => {
+  let set;
+
+  test('is built as a background job whose progress rises to 100 %; a second identical request joins the job', async () => {
+    const first = await call(ctx.base, 'POST', '/api/v1/map-sets', { token: ctx.adminToken, body: { model_id: generic.id } });
+    assert.equal(first.status, 202, first.text);
+    assert.ok(['queued', 'building'].includes(first.body.status));
+    assert.equal(first.headers.get('location'), `/api/v1/map-sets/${first.body.id}`);
+    assert.deepEqual(first.body.maps, ['Supraspinatus_A', 'Supraspinatus_P', 'Infraspinatus_S', 'Infraspinatus_I', 'TeresMinor',
+      'Subscapularis_S', 'Subscapularis_M', 'Subscapularis_I', 'supraspinatus', 'infraspinatus', 'subscapularis', 'teres_minor', 'cuff']);
+    assert.equal(first.body.aggregate, 'max');
+    assert.deepEqual(first.body.grid.ar, { start_deg: -90, step_deg: 4, count: 48 });
+    const again = await call(ctx.base, 'POST', '/api/v1/map-sets', { token: ctx.adminToken, body: { model_id: generic.id, elements: ['cuff'] } });
+    assert.equal(again.body.id, first.body.id, 'the same spec (cuff = all 8 elements) is the same set');
+    assert.equal(again.body.cache_key, first.body.cache_key);
+
+    const { set: done, seen } = await waitFinal(first.body.id);
+    assert.equal(done.status, 'ready', JSON.stringify(done));
+    assert.equal(done.progress.percent, 100);
+    const percents = seen.map((s) => s.progress.percent);
+    for (let i = 1; i < percents.length; i++) assert.ok(percents[i] >= percents[i - 1], `progress never goes back: ${percents}`);
+    const building = seen.find((s) => s.status === 'building' && s.progress.poses_per_second > 0);
+    if (building) {
+      assert.ok(building.progress.poses_total === 48 * 45 * 36 * 1 || building.progress.poses_total % (48 * 45 * 36) === 0);
+      assert.ok(building.progress.eta_seconds === null || building.progress.eta_seconds >= 0);
+    }
+    assert.ok(done.started_at && done.finished_at);
+    set = done;
+
+    const cached = await call(ctx.base, 'POST', '/api/v1/map-sets', { token: ctx.adminToken, body: { model_id: generic.id } });
+    assert.equal(cached.status, 200, 'a ready set is answered at once');
+    assert.equal(cached.body.id, set.id);
+    const byDefault = await call(ctx.base, 'POST', '/api/v1/map-sets', { token: ctx.adminToken, body: {} });
+    assert.equal(byDefault.body.id, set.id, 'no model_id: the default model for strain, the generic one');
+  });
+
+  test('its supraspinatus slice at AR −2° is OpenSim\'s SS_0 map there (within the map bar of issue 5)', async () => {
+    const r = await call(ctx.base, 'GET', `/api/v1/map-sets/${set.id}/maps/supraspinatus?ar=-2`, { token: ctx.adminToken });
+    assert.equal(r.status, 200, r.text);
+    assert.equal(r.body.ar_deg, -2);
+    assert.equal(r.body.activation, null);
+    assert.deepEqual(r.body.pe, { start_deg: -20, step_deg: 4, count: 45 });
+    assert.equal(r.body.values.length, 45);
+    assert.equal(r.body.values[0].length, 36);
+    // ../shared/opensim-reference/strain-maps/SS_0.npy, [AR][PE][SE]; AR −2° is index 22. Over the whole grid the
+    // core matches it with RMSE 0.0285 pp and max 0.227 pp (docs/strain.md); one slice must stay inside that max.
+    const ref = readNpy(path.join(repoRoot, '..', 'shared', 'opensim-reference', 'strain-maps', 'SS_0.npy'));
+    let worst = 0;
+    for (let j = 0; j < 45; j++) for (let k = 0; k < 36; k++) worst = Math.max(worst, Math.abs(r.body.values[j][k] - ref.at(22, j, k)));
+    assert.ok(worst <= 0.23, `largest difference to OpenSim on this slice: ${worst} pp`);
+  });
+
+  test('off-node AR snaps to the nearest node; the float32 and PNG forms carry the same slice', async () => {
+    const json = await call(ctx.base, 'GET', `/api/v1/map-sets/${set.id}/maps/cuff?ar=-0.9`, { token: ctx.adminToken });
+    assert.equal(json.body.ar_deg, -2, '−0.9° is nearest the node −2°');
+    const tie = await call(ctx.base, 'GET', `/api/v1/map-sets/${set.id}/maps/cuff?ar=0`, { token: ctx.adminToken });
+    assert.equal(tie.body.ar_deg, -2, '0° lies half-way between −2° and 2°: the lower node');
+    const f32 = await getBinary(`/api/v1/map-sets/${set.id}/maps/cuff?ar=-2&format=f32`);
+    assert.equal(f32.status, 200);
+    assert.equal(f32.type, 'application/octet-stream');
+    const { header, values } = parseF32(f32.buf);
+    assert.equal(header.format, 'cuffwatch-slice-f32');
+    assert.equal(header.layout, '[PE][SE]');
+    assert.equal(values.length, 45 * 36);
+    for (let j = 0; j < 45; j++) for (let k = 0; k < 36; k++) assert.equal(values[j * 36 + k], Math.fround(json.body.values[j][k]));
+    assert.equal(header.max, json.body.max);
+    const png = await getBinary(`/api/v1/map-sets/${set.id}/maps/cuff?ar=-2&format=png`);
+    assert.equal(png.status, 200);
+    assert.equal(png.type, 'image/png');
+    assert.deepEqual([...png.buf.subarray(0, 8)], [0x89, 0x50, 0x4e, 0x47, 0x0d, 0x0a, 0x1a, 0x0a]);
+    assert.equal(png.buf.readUInt32BE(16), 498, 'PNG width (docs/maps.md: a standard slice is 498 × 362)');
+    assert.equal(png.buf.readUInt32BE(20), 362);
+  });
+
+  test('the zones of a slice hold every node above the unsafe threshold', async () => {
+    const [slice, zones] = await Promise.all([
+      call(ctx.base, 'GET', `/api/v1/map-sets/${set.id}/maps/cuff?ar=-2`, { token: ctx.adminToken }),
+      call(ctx.base, 'GET', `/api/v1/map-sets/${set.id}/maps/cuff/zones?ar=-2`, { token: ctx.adminToken }),
+    ]);
+    assert.equal(zones.status, 200, zones.text);
+    assert.deepEqual(zones.body.thresholds, { unsafe: 2, damped: 1.5 });
+    let unsafe = 0;
+    for (let j = 0; j < 45; j++) {
+      for (let k = 0; k < 36; k++) {
+        if (slice.body.values[j][k] <= 2) continue;
+        unsafe++;
+        const pe = -20 + 4 * j, se = 4 * k;
+        const inside = zones.body.zones.some(({ ellipse: e }) => {
+          const a = (e.angle_deg * Math.PI) / 180;
+          const u = (pe - e.centre_pe_deg) * Math.cos(a) + (se - e.centre_se_deg) * Math.sin(a);
+          const v = -(pe - e.centre_pe_deg) * Math.sin(a) + (se - e.centre_se_deg) * Math.cos(a);
+          return (u / e.semi_axis_a_deg) ** 2 + (v / e.semi_axis_b_deg) ** 2 < 1;
+        });
+        assert.ok(inside, `node PE ${pe} SE ${se} (${slice.body.values[j][k]} %) lies in a zone`);
+      }
+    }
+    assert.equal(zones.body.unsafe_cells, unsafe);
+  });
+
+  test('bad slice requests are refused clearly', async () => {
+    const base = `/api/v1/map-sets/${set.id}/maps`;
+    const t = { token: ctx.adminToken };
+    assertError(await call(ctx.base, 'GET', `${base}/Deltoid?ar=-2`, t), 400, 'unknown_element', 'map');
+    assertError(await call(ctx.base, 'GET', `${base}/cuff?ar=120`, t), 400, 'invalid_query', 'ar');
+    assertError(await call(ctx.base, 'GET', `${base}/cuff?ar=abc`, t), 400, 'invalid_query', 'ar');
+    assertError(await call(ctx.base, 'GET', `${base}/cuff?ar=-2&activation=0.1`, t), 400, 'invalid_query', 'activation');
+    assertError(await call(ctx.base, 'GET', `${base}/cuff?ar=-2&format=bmp`, t), 400, 'invalid_query', 'format');
+    assertError(await call(ctx.base, 'GET', `${base}/cuff?ar=-2&colour=red`, t), 400, 'invalid_query');
+    assertError(await call(ctx.base, 'GET', `/api/v1/map-sets/999999/maps/cuff`, t), 404, 'not_found');
+  });
+});
+
+describe('a patient\'s maps', () => {
+  const ELEMENTS = ['Supraspinatus_A', 'Supraspinatus_P', 'Infraspinatus_S', 'Infraspinatus_I', 'TeresMinor',
+    'Subscapularis_S', 'Subscapularis_M', 'Subscapularis_I'];
+  const TENDON = { Supraspinatus_A: 'supraspinatus', Supraspinatus_P: 'supraspinatus', Infraspinatus_S: 'infraspinatus',
+    Infraspinatus_I: 'infraspinatus', TeresMinor: 'teres_minor', Subscapularis_S: 'subscapularis', Subscapularis_M: 'subscapularis',
+    Subscapularis_I: 'subscapularis' };
+  let patient;
+  let modelSet;
+
+  test('a patient without settings sees the default model\'s passive set (the one built above: same spec, same set)', async () => {
+    patient = await createPatient(ctx, ctx.adminToken);
+    const r = await call(ctx.base, 'GET', `/api/v1/patients/${patient.id}/map-set`, { token: ctx.adminToken });
+    assert.equal(r.status, 200, r.text);
+    assert.equal(r.body.model.id, generic.id);
+    assert.equal(r.body.settings.version, 0);
+    assert.deepEqual(r.body.settings.multipliers, { supraspinatus: 1, infraspinatus: 1, subscapularis: 1, teres_minor: 1 });
+    assert.equal(r.body.map_set.status, 'ready');
+    modelSet = r.body.map_set;
+    const built = await call(ctx.base, 'POST', `/api/v1/patients/${patient.id}/map-set`, { token: ctx.adminToken });
+    assert.equal(built.status, 200, 'already built: answered at once');
+    assert.equal(built.body.map_set.id, modelSet.id);
+    // With every multiplier 1 the patient's cuff slice is the set's, bit for bit.
+    const [mine, plain] = await Promise.all([
+      call(ctx.base, 'GET', `/api/v1/patients/${patient.id}/map-set/maps/cuff?ar=-2`, { token: ctx.adminToken }),
+      call(ctx.base, 'GET', `/api/v1/map-sets/${modelSet.id}/maps/cuff?ar=-2`, { token: ctx.adminToken }),
+    ]);
+    assert.deepEqual(mine.body.values, plain.body.values);
+    assert.equal(mine.body.patient_id, patient.id);
+  });
+
+  test('a tendon multiplier scales that tendon; cuff is the max of the scaled elements; zones use the patient\'s thresholds', async () => {
+    const thresholds = { supraspinatus: { unsafe: 1.5, damped: 1 }, infraspinatus: { unsafe: 2, damped: 1.5 },
+      subscapularis: { unsafe: 2, damped: 1.5 }, teres_minor: { unsafe: 2, damped: 1.5 } };
+    const multipliers = { supraspinatus: 2, infraspinatus: 1, subscapularis: 1, teres_minor: 1 };
+    const put = await call(ctx.base, 'PUT', `/api/v1/patients/${patient.id}/strain-settings`,
+      { token: ctx.adminToken, body: { model_id: null, thresholds, multipliers, version: 0 } });
+    assert.equal(put.status, 200, put.text);
+    const t = { token: ctx.adminToken };
+    const elementSlices = {};
+    for (const e of ELEMENTS) elementSlices[e] = (await call(ctx.base, 'GET', `/api/v1/map-sets/${modelSet.id}/maps/${e}?ar=-2`, t)).body.values;
+    const ss = await call(ctx.base, 'GET', `/api/v1/patients/${patient.id}/map-set/maps/supraspinatus?ar=-2`, t);
+    const cuff = await call(ctx.base, 'GET', `/api/v1/patients/${patient.id}/map-set/maps/cuff?ar=-2`, t);
+    const is = await call(ctx.base, 'GET', `/api/v1/patients/${patient.id}/map-set/maps/infraspinatus?ar=-2`, t);
+    for (let j = 0; j < 45; j++) {
+      for (let k = 0; k < 36; k++) {
+        const scaled = ELEMENTS.map((e) => elementSlices[e][j][k] * multipliers[TENDON[e]]);
+        assert.equal(ss.body.values[j][k], Math.max(scaled[0], scaled[1]), `supraspinatus ×2 at PE node ${j} SE node ${k}`);
+        assert.equal(is.body.values[j][k], Math.max(scaled[2], scaled[3]), 'infraspinatus unchanged');
+        assert.equal(cuff.body.values[j][k], Math.max(...scaled), 'cuff = max of the scaled elements');
+      }
+    }
+    const zones = await call(ctx.base, 'GET', `/api/v1/patients/${patient.id}/map-set/maps/supraspinatus/zones?ar=-2`, t);
+    assert.deepEqual(zones.body.thresholds, { unsafe: 1.5, damped: 1 });
+    const cuffZones = await call(ctx.base, 'GET', `/api/v1/patients/${patient.id}/map-set/maps/cuff/zones?ar=-2`, t);
+    assert.deepEqual(cuffZones.body.thresholds.per_tendon, thresholds);
+    // A node is unsafe for this patient where any tendon exceeds its own unsafe threshold.
+    let unsafe = 0;
+    for (let j = 0; j < 45; j++) for (let k = 0; k < 36; k++) {
+      const byTendon = {};
+      ELEMENTS.forEach((e) => { byTendon[TENDON[e]] = Math.max(byTendon[TENDON[e]] ?? -Infinity, elementSlices[e][j][k] * multipliers[TENDON[e]]); });
+      if (Object.entries(byTendon).some(([tn, v]) => v > thresholds[tn].unsafe)) unsafe++;
+    }
+    assert.equal(cuffZones.body.unsafe_cells, unsafe);
+    const png = await getBinary(`/api/v1/patients/${patient.id}/map-set/maps/cuff?ar=-2&format=png`);
+    assert.equal(png.type, 'image/png');
+  });
+
+  test('patient access rules hold for the maps too', async () => {
+    const other = await userWithToken(ctx, { username: uniq('clin').toLowerCase(), role: 'clinician' });
+    assertError(await call(ctx.base, 'GET', `/api/v1/patients/${patient.id}/map-set`, { token: other.token }), 403, 'forbidden');
+    assertError(await call(ctx.base, 'GET', `/api/v1/patients/${patient.id}/map-set/maps/cuff`, { token: other.token }), 403, 'forbidden');
+    const device = await userWithToken(ctx, { username: uniq('dev').toLowerCase(), role: 'device' });
+    assertError(await call(ctx.base, 'GET', `/api/v1/map-sets/${modelSet.id}/maps/cuff`, { token: device.token }), 403, 'forbidden');
+    assertError(await call(ctx.base, 'POST', '/api/v1/map-sets', { token: device.token, body: { model_id: generic.id } }), 403, 'forbidden');
+    assertError(await call(ctx.base, 'GET', '/api/v1/patients/999999/map-set', { token: ctx.adminToken }), 404, 'not_found');
+    assertError(await call(ctx.base, 'GET', `/api/v1/patients/${patient.id}/map-set/maps/Deltoid`, { token: ctx.adminToken }), 400, 'unknown_element', 'map');
+    assertError(await call(ctx.base, 'POST', `/api/v1/patients/${patient.id}/map-set`, { token: ctx.adminToken, body: { model_id: 1 } }), 400, 'invalid_body');
+  });
+});
+
+describe('build jobs', () => {
+  test('bad build requests change nothing', async () => {
+    const t = { token: ctx.adminToken };
+    const before = count(ctx.dbFile, 'map_sets');
+    assertError(await call(ctx.base, 'POST', '/api/v1/map-sets', { ...t, body: { model_id: 'generic' } }), 400, 'invalid_field', 'model_id');
+    assertError(await call(ctx.base, 'POST', '/api/v1/map-sets', { ...t, body: { model_id: 999999 } }), 404, 'model_not_found', 'model_id');
+    assertError(await call(ctx.base, 'POST', '/api/v1/map-sets', { ...t, body: { model_id: generic.id, elements: ['Deltoid'] } }), 400, undefined, 'elements');
+    assertError(await call(ctx.base, 'POST', '/api/v1/map-sets', { ...t, body: { model_id: generic.id, elements: [] } }), 400, undefined, 'elements');
+    assertError(await call(ctx.base, 'POST', '/api/v1/map-sets', { ...t, body: { model_id: generic.id, aggregate: 'mean' } }), 400, undefined, 'aggregate');
+    assertError(await call(ctx.base, 'POST', '/api/v1/map-sets', { ...t, body: { model_id: generic.id, activation_levels: [0.2, 0.1] } }), 400, undefined, 'activation_levels');
+    assertError(await call(ctx.base, 'POST', '/api/v1/map-sets', { ...t, body: { model_id: generic.id, activation_levels: [0, 2] } }), 400, undefined, 'activation_levels');
+    assertError(await call(ctx.base, 'POST', '/api/v1/map-sets', { ...t, body: { model_id: generic.id, grid: { ar: { start_deg: 0, step_deg: 0, count: 3 } } } }), 400);
+    assertError(await call(ctx.base, 'POST', '/api/v1/map-sets', { ...t, body: { model_id: generic.id, colour: 'red' } }), 400);
+    assert.equal(count(ctx.dbFile, 'map_sets'), before);
+  });
+
+  test('a cancelled build ends cancelled, serves nothing, and can be requested again', async () => {
+    const body = { model_id: generic.id, elements: ['Subscapularis_I'], activation_levels: 'default' };
+    const r = await call(ctx.base, 'POST', '/api/v1/map-sets', { token: ctx.adminToken, body });
+    assert.equal(r.status, 202, r.text);
+    assert.deepEqual(r.body.maps, ['Subscapularis_I']);
+    assert.equal(r.body.activation_levels.length, 100);
+    const c = await call(ctx.base, 'POST', `/api/v1/map-sets/${r.body.id}/cancel`, { token: ctx.adminToken });
+    assert.equal(c.status, 200, c.text);
+    const { set } = await waitFinal(r.body.id);
+    assert.equal(set.status, 'cancelled');
+    assertError(await call(ctx.base, 'GET', `/api/v1/map-sets/${r.body.id}/maps/Subscapularis_I?activation=0.1`, { token: ctx.adminToken }), 409, 'map_set_not_ready');
+    assertError(await call(ctx.base, 'POST', `/api/v1/map-sets/${r.body.id}/cancel`, { token: ctx.adminToken }), 409, 'not_running');
+  });
+
+  test('an active set serves the level nearest the activation asked for', async () => {
+    const body = { model_id: generic.id, elements: ['Supraspinatus_A'], activation_levels: [0.1, 0.3], grid: COARSE };
+    const r = await call(ctx.base, 'POST', '/api/v1/map-sets', { token: ctx.adminToken, body });
+    const { set } = await waitFinal(r.body.id);
+    assert.equal(set.status, 'ready', JSON.stringify(set));
+    const t = { token: ctx.adminToken };
+    const lo = await call(ctx.base, 'GET', `/api/v1/map-sets/${set.id}/maps/Supraspinatus_A?ar=-2&activation=0.15`, t);
+    assert.equal(lo.body.activation, 0.1);
+    const hi = await call(ctx.base, 'GET', `/api/v1/map-sets/${set.id}/maps/Supraspinatus_A?ar=-2&activation=0.3`, t);
+    assert.equal(hi.body.activation, 0.3);
+    assert.notDeepEqual(lo.body.values, hi.body.values, 'activation changes the strain');
+    const dflt = await call(ctx.base, 'GET', `/api/v1/map-sets/${set.id}/maps/Supraspinatus_A?ar=-2`, t);
+    assert.equal(dflt.body.activation, 0.1, 'no activation: the first level');
+    assertError(await call(ctx.base, 'GET', `/api/v1/map-sets/${set.id}/maps/Supraspinatus_A?activation=0.5`, t), 400, 'invalid_query', 'activation');
+    assertError(await call(ctx.base, 'GET', `/api/v1/map-sets/${set.id}/maps/cuff`, t), 404, 'not_found');
+  });
+});
+
+describe('restarts', () => {
+  test('a server killed mid-build finishes the build after restart; a finished set is found again, not rebuilt', async () => {
+    // 20 activation levels on the standard grid: a build of a few seconds, so the kill lands in the middle of it.
+    const levels = Array.from({ length: 20 }, (_, i) => i / 40);
+    const body = { model_id: generic.id, elements: ['TeresMinor'], activation_levels: levels };
+    const r = await call(ctx.base, 'POST', '/api/v1/map-sets', { token: ctx.adminToken, body });
+    assert.equal(r.status, 202, r.text);
+    const readyBefore = sql(ctx.dbFile, `SELECT id, finished_at FROM map_sets WHERE status = 'ready' AND id != ${r.body.id} ORDER BY id`);
+    assert.ok(readyBefore.split('\n').length >= 2, `several finished sets to check: ${readyBefore}`);
+    await ctx.server.kill();
+    const dataDir = ctx.server.dataDir;
+    ctx = await bootServer({ dataDir });
+    const { set } = await waitFinal(r.body.id);
+    assert.equal(set.status, 'ready', JSON.stringify(set));
+    const readyAfter = sql(ctx.dbFile, `SELECT id, finished_at FROM map_sets WHERE status = 'ready' AND id != ${r.body.id} ORDER BY id`);
+    assert.equal(readyAfter, readyBefore, 'finished sets were not rebuilt (same rows, same finished_at)');
+    const slice = await call(ctx.base, 'GET', `/api/v1/map-sets/${set.id}/maps/TeresMinor?ar=-2&activation=0.25`, { token: ctx.adminToken });
+    assert.equal(slice.status, 200);
+    assert.equal(slice.body.activation, 0.25);
+    leftovers.push(dataDir);
+  });
+});
