@@ -309,3 +309,22 @@ test('Ctrl-C cancels a build: exit 130, said on stderr, nothing written', async 
   assert.match(stderr, /build cancelled after \d+ of 77760 poses; nothing written/);
   assert.ok(!existsSync(out), 'a cancelled build created its output directory');
 });
+
+test('Ctrl-C cancels a build through --cache: exit 130, nothing in the cache that looks like a set', async () => {
+  const out = path.join(dir, 'cancelled_cached'), cache = path.join(dir, 'cancel_cache');
+  const child = spawn(tool, ['build', model, '--out', out, '--threads', '2', '--cache', cache]);
+  let stderr = '';
+  child.stderr.on('data', (d) => { stderr += d; });
+  await new Promise((resolve) => {
+    const check = () => (/progress/.test(stderr) ? resolve() : setTimeout(check, 20));
+    check();
+  });
+  child.kill('SIGINT');
+  const code = await new Promise((resolve) => child.on('close', resolve));
+  assert.equal(code, 130, stderr);
+  assert.match(stderr, /build cancelled after \d+ of 77760 poses; nothing written/);
+  assert.ok(!existsSync(out), 'a cancelled build created its output directory');
+  // The staging directory is gone and no <key>/ was made (docs/strain.md, "Crash behaviour").
+  const { readdirSync } = await import('node:fs');
+  assert.deepEqual(readdirSync(cache), []);
+});
