@@ -128,8 +128,8 @@ TEST(MapFit, StoredErrorsEqualThoseRecomputedFromTheStoredParameters) {
   for (int i = 0; i < 4; ++i)
     for (int l = 0; l < 2; ++l) {
       const auto [rmse, max_abs] = recomputed_error(back.map, f, i, l);
-      EXPECT_DOUBLE_EQ(f.at(i, l).rmse_pp, rmse) << i << " " << l;
-      EXPECT_DOUBLE_EQ(f.at(i, l).max_abs_pp, max_abs) << i << " " << l;
+      EXPECT_EQ(f.at(i, l).rmse_pp, rmse) << i << " " << l;
+      EXPECT_EQ(f.at(i, l).max_abs_pp, max_abs) << i << " " << l;
       EXPECT_GT(rmse, 1e-3);   // the ripple is not representable: a real error, not a trivially exact fit
       EXPECT_LT(rmse, 0.1);    // but the bumps are fitted
       worst_rmse = std::max(worst_rmse, rmse);
@@ -332,8 +332,8 @@ TEST(MapFitCuffMap, KEquals3FiguresStoredWithTheMap) {
   EXPECT_TRUE(*back.fit == f);
   for (int i = 0; i < cuff.grid.ar.count; ++i) {
     const auto [rmse, max_abs] = recomputed_error(back.map, *back.fit, i, 0);
-    EXPECT_DOUBLE_EQ(back.fit->at(i).rmse_pp, rmse) << i;
-    EXPECT_DOUBLE_EQ(back.fit->at(i).max_abs_pp, max_abs) << i;
+    EXPECT_EQ(back.fit->at(i).rmse_pp, rmse) << i;
+    EXPECT_EQ(back.fit->at(i).max_abs_pp, max_abs) << i;
   }
 }
 
