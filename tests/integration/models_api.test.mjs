@@ -9,7 +9,7 @@ import { createHash } from 'node:crypto';
 import { copyFileSync, mkdtempSync, readdirSync, readFileSync, rmSync, existsSync } from 'node:fs';
 import { tmpdir } from 'node:os';
 import path from 'node:path';
-import { repoRoot } from '../support/server.mjs';
+import { repoRoot, startServer } from '../support/server.mjs';
 import {
   bootServer, shutdown, call, raw, serverErrors, assertError, assertStatus, userWithToken, createPatient, createSession, walk, sql, count, snapshot, ISO_MS,
 } from './lib/fixtures.mjs';
@@ -434,5 +434,35 @@ describe('models and strain settings: bad input is refused with a clear 4xx and 
 
   test('no request answered 5xx', () => {
     assert.deepEqual(serverErrors, []);
+  });
+});
+
+describe('models.builtin_dir', () => {
+  test('a folder that does not exist stops start-up, naming the key', async () => {
+    const dataDir = mkdtempSync(path.join(tmpdir(), 'cw-builtins-data-'));
+    try {
+      await assert.rejects(startServer({ dataDir, args: ['--no-demo'], env: { CUFFWATCH_MODELS_BUILTIN_DIR: '/nonexistent/cuffwatch-models' } }),
+        /models\.builtin_dir: \/nonexistent\/cuffwatch-models is not a folder/);
+    } finally {
+      rmSync(dataDir, { recursive: true, force: true });
+    }
+  });
+
+  test('another folder: its files are the builtins, and without the generic model there is no default for strain', async () => {
+    const dir = mkdtempSync(path.join(tmpdir(), 'cw-builtins-'));
+    copyFileSync(path.join(SHIPPED, 'right_arm_scaled_muscles.cwmodel.json'), path.join(dir, 'right_arm_scaled_muscles.cwmodel.json'));
+    let ctx;
+    try {
+      ctx = await bootServer({ env: { CUFFWATCH_MODELS_BUILTIN_DIR: dir } });
+      const items = await walk(ctx.base, '/api/v1/models', ctx.adminToken);
+      assert.deepEqual(items.map((m) => [m.kind, m.file_name, m.default_for_strain]), [['builtin', 'right_arm_scaled_muscles.cwmodel.json', false]]);
+      const p = await createPatient(ctx, ctx.adminToken, {});
+      const r = await call(ctx.base, 'GET', `/api/v1/patients/${p.id}/strain-settings`, { token: ctx.adminToken });
+      assertStatus(r, 200);
+      assert.equal(r.body.effective_model_id, null);
+    } finally {
+      await shutdown(ctx);
+      rmSync(dir, { recursive: true, force: true });
+    }
   });
 });
