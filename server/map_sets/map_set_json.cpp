@@ -1,6 +1,7 @@
 #include "map_sets/map_set_json.hpp"
 
 #include "cuffwatch/common/time_format.hpp"
+#include "cuffwatch/strain/map_build_jobs.hpp"
 #include "cuffwatch/strain/map_set.hpp"
 #include "map_sets/map_set_service.hpp"
 
@@ -45,11 +46,10 @@ nlohmann::json map_set_json(App& app, const store::MapSetRecord& s, const store:
       if (job->started_at && !s.started_at) j["started_at"] = common::format_utc(*job->started_at);
     }
     if (!is_final(s.status) || s.status == "ready") {
-      progress = {{"percent", j["status"] == "ready" ? 100.0 : job->percent},
-                  {"poses_done", job->poses_done},
-                  {"poses_total", job->poses_total},
-                  {"poses_per_second", job->poses_per_second},
-                  {"eta_seconds", job->eta_seconds < 0 ? nlohmann::json(nullptr) : nlohmann::json(job->eta_seconds)}};
+      const auto live = strain::job_status_json(*job);   // the jobs' own JSON form; the API shows its progress part
+      progress = nlohmann::json::object();
+      for (const char* k : {"percent", "poses_done", "poses_total", "passes", "poses_per_second", "eta_seconds"}) progress[k] = live[k];
+      if (j["status"] == "ready") progress["percent"] = 100.0;
     }
   }
   j["progress"] = std::move(progress);
