@@ -73,14 +73,12 @@ void validate(const GaussianFitOptions& options);
 // component at the node of largest |residual| (amplitude = that residual, widths from the residual's
 // half-maximum extent along PE and SE), and all components and the offset are re-solved jointly. When
 // `warm_start` has K components it is solved from as well, and the better of the two results is kept
-// (run_map_fit passes the neighbouring slices' fits, as the authors did the previous AR slice's). Throws common::Error (invalid_input) on K < 1,
-// a non-finite value (naming its PE/SE), bad axes, or bad options.
+// (run_map_fit passes the neighbouring slices' fits, as the authors did the previous AR slice's). Throws
+// common::Error (invalid_input) on K < 1, a non-finite value (naming its PE/SE), bad axes, or bad options.
 SliceFit fit_slice(const MapSlice& slice, int K, const GaussianFitOptions& options = {},
                    const SliceFit* warm_start = nullptr);
 
-// The fit of a whole map: one SliceFit per AR slice and activation level, with what is needed to evaluate it at
-// any pose (the AR axis and the levels) and to reproduce it (K, the normalisation, the fitter's options). Stored
-// with its map in the map file (map_file.hpp, docs/maps.md).
+// A map's fit evaluated at one pose (MapFit::evaluate).
 struct FitSample {
   double value = 0;
   Eigen::Vector3d gradient = Eigen::Vector3d::Zero();   // d value / d(ar, pe, se), per degree (as MapSample)
@@ -93,6 +91,9 @@ struct FitSample {
 // `start` must have at least one component; its parameters are moved inside the bounds first. Throws like fit_slice.
 SliceFit refit_slice(const MapSlice& slice, const SliceFit& start, const GaussianFitOptions& options = {});
 
+// The fit of a whole map: one SliceFit per AR slice and activation level, with what is needed to evaluate it at
+// any pose (the AR axis and the levels) and to reproduce it (K, the normalisation, the fitter's options). Stored
+// with its map in the map file (map_file.hpp, docs/maps.md).
 struct MapFit {
   int K = 0;
   int ar_count = 0, level_count = 1;
