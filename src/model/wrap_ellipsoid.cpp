@@ -498,6 +498,74 @@ void tangent_point(const S& pe, WrapVec3<S>& r, const WrapVec3<S>& p, const Wrap
   }
 }
 
+// The surface polyline with dual numbers, differentiated in reverse instead of carried forward through up to
+// 499 points: L = Σ|s_j − s_{j−1}| (s_0 = r1, s_n = r2) with s_j = a0 + λ_j·ρ_j, ρ_j = cos(jφ)·b1 + sin(jφ)·y and λ_j
+// the ray's root on the surface (|s_j/s|² = 1, so dλ = −(λ·w·dρ + w·da0)/(w·ρ), w = s_j/s²). With ∂L/∂s_j =
+// u_j − u_{j+1} (u: the segments' unit vectors) each point adds h = g − κw (κ = g·ρ/w·ρ) to ∂L/∂a0, λh to ∂L/∂ρ;
+// then one dot product with the derivatives of a0, b1, y, φ, r1, r2 (few, computed as dual numbers) gives dL.
+// The same polyline as surface_distance's plain-number loop, point for point.
+WrapDual polyline_with_derivative(const WrapVec3<WrapDual>& r1, const WrapVec3<WrapDual>& r2, const WrapVec3<WrapDual>& s,
+                                  const WrapVec3<WrapDual>& a0, int imax, const WrapVec3<WrapDual>& b1, const WrapVec3<WrapDual>& y,
+                                  const WrapDual& dphi, int n, int& points, WrapVec3<WrapDual>& second, WrapVec3<WrapDual>& penultimate) {
+  auto values = [](const WrapVec3<WrapDual>& w) { return Vec3(w[0].value(), w[1].value(), w[2].value()); };
+  const Vec3 r1v = values(r1), r2v = values(r2), sv = values(s), a0v = values(a0), b1v = values(b1), yv = values(y);
+  const double phi = dphi.value();
+  const Vec3 inv_s2 = sv.cwiseProduct(sv).cwiseInverse();
+  const Vec3 as = a0v.cwiseQuotient(sv);
+  const double C = as.squaredNorm() - 1;
+  Vec3 g_a0 = Vec3::Zero(), g_b1 = Vec3::Zero(), g_y = Vec3::Zero();
+  double g_phi = 0, length = 0;
+  // The previous point, whose gradient waits for the next segment's direction.
+  struct Point {
+    int j;
+    double c, sn, lambda;
+    Vec3 rho, w;
+  } pending{};
+  auto unit_of = [](const Vec3& v, double& len) {
+    len = v.norm();
+    return len > 0 ? Vec3(v / len) : Vec3(Vec3::Zero());
+  };
+  auto settle = [&](const Point& p, const Vec3& g) {
+    const double kappa = g.dot(p.rho) / p.w.dot(p.rho);
+    const Vec3 h = g - kappa * p.w;
+    g_a0 += h;
+    const Vec3 grho = p.lambda * h;
+    g_b1 += p.c * grho;
+    g_y += p.sn * grho;
+    g_phi += p.j * grho.dot(yv * p.c - b1v * p.sn);
+  };
+  Vec3 previous = r1v, u_previous = Vec3::Zero(), u_first = Vec3::Zero(), sec = r2v, pen = r1v;
+  points = n + 1;
+  for (int j = 1; j < n; ++j) {
+    const double c = std::cos(j * phi), sn = std::sin(j * phi);
+    const Vec3 rho = c * b1v + sn * yv;
+    const Vec3 rs = rho.cwiseQuotient(sv);
+    const double A = rs.squaredNorm(), B = 2 * rs.dot(as);
+    const double lambda = (-B + std::sqrt(B * B - 4 * A * C)) / (2 * A);
+    const Vec3 sj = a0v + lambda * rho;
+    if (j == 1) sec = sj;
+    if (j == n - 1) pen = sj;
+    double len;
+    const Vec3 u = unit_of(Vec3(sj - previous), len);
+    length += len;
+    if (j == 1) u_first = u;
+    else settle(pending, u_previous - u);
+    pending = Point{j, c, sn, lambda, rho, sj.cwiseProduct(inv_s2)};
+    u_previous = u;
+    previous = sj;
+  }
+  double len;
+  const Vec3 u_last = unit_of(Vec3(r2v - previous), len);
+  length += len;
+  if (n > 1) settle(pending, u_previous - u_last);
+  else u_first = u_last;
+  Eigen::Matrix<double, 6, 1> dl = g_phi * dphi.derivatives() + g_a0[imax] * a0[imax].derivatives();
+  for (int i = 0; i < 3; ++i)
+    dl += g_b1[i] * b1[i].derivatives() + g_y[i] * y[i].derivatives() - u_first[i] * r1[i].derivatives() + u_last[i] * r2[i].derivatives();
+  for (int i = 0; i < 3; ++i) second[i] = WrapDual(sec[i]), penultimate[i] = WrapDual(pen[i]);   // (compared, never differentiated)
+  return WrapDual(length, dl);
+}
+
 // Length of the surface path r1 → r2 in the plane (vs, vs4); `far_side` goes the other way round.
 // Returns the polyline's length and its second and second-to-last points (for the wrong-way check).
 template <typename S>
@@ -521,6 +589,9 @@ S surface_distance(const WrapVec3<S>& r1, const WrapVec3<S>& r2, const WrapVec3<
   const S phi0 = acos(b1.dot(b2));
   const V z = unit<S>(V(b1.cross(b2))), y = z.cross(b1);
   const S dphi = far_side ? S(-(2 * std::numbers::pi - phi0) / n) : S(phi0 / n);
+  if constexpr (std::is_same_v<S, WrapDual>) {
+    return polyline_with_derivative(r1, r2, s, a0, imax, b1, y, dphi, n, points, second, penultimate);
+  }
   S length(0.0);
   V previous = r1;
   points = n + 1;
