@@ -1,7 +1,7 @@
 // Musculoskeletal models: list, read, and upload (.osim or the product's .cwmodel.json), plus the shipped
 // builtins registered on start. A model is stored once per distinct file (SHA-256 of its bytes) under
 // <data_dir>/models/<sha256>.<osim|cwmodel.json>; the file is written (fsync, rename) before its row commits,
-// so a crash leaves at worst an orphan file, never a row without its file.
+// so a crash leaves at worst an orphan file (removed at the next start), never a row without its file.
 #include "handlers/models.hpp"
 
 #include <fcntl.h>
@@ -305,6 +305,26 @@ Response upload_model(App& app, RequestContext& ctx) {
   return model_response(http::status::created, m, default_strain_model_id(*conn));
 }
 
+// Before the server listens no upload is in flight, so a temporary file, or a model file no row names, was left
+// by a crash between writing the file and committing its row: nobody was told it was stored. Remove them.
+void remove_orphans(const App& app, store::ModelRepository& repo) {
+  const fs::path dir = data_dir(app) / "models";
+  std::error_code ec;
+  if (!fs::is_directory(dir, ec)) return;
+  std::vector<fs::path> orphans;
+  for (const auto& entry : fs::directory_iterator(dir, ec)) {
+    const std::string n = entry.path().filename().string();
+    const bool temporary = n.rfind(".upload-", 0) == 0 && n.ends_with(".tmp");
+    const auto dot = n.find('.');
+    const bool model_file = dot == 64 && (n.substr(dot) == ".osim" || n.substr(dot) == ".cwmodel.json");
+    if (temporary || (model_file && !repo.find_by_sha256(n.substr(0, 64)))) orphans.push_back(entry.path());
+  }
+  for (const auto& p : orphans) {
+    fs::remove(p, ec);
+    common::log_warn("removed a model file no row refers to (left by an interrupted upload)", {{"file", p.filename().string()}});
+  }
+}
+
 }  // namespace
 
 std::optional<store::Id> default_strain_model_id(store::Connection& conn) {
@@ -343,6 +363,7 @@ void register_builtin_models(App& app) {
   std::sort(files.begin(), files.end());
   auto conn = app.pool().acquire();
   store::ModelRepository repo(*conn);
+  remove_orphans(app, repo);
   for (const auto& path : files) {
     const std::string bytes = read_bytes(path);
     const std::string sha = model::sha256_hex(bytes);

@@ -6,7 +6,7 @@
 import { test, describe, before, after } from 'node:test';
 import assert from 'node:assert/strict';
 import { createHash } from 'node:crypto';
-import { copyFileSync, mkdtempSync, readdirSync, readFileSync, rmSync, existsSync } from 'node:fs';
+import { copyFileSync, mkdtempSync, readdirSync, readFileSync, rmSync, existsSync, writeFileSync } from 'node:fs';
 import { tmpdir } from 'node:os';
 import path from 'node:path';
 import { repoRoot, startServer } from '../support/server.mjs';
@@ -269,6 +269,11 @@ describe('models and strain settings: happy paths, roles, restart', () => {
     const beforeSettings = (await call(ctx.base, 'GET', `/api/v1/patients/${PA.id}/strain-settings`, { token: A })).body;
     const dataDir = ctx.server.dataDir;
     await ctx.server.stop({ keepData: true });
+    // What a crash between writing a file and committing its row leaves: a temporary file, or a file no row names.
+    const orphan = path.join(dataDir, 'models', `${'0'.repeat(64)}.osim`);
+    const temporary = path.join(dataDir, 'models', '.upload-123.tmp');
+    writeFileSync(orphan, fixtures.files[0].bytes);
+    writeFileSync(temporary, 'partial');
     const again = await bootServer({ dataDir });
     again.ownsData = dataDir;
     ctx = { ...again, server: { ...again.server, stop: async () => { await again.server.stop(); rmSync(dataDir, { recursive: true, force: true }); } } };
@@ -279,6 +284,9 @@ describe('models and strain settings: happy paths, roles, restart', () => {
       const ext = m.format === 'osim' ? 'osim' : 'cwmodel.json';
       assert.equal(sha256(readFileSync(path.join(dataDir, 'models', `${m.sha256}.${ext}`))), m.sha256);
     }
+    // The leftovers are gone; every file left is a model's.
+    assert.ok(!existsSync(orphan) && !existsSync(temporary), 'orphans of an interrupted upload are removed on start');
+    assert.equal(modelFiles(dataDir).length, afterModels.length);
     assert.equal(count(ctx.dbFile, 'audit_log', "action = 'model.register'"), shippedFiles().length);
     const afterSettings = await call(ctx.base, 'GET', `/api/v1/patients/${PA.id}/strain-settings`, { token: ctx.adminToken });
     assert.deepEqual(afterSettings.body, beforeSettings);
