@@ -39,8 +39,7 @@ Response list_map_sets(App& app, RequestContext& ctx) {
   if (auto s = ctx.query_string("status")) {
     static const std::initializer_list<std::string_view> kStatus = {"queued", "building", "ready", "failed", "cancelled", "interrupted"};
     if (std::find(kStatus.begin(), kStatus.end(), *s) == kStatus.end())
-      throw common::Error(common::ErrorKind::invalid_input, "invalid_query",
-                          "'status' must be queued, building, ready, failed, cancelled or interrupted", "status");
+      throw invalid_query("status", "'status' must be queued, building, ready, failed, cancelled or interrupted");
     q.status = *s;
   }
   q.after = ctx.query_cursor("map-sets");

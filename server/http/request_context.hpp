@@ -9,9 +9,13 @@
 #include <vector>
 
 #include "auth/principal.hpp"
+#include "cuffwatch/common/error.hpp"
 #include "http/types.hpp"
 
 namespace cuffwatch::server {
+
+// The error of a bad query parameter: 400 invalid_query naming the parameter.
+common::Error invalid_query(const std::string& name, const std::string& message);
 
 struct RequestContext {
   const Request& request;

@@ -17,10 +17,6 @@ using common::ErrorKind;
 
 namespace {
 
-Error bad_query(const std::string& name, const std::string& message) {
-  return Error(ErrorKind::invalid_input, "invalid_query", message, name);
-}
-
 std::string deg_text(double d) {
   char buf[32];
   std::snprintf(buf, sizeof buf, "%g", d);
@@ -67,7 +63,7 @@ SliceQuery read_slice_query(const RequestContext& ctx, const strain::MapSetSpec&
     q.level = best;
     q.activation = levels[best];
   } else if (ctx.query_string("activation")) {
-    throw bad_query("activation", "this map set is passive (every muscle at its minimum activation): omit 'activation', "
+    throw invalid_query("activation", "this map set is passive (every muscle at its minimum activation): omit 'activation', "
                                   "or build a set with activation_levels");
   }
   if (with_format) {
@@ -75,7 +71,7 @@ SliceQuery read_slice_query(const RequestContext& ctx, const strain::MapSetSpec&
     if (f == "json") q.format = SliceFormat::json;
     else if (f == "png") q.format = SliceFormat::png;
     else if (f == "f32") q.format = SliceFormat::f32;
-    else throw bad_query("format", "'format' must be json, png or f32");
+    else throw invalid_query("format", "'format' must be json, png or f32");
   }
   return q;
 }
