@@ -1,5 +1,7 @@
 #include "cuffwatch/maps/map_file.hpp"
 
+#include "cuffwatch/common/atomic_file.hpp"
+
 #include <fcntl.h>
 #include <sys/stat.h>
 #include <sodium.h>
@@ -179,51 +181,20 @@ void read_values(const std::string& in, std::size_t at, std::vector<double>& val
 
 std::string errno_text() { return std::strerror(errno); }
 
-void fsync_directory_of(const std::filesystem::path& path) {
-  const auto dir = path.parent_path().empty() ? std::filesystem::path(".") : path.parent_path();
-  const int fd = ::open(dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
-  if (fd < 0) return;   // the rename is done; a directory we cannot open cannot be synced, and the data is safe
-  (void)::fsync(fd);
-  ::close(fd);
-}
+void fsync_directory_of(const std::filesystem::path& path) { common::fsync_directory(path.parent_path()); }
 
 std::string temp_path_for(const std::string& path) {
   static std::atomic<unsigned> counter{0};
   return path + ".tmp." + std::to_string(::getpid()) + "." + std::to_string(counter++);
 }
 
-// temp file beside `path` + fsync + rename + fsync(dir); the temp file is removed on any failure.
+// The map area's errors are MapError: the common writer's failure keeps its message under that type.
 void write_atomically(const std::string& path, const std::string& bytes) {
-  const std::string tmp = temp_path_for(path);
-  const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0644);
-  if (fd < 0) throw MapError(path + ": cannot create the temporary file " + tmp + ": " + errno_text());
-  std::size_t done = 0;
-  while (done < bytes.size()) {
-    const ssize_t n = ::write(fd, bytes.data() + done, bytes.size() - done);
-    if (n < 0 && errno == EINTR) continue;
-    if (n <= 0) {
-      const std::string why = errno_text();
-      ::close(fd), ::unlink(tmp.c_str());
-      throw MapError(path + ": write failed: " + why);
-    }
-    done += static_cast<std::size_t>(n);
+  try {
+    common::write_file_atomically(path, bytes);
+  } catch (const common::Error& e) {
+    throw MapError(e.what());
   }
-  if (::fsync(fd) != 0) {
-    const std::string why = errno_text();
-    ::close(fd), ::unlink(tmp.c_str());
-    throw MapError(path + ": fsync failed: " + why);
-  }
-  if (::close(fd) != 0) {
-    const std::string why = errno_text();
-    ::unlink(tmp.c_str());
-    throw MapError(path + ": close failed: " + why);
-  }
-  if (::rename(tmp.c_str(), path.c_str()) != 0) {
-    const std::string why = errno_text();
-    ::unlink(tmp.c_str());
-    throw MapError(path + ": cannot rename the temporary file into place: " + why);
-  }
-  fsync_directory_of(path);
 }
 
 std::string read_whole_file(const std::string& path) {

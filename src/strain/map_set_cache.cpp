@@ -19,6 +19,7 @@
 #include "cuffwatch/common/error.hpp"
 #include "cuffwatch/common/time_format.hpp"
 #include "cuffwatch/maps/map_file.hpp"
+#include "cuffwatch/common/atomic_file.hpp"
 
 namespace cuffwatch::strain {
 namespace {
@@ -51,40 +52,12 @@ std::string unique_suffix() {
   return std::to_string(::getpid()) + "-" + std::to_string(counter++) + "-" + std::to_string(rng() % 1000000);
 }
 
-void fsync_path(const fs::path& p, bool directory) {
-  const int fd = ::open(p.c_str(), (directory ? O_RDONLY | O_DIRECTORY : O_RDONLY) | O_CLOEXEC);
-  if (fd < 0) return;   // nothing to sync that we could open; the data already went through rename
-  (void)::fsync(fd);
-  ::close(fd);
-}
-
-// temp + fsync + rename + fsync(dir), as maps::write_map_file does for map files.
 void write_file_atomically(const fs::path& path, const std::string& bytes) {
-  const fs::path tmp = path.string() + ".tmp." + unique_suffix();
-  const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0644);
-  if (fd < 0) io_error(path.string() + ": cannot create " + tmp.string() + ": " + errno_text());
-  std::size_t done = 0;
-  while (done < bytes.size()) {
-    const ssize_t n = ::write(fd, bytes.data() + done, bytes.size() - done);
-    if (n < 0 && errno == EINTR) continue;
-    if (n <= 0) {
-      const std::string why = errno_text();
-      ::close(fd), ::unlink(tmp.c_str());
-      io_error(path.string() + ": write failed: " + why);
-    }
-    done += static_cast<std::size_t>(n);
+  try {
+    common::write_file_atomically(path, bytes);
+  } catch (const common::Error& e) {
+    io_error(e.what());
   }
-  if (::fsync(fd) != 0 || ::close(fd) != 0) {
-    const std::string why = errno_text();
-    ::unlink(tmp.c_str());
-    io_error(path.string() + ": fsync/close failed: " + why);
-  }
-  if (::rename(tmp.c_str(), path.c_str()) != 0) {
-    const std::string why = errno_text();
-    ::unlink(tmp.c_str());
-    io_error(path.string() + ": cannot rename into place: " + why);
-  }
-  fsync_path(path.parent_path(), true);
 }
 
 std::string read_text(const fs::path& p) {
@@ -259,7 +232,7 @@ bool MapSetCache::remove(const std::string& key) {
     if (errno == ENOENT) return false;
     io_error("map-set cache: cannot remove " + dir.string() + ": " + errno_text());
   }
-  fsync_path(root_, true);
+  common::fsync_directory(root_);
   std::error_code ec;
   fs::remove_all(aside, ec);   // a leftover is cleaned by the next open
   return true;
@@ -365,7 +338,7 @@ MapSetManifest MapSetCache::Writer::commit(const BuildFigures& figures) {
   const fs::path staging(staging_), target = cache_->directory_of(key_);
   write_file_atomically(staging / kManifest, manifest_json(m).dump(2) + "\n");   // last, after every map
   ::unlink((staging / kLock).c_str());   // still held through lock_fd_ until the rename is done
-  fsync_path(staging, true);
+  common::fsync_directory(staging);
   for (int attempt = 0;; ++attempt) {
     if (::rename(staging.c_str(), target.c_str()) == 0) break;
     if ((errno != ENOTEMPTY && errno != EEXIST) || attempt > 0)
@@ -382,7 +355,7 @@ MapSetManifest MapSetCache::Writer::commit(const BuildFigures& figures) {
       fs::remove_all(aside, ec);
     }
   }
-  fsync_path(cache_->root_, true);
+  common::fsync_directory(cache_->root_);
   done_ = true;
   if (lock_fd_ >= 0) ::close(lock_fd_), lock_fd_ = -1;
   return m;
