@@ -18,6 +18,7 @@
 
 #include "api/cursor.hpp"
 #include "api/json_body.hpp"
+#include "cuffwatch/common/atomic_file.hpp"
 #include "api/representations.hpp"
 #include "cuffwatch/common/log.hpp"
 #include "cuffwatch/model/model_file.hpp"
@@ -93,36 +94,13 @@ Response model_response(http::status status, const store::ModelRecord& m, std::o
   return api::raw_json_response(status, std::move(body));
 }
 
-[[noreturn]] void fail_io(const fs::path& p, const std::string& what) {
-  throw Error(ErrorKind::internal, "storage_error", "cannot " + what + " " + p.string() + ": " + std::strerror(errno));
-}
-
-// Writes `bytes` to `final_path` so that it is either absent or complete: a temporary file in the same folder,
-// fsync, rename, fsync of the folder.
+// Either absent or complete (common::write_file_atomically: temporary file beside it, fsync, rename, fsync of the
+// folder), in a folder created on first use. Model files are the server's own: readable by its user only.
 void write_file_atomically(const fs::path& final_path, const std::string& bytes) {
-  const fs::path dir = final_path.parent_path();
   std::error_code ec;
-  fs::create_directories(dir, ec);
-  if (ec) throw Error(ErrorKind::internal, "storage_error", "cannot create " + dir.string() + ": " + ec.message());
-  std::random_device rd;
-  const fs::path tmp = dir / (".upload-" + std::to_string(rd()) + std::to_string(rd()) + ".tmp");
-  const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0600);
-  if (fd < 0) fail_io(tmp, "create");
-  std::size_t done = 0;
-  while (done < bytes.size()) {
-    const ssize_t n = ::write(fd, bytes.data() + done, bytes.size() - done);
-    if (n < 0) {
-      if (errno == EINTR) continue;
-      ::close(fd), ::unlink(tmp.c_str());
-      fail_io(tmp, "write");
-    }
-    done += static_cast<std::size_t>(n);
-  }
-  if (::fsync(fd) != 0) ::close(fd), ::unlink(tmp.c_str()), fail_io(tmp, "sync");
-  ::close(fd);
-  if (::rename(tmp.c_str(), final_path.c_str()) != 0) ::unlink(tmp.c_str()), fail_io(final_path, "rename to");
-  const int dfd = ::open(dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
-  if (dfd >= 0) ::fsync(dfd), ::close(dfd);
+  fs::create_directories(final_path.parent_path(), ec);
+  if (ec) throw Error(ErrorKind::internal, "storage_error", "cannot create " + final_path.parent_path().string() + ": " + ec.message());
+  common::write_file_atomically(final_path, bytes, 0600);
 }
 
 std::string read_bytes(const fs::path& p) {
@@ -314,7 +292,8 @@ void remove_orphans(const App& app, store::ModelRepository& repo) {
   std::vector<fs::path> orphans;
   for (const auto& entry : fs::directory_iterator(dir, ec)) {
     const std::string n = entry.path().filename().string();
-    const bool temporary = n.rfind(".upload-", 0) == 0 && n.ends_with(".tmp");
+    // common::write_file_atomically's temporary files ("<name>.tmp.<pid>.<n>.<r>"), and those of earlier versions.
+    const bool temporary = n.find(".tmp.") != std::string::npos || (n.rfind(".upload-", 0) == 0 && n.ends_with(".tmp"));
     const auto dot = n.find('.');
     const bool model_file = dot == 64 && (n.substr(dot) == ".osim" || n.substr(dot) == ".cwmodel.json");
     if (temporary || (model_file && !repo.find_by_sha256(n.substr(0, 64)))) orphans.push_back(entry.path());

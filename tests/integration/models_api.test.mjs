@@ -271,9 +271,11 @@ describe('models and strain settings: happy paths, roles, restart', () => {
     await ctx.server.stop({ keepData: true });
     // What a crash between writing a file and committing its row leaves: a temporary file, or a file no row names.
     const orphan = path.join(dataDir, 'models', `${'0'.repeat(64)}.osim`);
-    const temporary = path.join(dataDir, 'models', '.upload-123.tmp');
+    const temporary = path.join(dataDir, 'models', `${'1'.repeat(64)}.osim.tmp.4242.0.17`);   // common::write_file_atomically's
+    const legacy = path.join(dataDir, 'models', '.upload-123.tmp');                               // an earlier version's
     writeFileSync(orphan, fixtures.files[0].bytes);
     writeFileSync(temporary, 'partial');
+    writeFileSync(legacy, 'partial');
     const again = await bootServer({ dataDir });
     again.ownsData = dataDir;
     ctx = { ...again, server: { ...again.server, stop: async () => { await again.server.stop(); rmSync(dataDir, { recursive: true, force: true }); } } };
@@ -285,7 +287,7 @@ describe('models and strain settings: happy paths, roles, restart', () => {
       assert.equal(sha256(readFileSync(path.join(dataDir, 'models', `${m.sha256}.${ext}`))), m.sha256);
     }
     // The leftovers are gone; every file left is a model's.
-    assert.ok(!existsSync(orphan) && !existsSync(temporary), 'orphans of an interrupted upload are removed on start');
+    assert.ok(!existsSync(orphan) && !existsSync(temporary) && !existsSync(legacy), 'orphans of an interrupted upload are removed on start');
     assert.equal(modelFiles(dataDir).length, afterModels.length);
     assert.equal(count(ctx.dbFile, 'audit_log', "action = 'model.register'"), shippedFiles().length);
     const afterSettings = await call(ctx.base, 'GET', `/api/v1/patients/${PA.id}/strain-settings`, { token: ctx.adminToken });
