@@ -53,6 +53,14 @@ nlohmann::json map_set_json(App& app, const store::MapSetRecord& s, const store:
     }
   }
   j["progress"] = std::move(progress);
+  // Each map's value range over the whole set, so that a viewer can colour every slice on one scale.
+  nlohmann::json ranges = nullptr;
+  if (j["status"] == "ready")
+    if (const auto m = app.map_sets().manifest(s.cache_key)) {
+      ranges = nlohmann::json::object();
+      for (const auto& e : m->maps) ranges[e.name] = {{"min", e.min}, {"max", e.max}};
+    }
+  j["ranges"] = std::move(ranges);
   return j;
 }
 

@@ -38,6 +38,10 @@ MapSetService::~MapSetService() {
 
 std::string MapSetService::directory_of(const std::string& cache_key) const { return "map-sets/" + cache_key; }
 
+std::optional<strain::MapSetManifest> MapSetService::manifest(const std::string& cache_key) const {
+  return cache_.find(cache_key);
+}
+
 std::shared_ptr<const model::Model> MapSetService::model(const store::ModelRecord& row) {
   std::lock_guard lock(models_mutex_);
   if (auto it = models_.find(row.sha256); it != models_.end()) return it->second;

@@ -62,6 +62,8 @@ class MapSetService {
   std::shared_ptr<const model::Model> model(const store::ModelRecord& row);
 
   std::string directory_of(const std::string& cache_key) const;   // relative to the data dir
+  // The manifest of a complete set on disk (its maps' files, value ranges, build figures); nullopt otherwise.
+  std::optional<strain::MapSetManifest> manifest(const std::string& cache_key) const;
 
  private:
   void on_job_change(const strain::JobStatus& s);

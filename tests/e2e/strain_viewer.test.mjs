@@ -87,6 +87,15 @@ test('the viewer shows the build\'s progress, then the cuff map; changing AR red
   assert.notEqual(at50, atMinus2, 'the canvas changes when AR changes');
   assert.equal((await page.locator('#ar-value').textContent()).trim(), '50°');
 
+  // One colour scale for every AR by default: the legend shows the cuff map's range over the whole set.
+  const info = await api(server.base, 'GET', `/api/v1/map-sets/${setId}`, { token });
+  assert.equal((await page.locator('#legend-max').textContent()).trim(), `${info.body.ranges.cuff.max.toFixed(3)} %`);
+  await page.locator('#fixed-scale').uncheck();
+  const own = await api(server.base, 'GET', `/api/v1/map-sets/${setId}/maps/cuff?ar=50`, { token });
+  await page.locator('#legend-max', { hasText: `${own.body.max.toFixed(3)} %` }).waitFor();
+  await page.locator('#fixed-scale').check();
+  await page.locator('#legend-max', { hasText: `${info.body.ranges.cuff.max.toFixed(3)} %` }).waitFor();
+
   mkdirSync(artifactsDir, { recursive: true });
   await page.screenshot({ path: path.join(artifactsDir, 'e2e-strain-viewer.png'), fullPage: true });
 });

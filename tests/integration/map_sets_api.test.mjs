@@ -134,6 +134,18 @@ describe('a passive map set of the generic model', () => {
     assert.equal(png.buf.readUInt32BE(20), 362);
   });
 
+  test('each map\'s range over the set is stated (what a viewer colours every slice by)', async () => {
+    const r = await call(ctx.base, 'GET', `/api/v1/map-sets/${set.id}`, { token: ctx.adminToken });
+    assert.deepEqual(Object.keys(r.body.ranges).sort(), [...r.body.maps].sort());
+    let lo = Infinity, hi = -Infinity;
+    for (let i = 0; i < 48; i++) {
+      const s = await call(ctx.base, 'GET', `/api/v1/map-sets/${set.id}/maps/supraspinatus?ar=${-90 + 4 * i}`, { token: ctx.adminToken });
+      lo = Math.min(lo, s.body.min);
+      hi = Math.max(hi, s.body.max);
+    }
+    assert.deepEqual(r.body.ranges.supraspinatus, { min: lo, max: hi }, 'the range is the min/max over all 48 AR slices');
+  });
+
   test('the zones of a slice hold every node above the unsafe threshold', async () => {
     const [slice, zones] = await Promise.all([
       call(ctx.base, 'GET', `/api/v1/map-sets/${set.id}/maps/cuff?ar=-2`, { token: ctx.adminToken }),

@@ -45,7 +45,7 @@ export async function render(ctx) {
     box, status, controls, figure));
 
   // What is shown: the set, the map name, the AR node, the activation level, zones on/off.
-  const state = { set: null, map: ctx.query.get('map') || 'cuff', ar: null, activation: null, zones: true, slice: null, lay: null };
+  const state = { set: null, map: ctx.query.get('map') || 'cuff', ar: null, activation: null, zones: true, fixedScale: true, slice: null, lay: null };
   let pollTimer = null;
   ctx.signal.addEventListener('abort', () => clearTimeout(pollTimer));
   const base = () => (patientId ? `/patients/${patientId}/map-set` : `/map-sets/${state.set.id}`);
@@ -183,12 +183,41 @@ export async function render(ctx) {
         levels.map((l) => [String(l), l.toFixed(3)]), String(state.activation))
       : null;
     const zonesBox = h('input', { id: 'show-zones', type: 'checkbox', checked: state.zones, on: { change: () => { state.zones = zonesBox.checked; drawSlice(); } } });
+    const scaleBox = h('input', { id: 'fixed-scale', type: 'checkbox', checked: state.fixedScale, on: { change: () => { state.fixedScale = scaleBox.checked; drawSlice(); } } });
     clear(controls,
       setSel ? field('Map set', setSel) : null,
       field('Map', mapSel),
       h('div', { class: 'field' }, h('label', { for: 'ar' }, 'Axial rotation (AR) ', arValue), arInput),
       actSel ? field('Activation', actSel) : null,
-      h('div', { class: 'check' }, zonesBox, h('label', { for: 'show-zones' }, 'Show safety zones')));
+      h('div', { class: 'check' }, zonesBox, h('label', { for: 'show-zones' }, 'Show safety zones')),
+      h('div', { class: 'check' }, scaleBox, h('label', { for: 'fixed-scale' }, 'One colour scale for every AR')));
+  }
+
+  // The colour scale: the map's range over the whole set (so AR slices compare), or this slice's own.
+  const TENDON_OF = { Supraspinatus_A: 'supraspinatus', Supraspinatus_P: 'supraspinatus', Infraspinatus_S: 'infraspinatus',
+    Infraspinatus_I: 'infraspinatus', TeresMinor: 'teres_minor', Subscapularis_S: 'subscapularis', Subscapularis_M: 'subscapularis',
+    Subscapularis_I: 'subscapularis' };
+  function colourScale(header) {
+    const ranges = state.set.ranges;
+    if (!state.fixedScale || !ranges) return [header.min, header.max];
+    const mult = patientId && loaded.patient ? loaded.patient.settings.multipliers : null;
+    const m = (tendon) => (mult ? mult[tendon] : 1);
+    const name = state.map;
+    let lo;
+    let hi;
+    if (name === 'cuff') {
+      // max over the tendons, each × its multiplier: the top is exact, the bottom a bound (max of the tendons' minima).
+      const tendons = ['supraspinatus', 'infraspinatus', 'subscapularis', 'teres_minor'].filter((t) => ranges[t]);
+      if (!tendons.length || !ranges.cuff) return [header.min, header.max];
+      hi = Math.max(...tendons.map((t) => m(t) * ranges[t].max));
+      lo = mult ? Math.max(...tendons.map((t) => m(t) * ranges[t].min)) : ranges.cuff.min;
+    } else if (ranges[name]) {
+      const k = m(TENDON_OF[name] || name);
+      [lo, hi] = [k * ranges[name].min, k * ranges[name].max];
+    } else {
+      return [header.min, header.max];
+    }
+    return [Math.min(lo, header.min), Math.max(hi, header.max)];
   }
 
   let drawSeq = 0;
@@ -210,8 +239,7 @@ export async function render(ctx) {
     if (seq !== drawSeq) return; // a newer selection is already on its way
     state.slice = slice;
     state.lay = layout(slice.header, CELL_PX);
-    const lo = slice.header.min;
-    const hi = slice.header.max;
+    const [lo, hi] = colourScale(slice.header);
     paintHeatmap(canvas, state.lay, slice.values, lo, hi);
     if (zones) paintZones(canvas, state.lay, zones.zones);
     paintLegend(legend, 200, 12);
@@ -225,7 +253,7 @@ export async function render(ctx) {
       ? 'where a tendon exceeds its own unsafe threshold (this patient\'s thresholds).'
       : `above ${zones.thresholds.unsafe} %; damped above ${zones.thresholds.damped} %.`;
     zonesInfo.textContent = zones ? `${n} unsafe zone${n === 1 ? '' : 's'} ${rule}` : 'Safety zones hidden.';
-    clear(status, `${state.map} at AR ${fmtDeg(slice.header.ar_deg)}${slice.header.activation !== null && slice.header.activation !== undefined ? `, activation ${slice.header.activation}` : ', passive'}: ${fmtValue(lo)} … ${fmtValue(hi)}.`);
+    clear(status, `${state.map} at AR ${fmtDeg(slice.header.ar_deg)}${slice.header.activation !== null && slice.header.activation !== undefined ? `, activation ${slice.header.activation}` : ', passive'}: ${fmtValue(slice.header.min)} … ${fmtValue(slice.header.max)}.`);
     figure.hidden = false;
   }
 
