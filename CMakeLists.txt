@@ -65,7 +65,7 @@ find_package(ZLIB REQUIRED)
 target_link_libraries(cuffwatch_core PUBLIC ZLIB::ZLIB)
 target_compile_definitions(cuffwatch_core PRIVATE CUFFWATCH_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
 # The ellipsoid wrap's fan (298 Newton solves per wrap) gains 10-15 % from -O3; the numbers are bit-identical
-# (no fast-math, no FMA contraction under -std=c++20). No -march: the binary must run on any x86-64.
+# (no fast-math; no FMA without -march, so nothing to contract). No -march: the binary must run on any x86-64.
 set_source_files_properties(src/model/wrap_ellipsoid.cpp PROPERTIES COMPILE_OPTIONS "-O3")
 
 # ---- the server ---------------------------------------------------------------------------------
