@@ -272,12 +272,12 @@ struct FanSample {
   double tau;
   Vec3 q, c;
   Eigen::Array3d inv;   // 1/(t + aᵢ²), when solved
-  Eigen::Array3d dt;    // ∂t/∂q (implicit function theorem: −G_q/G_t), when solved
+  Eigen::Array3d dt;    // ∂t/∂q (implicit function theorem: −G_q/G_t), when solved and asked for
   bool special;         // on a coordinate plane: the caller takes closest_point's special case
   bool solved;          // false (and not special): OpenSim's Newton did not converge, c stays at the origin
 };
 
-template <int kLanes, class Visit>
+template <int kLanes, bool kDerivatives, class Visit>
 void for_each_fan_sample(const Vec3& sv, const Vec3& r1, const Vec3& d, Visit&& visit) {
   const Vec3 a2 = sv.cwiseProduct(sv);
   const double pole = -a2.minCoeff();
@@ -366,8 +366,10 @@ void for_each_fan_sample(const Vec3& sv, const Vec3& r1, const Vec3& d, Visit&& 
       }
       if (f.solved) {
         f.c = (a2.array() * f.q.array() * f.inv).matrix();
-        const Eigen::Array3d g = sv.array() * f.q.array() * f.inv;
-        f.dt = a2.array() * f.q.array() * f.inv.square() * (1 / (g.square() * f.inv).sum());
+        if constexpr (kDerivatives) {
+          const Eigen::Array3d g = sv.array() * f.q.array() * f.inv;
+          f.dt = a2.array() * f.q.array() * f.inv.square() * (1 / (g.square() * f.inv).sum());
+        }
       }
       visit(f);
     }
@@ -377,7 +379,7 @@ void for_each_fan_sample(const Vec3& sv, const Vec3& r1, const Vec3& d, Visit&& 
 template <>
 WrapVec3<double> fan_sum<double>(const WrapVec3<double>& s, const WrapVec3<double>& r1, const WrapVec3<double>& d) {
   Vec3 sum = Vec3::Zero();
-  for_each_fan_sample<4>(s, r1, d, [&](FanSample& f) {
+  for_each_fan_sample<4, false>(s, r1, d, [&](FanSample& f) {
     if (f.special) closest_point<double>(s, f.q, -1, f.c);
     const Vec3 u = f.c - f.q;   // unit(), written out: it is not inlined here
     const double n = u.norm();
@@ -416,7 +418,7 @@ WrapVec3<WrapDual> fan_sum<WrapDual>(const WrapVec3<WrapDual>& s, const WrapVec3
   const Vec3 a2 = sv.cwiseProduct(sv);
   Vec3 sum = Vec3::Zero();
   Mat3 all = Mat3::Zero(), toward_r2 = Mat3::Zero();   // Σ ∂unit/∂q and Σ τ·∂unit/∂q
-  for_each_fan_sample<4>(sv, r1v, dv, [&](const FanSample& f) {
+  for_each_fan_sample<4, true>(sv, r1v, dv, [&](const FanSample& f) {
     if (f.special) {   // a coordinate-plane special case: let the duals do it
       special_fan_sample(s, f, sum, all, toward_r2);
       return;
