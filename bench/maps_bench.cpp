@@ -8,9 +8,11 @@
 #include <cmath>
 #include <filesystem>
 #include <random>
+#include <span>
 #include <vector>
 
 #include "cuffwatch/maps/map_file.hpp"
+#include "cuffwatch/maps/map_lookup.hpp"
 #include "cuffwatch/maps/scalar_map.hpp"
 
 using namespace cuffwatch::maps;
@@ -86,6 +88,125 @@ void BM_MapSampleActiveTrajectory(benchmark::State& state) {
   }
 }
 BENCHMARK(BM_MapSampleActiveTrajectory)->Unit(benchmark::kNanosecond);
+
+// ---- MapLookup (the float32 bricked copy, include/cuffwatch/maps/map_lookup.hpp) on the same queries ----------
+
+// Built once for all MapLookup cases (the 4-D one takes about a second); 62 MB of map + 63 MB of lookup.
+const ScalarMap& active_map() {
+  static const ScalarMap m = smooth_map(default_activation_levels());
+  return m;
+}
+const MapLookup& active_lookup() {
+  static const MapLookup l(active_map());
+  return l;
+}
+
+void BM_MapLookupPassive(benchmark::State& state) {
+  const MapLookup l(smooth_map({}));
+  const Queries q(4096);
+  std::size_t i = 0;
+  for (auto _ : state) {
+    const MapSample s = l.sample(q.ar[i], q.pe[i], q.se[i]);
+    benchmark::DoNotOptimize(s);
+    i = (i + 1) & 4095;
+  }
+}
+BENCHMARK(BM_MapLookupPassive)->Unit(benchmark::kNanosecond);
+
+void BM_MapLookupActive100Levels(benchmark::State& state) {
+  const MapLookup& l = active_lookup();
+  const Queries q(4096);
+  std::size_t i = 0;
+  for (auto _ : state) {
+    const MapSample s = l.sample(q.ar[i], q.pe[i], q.se[i], q.act[i]);
+    benchmark::DoNotOptimize(s);
+    i = (i + 1) & 4095;
+  }
+}
+BENCHMARK(BM_MapLookupActive100Levels)->Unit(benchmark::kNanosecond);
+
+void BM_MapLookupActiveTrajectory(benchmark::State& state) {
+  const MapLookup& l = active_lookup();
+  std::vector<double> ar, pe, act;
+  for (int n = 0; n < 2048; ++n) ar.push_back(-20 + 0.05 * n), pe.push_back(40 + 0.03 * n), act.push_back(0.1 + 1e-4 * n);
+  std::size_t i = 0;
+  for (auto _ : state) {
+    const MapSample s = l.sample(ar[i], pe[i], 60, act[i]);
+    benchmark::DoNotOptimize(s);
+    i = (i + 1) & 2047;
+  }
+}
+BENCHMARK(BM_MapLookupActiveTrajectory)->Unit(benchmark::kNanosecond);
+
+// sample_many over blocks of 64 random queries (an MPC horizon's worth); the time per query is the counter.
+void BM_MapLookupActive100LevelsBatch64(benchmark::State& state) {
+  const MapLookup& l = active_lookup();
+  const Queries q(4096);
+  std::vector<MapQuery> queries;
+  for (std::size_t n = 0; n < 4096; ++n) queries.push_back({q.ar[n], q.pe[n], q.se[n], q.act[n]});
+  std::vector<MapSample> out(64);
+  std::size_t i = 0;
+  for (auto _ : state) {
+    l.sample_many(std::span<const MapQuery>(queries).subspan(i, 64), out);
+    benchmark::DoNotOptimize(out.data());
+    i = (i + 64) & 4095;
+  }
+  state.counters["ns_per_query"] =
+      benchmark::Counter(64.0 * 1e-9, benchmark::Counter::kIsIterationInvariantRate | benchmark::Counter::kInvert);
+}
+BENCHMARK(BM_MapLookupActive100LevelsBatch64)->Unit(benchmark::kNanosecond);
+
+// The cold case: 2^20 random queries, so the cells they touch (≈ 20 M lines) cannot stay in any cache — every
+// lookup is a DRAM (and, on 4 KB pages, TLB) miss. The 4096-query cases above re-touch a working set of a few MB.
+struct ColdQueries {
+  static constexpr std::size_t kCount = std::size_t{1} << 20;
+  std::vector<MapQuery> q;
+  ColdQueries() {
+    const Queries r(kCount);
+    for (std::size_t n = 0; n < kCount; ++n) q.push_back({r.ar[n], r.pe[n], r.se[n], r.act[n]});
+  }
+};
+
+void BM_MapSampleActive100LevelsCold(benchmark::State& state) {
+  const ScalarMap& m = active_map();
+  const ColdQueries c;
+  std::size_t i = 0;
+  for (auto _ : state) {
+    const MapQuery& x = c.q[i];
+    const MapSample s = m.sample(x.ar_deg, x.pe_deg, x.se_deg, x.activation);
+    benchmark::DoNotOptimize(s);
+    i = (i + 1) & (ColdQueries::kCount - 1);
+  }
+}
+BENCHMARK(BM_MapSampleActive100LevelsCold)->Unit(benchmark::kNanosecond);
+
+void BM_MapLookupActive100LevelsCold(benchmark::State& state) {
+  const MapLookup& l = active_lookup();
+  const ColdQueries c;
+  std::size_t i = 0;
+  for (auto _ : state) {
+    const MapQuery& x = c.q[i];
+    const MapSample s = l.sample(x.ar_deg, x.pe_deg, x.se_deg, x.activation);
+    benchmark::DoNotOptimize(s);
+    i = (i + 1) & (ColdQueries::kCount - 1);
+  }
+}
+BENCHMARK(BM_MapLookupActive100LevelsCold)->Unit(benchmark::kNanosecond);
+
+void BM_MapLookupActive100LevelsColdBatch64(benchmark::State& state) {
+  const MapLookup& l = active_lookup();
+  const ColdQueries c;
+  std::vector<MapSample> out(64);
+  std::size_t i = 0;
+  for (auto _ : state) {
+    l.sample_many(std::span<const MapQuery>(c.q).subspan(i, 64), out);
+    benchmark::DoNotOptimize(out.data());
+    i = (i + 64) & (ColdQueries::kCount - 1);
+  }
+  state.counters["ns_per_query"] =
+      benchmark::Counter(64.0 * 1e-9, benchmark::Counter::kIsIterationInvariantRate | benchmark::Counter::kInvert);
+}
+BENCHMARK(BM_MapLookupActive100LevelsColdBatch64)->Unit(benchmark::kNanosecond);
 
 std::string bench_path(const char* name) {
   return (std::filesystem::temp_directory_path() / (std::string("cw_maps_bench_") + std::to_string(::getpid()) + name)).string();

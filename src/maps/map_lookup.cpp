@@ -1,0 +1,241 @@
+#include "cuffwatch/maps/map_lookup.hpp"
+
+#include <sys/mman.h>
+
+#include <algorithm>
+#include <cmath>
+#include <new>
+#include <string>
+
+namespace cuffwatch::maps {
+
+namespace {
+
+// Where x lies along one axis — the same rule, and the same floating-point operations, as ScalarMap::sample's
+// (src/maps/scalar_map.cpp), so the cell, the fraction t and `clamped` agree bit for bit with the map's own lookup.
+struct AxisPlace {
+  int i;
+  double t, d;
+};
+
+// Out of line, so that the lookup's hot path stays small enough to inline.
+[[noreturn, gnu::noinline, gnu::cold]] void throw_nan_angle() { throw MapError("map lookup: a pose angle is NaN", "pose"); }
+
+[[noreturn, gnu::noinline, gnu::cold]] void throw_no_activation(const std::string& element, std::size_t levels) {
+  throw MapError("map lookup: map " + element + " is active (" + std::to_string(levels) + " levels): give an activation",
+                 "activation");
+}
+
+inline AxisPlace place(const common::PoseAxis& a, double x, bool& clamped) {
+  const double u = (x - a.start_deg) / a.step_deg;
+  const double inv = 1.0 / a.step_deg;
+  const double top = a.count - 1;
+  if (u > 0 && u < top) {
+    const int i = static_cast<int>(u);
+    return {i, u - i, inv};
+  }
+  if (std::isnan(u)) throw_nan_angle();
+  if (u <= 0) {
+    if (u < 0) clamped = true;
+    return {0, 0.0, u < 0 ? 0.0 : inv};
+  }
+  if (u > top) clamped = true;
+  return {a.count - 2, 1.0, u > top ? 0.0 : inv};
+}
+
+// (1−t)·a + t·b, for a double or a pair of doubles (the two activation levels of a brick, computed at once).
+template <class T>
+inline T lerp(T a, T b, double t) {
+  return (1.0 - t) * a + t * b;
+}
+
+// Two doubles in one SSE register (GCC/Clang vector extension; baseline x86-64, no -march needed).
+typedef double Pair __attribute__((vector_size(16)));
+
+template <class T>
+struct Tri {
+  T v, g_ar, g_pe, g_se;
+};
+
+// ScalarMap's trilinear interpolant (same operations), on corners that live in different bricks: corner
+// (di, dj, dk) is at p + o_ar[di] + o_pe[dj] + o_se[dk]; `load` reads one corner (one level, or both).
+template <class T, class Load>
+inline Tri<T> trilinear(const float* p, const std::size_t* o_ar, const std::size_t* o_pe, const std::size_t* o_se,
+                        double ti, double tj, double tk, Load load) {
+  auto c = [&](int i, int j, int k) { return load(p + o_ar[i] + o_pe[j] + o_se[k]); };
+  const T c000 = c(0, 0, 0), c001 = c(0, 0, 1), c010 = c(0, 1, 0), c011 = c(0, 1, 1);
+  const T c100 = c(1, 0, 0), c101 = c(1, 0, 1), c110 = c(1, 1, 0), c111 = c(1, 1, 1);
+  const T c00 = lerp(c000, c001, tk), c01 = lerp(c010, c011, tk);
+  const T c10 = lerp(c100, c101, tk), c11 = lerp(c110, c111, tk);
+  const T c0 = lerp(c00, c01, tj), c1 = lerp(c10, c11, tj);
+  Tri<T> r;
+  r.v = lerp(c0, c1, ti);
+  r.g_ar = c1 - c0;
+  r.g_pe = lerp(c01 - c00, c11 - c10, ti);
+  r.g_se = lerp(lerp(c001 - c000, c011 - c010, tj), lerp(c101 - c100, c111 - c110, tj), ti);
+  return r;
+}
+
+// Offsets (in floats) of node n and n + 1 along one axis: the brick (n / 2) times the brick stride, plus the
+// node's place inside the brick (n % 2) times its in-brick stride.
+inline void corner_offsets(int n, std::size_t brick_stride, std::size_t in_brick, std::size_t* o) {
+  o[0] = static_cast<std::size_t>(n >> 1) * brick_stride + static_cast<std::size_t>(n & 1) * in_brick;
+  const int m = n + 1;
+  o[1] = static_cast<std::size_t>(m >> 1) * brick_stride + static_cast<std::size_t>(m & 1) * in_brick;
+}
+
+constexpr std::size_t kHugePage = std::size_t{2} << 20;
+
+}  // namespace
+
+struct MapLookup::Place {
+  const float* slab;   // the level slab's first float
+  std::size_t o_ar[2], o_pe[2], o_se[2];
+  double ti, tj, tk, d_ar, d_pe, d_se;
+  double w, dw;        // activation weight of the upper level and its derivative scale
+  bool two_levels;
+  bool clamped;
+};
+
+MapLookup::MapLookup(const ScalarMap& map)
+    : grid_(map.grid), levels_(map.activation_levels), element_(map.info.element) {
+  map.validate("map lookup of " + map.info.element, true);
+  for (std::size_t n = 0; n < map.values.size(); ++n)
+    if (std::abs(map.values[n]) > static_cast<double>(std::numeric_limits<float>::max()))
+      throw MapError("map lookup of " + map.info.element + ": value " + std::to_string(n) + " (" +
+                         std::to_string(map.values[n]) + ") is beyond float32's range",
+                     "values");
+  const std::size_t L = map.level_count();
+  planes_ = L >= 2 ? 2 : 1;
+  const std::size_t slabs = L >= 2 ? L - 1 : 1;
+  brick_floats_ = 8 * static_cast<std::size_t>(planes_);
+  const std::size_t nb_ar = (grid_.ar.count + 1) / 2, nb_pe = (grid_.pe.count + 1) / 2, nb_se = (grid_.se.count + 1) / 2;
+  s_bse_ = brick_floats_;
+  s_bpe_ = s_bse_ * nb_se;
+  s_bar_ = s_bpe_ * nb_pe;
+  s_slab_ = s_bar_ * nb_ar;
+  table_floats_ = s_slab_ * slabs;
+  if (L >= 2) level_guess_scale_ = static_cast<double>(L - 1) / (levels_.back() - levels_.front());
+
+  // A table of tens of MB is spread over thousands of 4 KB pages, so random lookups also miss the TLB; 2 MB pages
+  // (transparent huge pages, granted on request in "madvise" mode) keep the whole table in a few dozen entries.
+  std::size_t bytes = table_floats_ * sizeof(float);
+  const bool huge = bytes >= 2 * kHugePage;
+  const std::size_t align = huge ? kHugePage : 64;
+  bytes = (bytes + align - 1) / align * align;
+  float* raw = static_cast<float*>(std::aligned_alloc(align, bytes));
+  if (raw == nullptr) throw std::bad_alloc();
+  table_.reset(raw);
+  if (huge) ::madvise(raw, bytes, MADV_HUGEPAGE);   // advice only: without huge pages the lookup is just slower
+  std::fill(raw, raw + bytes / sizeof(float), 0.0f);   // padding nodes of odd axes are never read, but defined
+
+  const std::size_t n_pe = grid_.pe.count, n_se = grid_.se.count;
+  for (std::size_t s = 0; s < slabs; ++s)
+    for (int i = 0; i < grid_.ar.count; ++i)
+      for (int j = 0; j < grid_.pe.count; ++j)
+        for (int k = 0; k < grid_.se.count; ++k) {
+          const std::size_t node = (static_cast<std::size_t>(i) * n_pe + j) * n_se + k;
+          float* brick = raw + s * s_slab_ + (i >> 1) * s_bar_ + (j >> 1) * s_bpe_ + (k >> 1) * s_bse_;
+          const std::size_t at = ((i & 1) * 4 + (j & 1) * 2 + (k & 1)) * planes_;
+          for (int p = 0; p < planes_; ++p)
+            brick[at + p] = static_cast<float>(map.values[node * L + s + p]);
+        }
+}
+
+[[gnu::always_inline]] inline MapLookup::Place MapLookup::locate(double ar_deg, double pe_deg, double se_deg, double activation) const {
+  Place p;
+  p.clamped = false;
+  const AxisPlace a = place(grid_.ar, ar_deg, p.clamped);
+  const AxisPlace b = place(grid_.pe, pe_deg, p.clamped);
+  const AxisPlace c = place(grid_.se, se_deg, p.clamped);
+  p.ti = a.t, p.tj = b.t, p.tk = c.t, p.d_ar = a.d, p.d_pe = b.d, p.d_se = c.d;
+  const std::size_t in = static_cast<std::size_t>(planes_);
+  corner_offsets(a.i, s_bar_, 4 * in, p.o_ar);
+  corner_offsets(b.i, s_bpe_, 2 * in, p.o_pe);
+  corner_offsets(c.i, s_bse_, in, p.o_se);
+  p.w = 0, p.dw = 0, p.two_levels = false;
+  std::size_t l = 0;
+  if (is_active()) {
+    if (std::isnan(activation)) throw_no_activation(element_, levels_.size());
+    const std::vector<double>& lv = levels_;
+    const std::size_t L = lv.size();
+    if (L == 1) {
+      if (activation != lv[0]) p.clamped = true;
+    } else {
+      p.two_levels = true;
+      if (activation <= lv.front()) {
+        if (activation < lv.front()) p.clamped = true;
+        l = 0, p.w = 0, p.dw = activation < lv.front() ? 0.0 : 1.0 / (lv[1] - lv[0]);
+      } else if (activation >= lv.back()) {
+        if (activation > lv.back()) p.clamped = true;
+        l = L - 2, p.w = 1, p.dw = activation > lv.back() ? 0.0 : 1.0 / (lv[l + 1] - lv[l]);
+      } else {
+        // The l with lv[l] ≤ activation < lv[l + 1] (ScalarMap's upper_bound − 1), found from a guess that is
+        // exact or one off on evenly spaced levels: a random activation then costs no mispredicted binary search.
+        const double guess = (activation - lv.front()) * level_guess_scale_;
+        l = guess < static_cast<double>(L - 2) ? static_cast<std::size_t>(guess) : L - 2;
+        while (l > 0 && lv[l] > activation) --l;
+        while (lv[l + 1] <= activation) ++l;
+        p.dw = 1.0 / (lv[l + 1] - lv[l]);
+        p.w = (activation - lv[l]) * p.dw;
+      }
+    }
+  }
+  p.slab = table_.get() + l * s_slab_;
+  return p;
+}
+
+[[gnu::always_inline]] inline MapSample MapLookup::interpolate(const Place& p) const {
+  MapSample s;
+  s.clamped = p.clamped;
+  if (!p.two_levels) {
+    const Tri<double> t = trilinear<double>(p.slab, p.o_ar, p.o_pe, p.o_se, p.ti, p.tj, p.tk,
+                                            [](const float* f) { return static_cast<double>(*f); });
+    s.value = t.v;
+    s.gradient = {t.g_ar * p.d_ar, t.g_pe * p.d_pe, t.g_se * p.d_se};
+    return s;
+  }
+  // Both levels at once: a corner's two levels are adjacent floats, widened to one pair of doubles.
+  const Tri<Pair> t = trilinear<Pair>(p.slab, p.o_ar, p.o_pe, p.o_se, p.ti, p.tj, p.tk, [](const float* f) {
+    return Pair{static_cast<double>(f[0]), static_cast<double>(f[1])};
+  });
+  s.value = lerp(t.v[0], t.v[1], p.w);
+  s.gradient = {lerp(t.g_ar[0], t.g_ar[1], p.w) * p.d_ar, lerp(t.g_pe[0], t.g_pe[1], p.w) * p.d_pe,
+                lerp(t.g_se[0], t.g_se[1], p.w) * p.d_se};
+  s.d_activation = (t.v[1] - t.v[0]) * p.dw;
+  return s;
+}
+
+MapSample MapLookup::sample(double ar_deg, double pe_deg, double se_deg, double activation) const {
+  return interpolate(locate(ar_deg, pe_deg, se_deg, activation));
+}
+
+void MapLookup::sample_many(std::span<const MapQuery> queries, std::span<MapSample> out) const {
+  if (queries.size() != out.size())
+    throw MapError("map lookup: " + std::to_string(queries.size()) + " queries but room for " +
+                       std::to_string(out.size()) + " samples",
+                   "out");
+  // Blocks of queries: locate each and prefetch its 8 corner bricks (both levels share each brick's line), then
+  // interpolate them, by which time the first block members' lines are (mostly) in.
+  constexpr std::size_t kBlock = 16;
+  Place places[kBlock];
+  for (std::size_t first = 0; first < queries.size(); first += kBlock) {
+    const std::size_t n = std::min(kBlock, queries.size() - first);
+    for (std::size_t q = 0; q < n; ++q) {
+      const MapQuery& x = queries[first + q];
+      Place& p = places[q];
+      try {
+        p = locate(x.ar_deg, x.pe_deg, x.se_deg, x.activation);
+      } catch (const MapError&) {   // keep the promise: every sample before the bad query is written
+        for (std::size_t r = 0; r < q; ++r) out[first + r] = interpolate(places[r]);
+        throw;
+      }
+      for (int i = 0; i < 2; ++i)
+        for (int j = 0; j < 2; ++j)
+          for (int k = 0; k < 2; ++k) __builtin_prefetch(p.slab + p.o_ar[i] + p.o_pe[j] + p.o_se[k]);
+    }
+    for (std::size_t q = 0; q < n; ++q) out[first + q] = interpolate(places[q]);
+  }
+}
+
+}  // namespace cuffwatch::maps
