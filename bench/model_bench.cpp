@@ -3,10 +3,13 @@
 // elements of the generic model ≤ 10 µs. Run: build/bench/model_bench
 #include <benchmark/benchmark.h>
 
+#include <algorithm>
 #include <map>
 
 #include "cuffwatch/model/kinematics.hpp"
 #include "cuffwatch/model/osim_reader.hpp"
+
+#include "allocation_counter.hpp"
 
 using namespace cuffwatch::model;
 
@@ -33,6 +36,7 @@ BENCHMARK(BM_Gait1018ForwardKinematics)->Unit(benchmark::kMicrosecond);
 void time_paths(benchmark::State& state, const Model& m, const Eigen::VectorXd& q, const std::vector<int>& muscles, bool moment_arms) {
   Data d(m);
   Eigen::VectorXd dl(q.size());
+  const long before = g_allocations.load();
   for (auto _ : state) {
     forward_kinematics(m, d, q);
     double total = 0;
@@ -43,6 +47,8 @@ void time_paths(benchmark::State& state, const Model& m, const Eigen::VectorXd& 
     benchmark::DoNotOptimize(total);
   }
   state.counters["muscles"] = static_cast<double>(muscles.size());
+  state.counters["allocations_per_iteration"] =
+      static_cast<double>(g_allocations.load() - before) / static_cast<double>(std::max<benchmark::IterationCount>(1, state.iterations()));
 }
 
 std::vector<int> all_muscles(const Model& m) {

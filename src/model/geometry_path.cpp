@@ -65,22 +65,29 @@ void differentiate_wrap(const Model& model, Data& d, const WrapObject& wo, const
                         PathNode& t2, int wrap_index) {
   const Mat3 R = ground_wrap.linear();
   const auto nq = static_cast<Eigen::Index>(q.size());
-  Eigen::Matrix<double, 6, Eigen::Dynamic> inputs(6, nq);
-  Jacobian& fixed = d.point_jacobian_a;
-  body_point_jacobian(model, d, wo.body, n1.ground, q, fixed);
-  inputs.topRows<3>() = R.transpose() * (d.node_jacobians[static_cast<std::size_t>(n1.slot)] - fixed);
-  body_point_jacobian(model, d, wo.body, n2.ground, q, fixed);
-  inputs.bottomRows<3>() = R.transpose() * (d.node_jacobians[static_cast<std::size_t>(n2.slot)] - fixed);
-  Eigen::Matrix<double, 3, 6> dr;
-  for (int i = 0; i < 3; ++i) dr.row(i) = wr.r1[i].derivatives().transpose();
+  // Column by column with fixed-size temporaries, so that nothing here touches the heap (live ticks call this).
+  Jacobian& fixed1 = d.point_jacobian_a;
+  Jacobian& fixed2 = d.point_jacobian_b;
+  body_point_jacobian(model, d, wo.body, n1.ground, q, fixed1);
+  body_point_jacobian(model, d, wo.body, n2.ground, q, fixed2);
+  const Jacobian& node1 = d.node_jacobians[static_cast<std::size_t>(n1.slot)];
+  const Jacobian& node2 = d.node_jacobians[static_cast<std::size_t>(n2.slot)];
+  Eigen::Matrix<double, 3, 6> dr1, dr2;
+  for (int i = 0; i < 3; ++i) dr1.row(i) = wr.r1[i].derivatives().transpose(), dr2.row(i) = wr.r2[i].derivatives().transpose();
+  const Eigen::Matrix<double, 6, 1> dlen = wr.length.derivatives();
   Jacobian& j1 = d.node_jacobians[static_cast<std::size_t>(t1.slot)];
   body_point_jacobian(model, d, wo.body, t1.ground, q, j1);
-  j1.noalias() += R * (dr * inputs);
-  for (int i = 0; i < 3; ++i) dr.row(i) = wr.r2[i].derivatives().transpose();
   Jacobian& j2 = d.node_jacobians[static_cast<std::size_t>(t2.slot)];
   body_point_jacobian(model, d, wo.body, t2.ground, q, j2);
-  j2.noalias() += R * (dr * inputs);
-  d.arc_gradients[static_cast<std::size_t>(wrap_index)].noalias() = wr.length.derivatives().transpose() * inputs;
+  Eigen::RowVectorXd& arc = d.arc_gradients[static_cast<std::size_t>(wrap_index)];
+  for (Eigen::Index c = 0; c < nq; ++c) {
+    Eigen::Matrix<double, 6, 1> in;   // d(segment ends in the wrap frame)/dq_c
+    in.head<3>() = R.transpose() * Vec3(node1.col(c) - fixed1.col(c));
+    in.tail<3>() = R.transpose() * Vec3(node2.col(c) - fixed2.col(c));
+    j1.col(c) += R * Vec3(dr1 * in);
+    j2.col(c) += R * Vec3(dr2 * in);
+    arc[c] = dlen.dot(in);
+  }
 }
 
 int build_path(const Model& model, const Data& data, const GeometryPath& path, const Eigen::VectorXd& q,
