@@ -15,6 +15,7 @@
 #include "cuffwatch/model/dynamics.hpp"
 #include "cuffwatch/model/kinematics.hpp"
 #include "cuffwatch/model/millard_muscle.hpp"
+#include "cuffwatch/model/model_file.hpp"
 #include "cuffwatch/model/osim_reader.hpp"
 #include "cuffwatch/rmr/activation_bounds.hpp"
 #include "cuffwatch/rmr/frame_problem.hpp"
@@ -276,6 +277,11 @@ TEST(RmrFrame, ConeHalfAngleFromTheGlenoidMarkersIsTheSeeds) {
   EXPECT_NEAR(rmr.glenoid_radius(), 0.0112, 0.00005);
   std::printf("[rmr] theta_max %.4f deg, |HH-GC| %.5f m, glenoid radius %.5f m\n", rmr.theta_max() * 180.0 / M_PI,
               rmr.head_to_glenoid_distance(), rmr.glenoid_radius());
+  // The product's own model file (data/models, converted from the same .osim) gives the same cone.
+  const model::Model shipped = model::read_model_file(std::string(CUFFWATCH_SOURCE_DIR) + "/data/models/right_arm_scaled_muscles.cwmodel.json");
+  const rmr::RmrModel from_shipped(shipped);
+  EXPECT_NEAR(from_shipped.theta_max(), rmr.theta_max(), 1e-12);
+  EXPECT_EQ(from_shipped.num_variables(), 25);
 
   // The cone rows say what the angle says: ‖P F‖ = |F − (n·F) n| and eᵀx + f = tan θ_max · n·F, n = HH→GC at the pose.
   rmr::RmrData data(rmr);
@@ -423,6 +429,7 @@ TEST(RmrFrame, BadInputGivesAStatusOrAnErrorNeverNaN) {
   q[1] = 0.0;
   const rmr::FrameStatus s = rmr::build_frame(rmr, data, q, p.qdot, p.qddot, {}, VectorXd(), 0.01, {}, fp);
   EXPECT_TRUE(s == rmr::FrameStatus::ok || s == rmr::FrameStatus::numerical_failure) << rmr::to_string(s);
+  std::printf("[rmr] at shoulder_elv = 0: %s, max |A_acc| %.3g\n", std::string(rmr::to_string(s)).c_str(), fp.A_acc.cwiseAbs().maxCoeff());
   expect_clean();
 
   // And the next good frame is as before.
