@@ -1,5 +1,6 @@
 #include "cuffwatch/maps/map_lookup.hpp"
 
+#include <emmintrin.h>   // SSE2, part of baseline x86-64
 #include <sys/mman.h>
 
 #include <algorithm>
@@ -26,9 +27,9 @@ struct AxisPlace {
                  "activation");
 }
 
-inline AxisPlace place(const common::PoseAxis& a, double x, bool& clamped) {
+// `inv` = 1.0 / a.step_deg, computed once at build (the same double ScalarMap computes per lookup).
+[[gnu::always_inline]] inline AxisPlace place(const common::PoseAxis& a, double inv, double x, bool& clamped) {
   const double u = (x - a.start_deg) / a.step_deg;
-  const double inv = 1.0 / a.step_deg;
   const double top = a.count - 1;
   if (u > 0 && u < top) {
     const int i = static_cast<int>(u);
@@ -45,7 +46,7 @@ inline AxisPlace place(const common::PoseAxis& a, double x, bool& clamped) {
 
 // (1−t)·a + t·b, for a double or a pair of doubles (the two activation levels of a brick, computed at once).
 template <class T>
-inline T lerp(T a, T b, double t) {
+[[gnu::always_inline]] inline T lerp(T a, T b, double t) {
   return (1.0 - t) * a + t * b;
 }
 
@@ -60,7 +61,7 @@ struct Tri {
 // ScalarMap's trilinear interpolant (same operations), on corners that live in different bricks: corner
 // (di, dj, dk) is at p + o_ar[di] + o_pe[dj] + o_se[dk]; `load` reads one corner (one level, or both).
 template <class T, class Load>
-inline Tri<T> trilinear(const float* p, const std::size_t* o_ar, const std::size_t* o_pe, const std::size_t* o_se,
+[[gnu::always_inline]] inline Tri<T> trilinear(const float* p, const std::size_t* o_ar, const std::size_t* o_pe, const std::size_t* o_se,
                         double ti, double tj, double tk, Load load) {
   auto c = [&](int i, int j, int k) { return load(p + o_ar[i] + o_pe[j] + o_se[k]); };
   const T c000 = c(0, 0, 0), c001 = c(0, 0, 1), c010 = c(0, 1, 0), c011 = c(0, 1, 1);
@@ -78,7 +79,7 @@ inline Tri<T> trilinear(const float* p, const std::size_t* o_ar, const std::size
 
 // Offsets (in floats) of node n and n + 1 along one axis: the brick (n / 2) times the brick stride, plus the
 // node's place inside the brick (n % 2) times its in-brick stride.
-inline void corner_offsets(int n, std::size_t brick_stride, std::size_t in_brick, std::size_t* o) {
+[[gnu::always_inline]] inline void corner_offsets(int n, std::size_t brick_stride, std::size_t in_brick, std::size_t* o) {
   o[0] = static_cast<std::size_t>(n >> 1) * brick_stride + static_cast<std::size_t>(n & 1) * in_brick;
   const int m = n + 1;
   o[1] = static_cast<std::size_t>(m >> 1) * brick_stride + static_cast<std::size_t>(m & 1) * in_brick;
@@ -116,6 +117,9 @@ MapLookup::MapLookup(const ScalarMap& map)
   s_slab_ = s_bar_ * nb_ar;
   table_floats_ = s_slab_ * slabs;
   if (L >= 2) level_guess_scale_ = static_cast<double>(L - 1) / (levels_.back() - levels_.front());
+  // Divisions are the lookup's slowest instructions; these are the very doubles ScalarMap::sample divides out.
+  inv_step_[0] = 1.0 / grid_.ar.step_deg, inv_step_[1] = 1.0 / grid_.pe.step_deg, inv_step_[2] = 1.0 / grid_.se.step_deg;
+  for (std::size_t l = 0; l + 1 < levels_.size(); ++l) inv_spacing_.push_back(1.0 / (levels_[l + 1] - levels_[l]));
 
   // A table of tens of MB is spread over thousands of 4 KB pages, so random lookups also miss the TLB; 2 MB pages
   // (transparent huge pages, granted on request in "madvise" mode) keep the whole table in a few dozen entries.
@@ -145,9 +149,9 @@ MapLookup::MapLookup(const ScalarMap& map)
 [[gnu::always_inline]] inline MapLookup::Place MapLookup::locate(double ar_deg, double pe_deg, double se_deg, double activation) const {
   Place p;
   p.clamped = false;
-  const AxisPlace a = place(grid_.ar, ar_deg, p.clamped);
-  const AxisPlace b = place(grid_.pe, pe_deg, p.clamped);
-  const AxisPlace c = place(grid_.se, se_deg, p.clamped);
+  const AxisPlace a = place(grid_.ar, inv_step_[0], ar_deg, p.clamped);
+  const AxisPlace b = place(grid_.pe, inv_step_[1], pe_deg, p.clamped);
+  const AxisPlace c = place(grid_.se, inv_step_[2], se_deg, p.clamped);
   p.ti = a.t, p.tj = b.t, p.tk = c.t, p.d_ar = a.d, p.d_pe = b.d, p.d_se = c.d;
   const std::size_t in = static_cast<std::size_t>(planes_);
   corner_offsets(a.i, s_bar_, 4 * in, p.o_ar);
@@ -165,10 +169,10 @@ MapLookup::MapLookup(const ScalarMap& map)
       p.two_levels = true;
       if (activation <= lv.front()) {
         if (activation < lv.front()) p.clamped = true;
-        l = 0, p.w = 0, p.dw = activation < lv.front() ? 0.0 : 1.0 / (lv[1] - lv[0]);
+        l = 0, p.w = 0, p.dw = activation < lv.front() ? 0.0 : inv_spacing_[0];
       } else if (activation >= lv.back()) {
         if (activation > lv.back()) p.clamped = true;
-        l = L - 2, p.w = 1, p.dw = activation > lv.back() ? 0.0 : 1.0 / (lv[l + 1] - lv[l]);
+        l = L - 2, p.w = 1, p.dw = activation > lv.back() ? 0.0 : inv_spacing_[l];
       } else {
         // The l with lv[l] ≤ activation < lv[l + 1] (ScalarMap's upper_bound − 1), found from a guess that is
         // exact or one off on evenly spaced levels: a random activation then costs no mispredicted binary search.
@@ -176,7 +180,7 @@ MapLookup::MapLookup(const ScalarMap& map)
         l = guess < static_cast<double>(L - 2) ? static_cast<std::size_t>(guess) : L - 2;
         while (l > 0 && lv[l] > activation) --l;
         while (lv[l + 1] <= activation) ++l;
-        p.dw = 1.0 / (lv[l + 1] - lv[l]);
+        p.dw = inv_spacing_[l];
         p.w = (activation - lv[l]) * p.dw;
       }
     }
@@ -196,8 +200,9 @@ MapLookup::MapLookup(const ScalarMap& map)
     return s;
   }
   // Both levels at once: a corner's two levels are adjacent floats, widened to one pair of doubles.
+  // One 8-byte load and one widening (cvtps2pd) per corner, rather than two scalar conversions and a shuffle.
   const Tri<Pair> t = trilinear<Pair>(p.slab, p.o_ar, p.o_pe, p.o_se, p.ti, p.tj, p.tk, [](const float* f) {
-    return Pair{static_cast<double>(f[0]), static_cast<double>(f[1])};
+    return static_cast<Pair>(_mm_cvtps_pd(_mm_castpd_ps(_mm_load_sd(reinterpret_cast<const double*>(f)))));
   });
   s.value = lerp(t.v[0], t.v[1], p.w);
   s.gradient = {lerp(t.g_ar[0], t.g_ar[1], p.w) * p.d_ar, lerp(t.g_pe[0], t.g_pe[1], p.w) * p.d_pe,
@@ -217,7 +222,7 @@ void MapLookup::sample_many(std::span<const MapQuery> queries, std::span<MapSamp
                    "out");
   // Blocks of queries: locate each and prefetch its 8 corner bricks (both levels share each brick's line), then
   // interpolate them, by which time the first block members' lines are (mostly) in.
-  constexpr std::size_t kBlock = 16;
+  constexpr std::size_t kBlock = 32;
   Place places[kBlock];
   for (std::size_t first = 0; first < queries.size(); first += kBlock) {
     const std::size_t n = std::min(kBlock, queries.size() - first);

@@ -171,7 +171,12 @@ MapSample ScalarMap::sample(double ar_deg, double pe_deg, double se_deg, double 
     if (activation > lv.back()) s.clamped = true;
     l = levels - 2, w = 1, dw = activation > lv.back() ? 0.0 : 1.0 / (lv[l + 1] - lv[l]);
   } else {
-    l = static_cast<std::size_t>(std::upper_bound(lv.begin(), lv.end(), activation) - lv.begin()) - 1;
+    // The l with lv[l] ≤ activation < lv[l + 1], from a guess that is exact or one off on evenly spaced levels
+    // (the default ones): a binary search over 100 levels mispredicts a few branches per random activation.
+    const double guess = (activation - lv.front()) * static_cast<double>(levels - 1) / (lv.back() - lv.front());
+    l = guess < static_cast<double>(levels - 2) ? static_cast<std::size_t>(guess) : levels - 2;
+    while (l > 0 && lv[l] > activation) --l;
+    while (lv[l + 1] <= activation) ++l;
     dw = 1.0 / (lv[l + 1] - lv[l]);
     w = (activation - lv[l]) * dw;
   }

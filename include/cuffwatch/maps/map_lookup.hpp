@@ -75,6 +75,8 @@ class MapLookup {
   std::vector<double> levels_;
   std::string element_;                   // for error messages
   double level_guess_scale_ = 0;          // (L − 1) / (last − first level): first guess of a level search
+  double inv_step_[3] = {};               // 1 / step_deg of AR, PE, SE
+  std::vector<double> inv_spacing_;       // 1 / (level l+1 − level l)
   int planes_ = 1;                        // levels per brick: 2 on an active map with ≥ 2 levels, else 1
   std::size_t brick_floats_ = 8;          // 8 · planes_
   std::size_t s_bse_ = 0, s_bpe_ = 0, s_bar_ = 0, s_slab_ = 0;   // strides in floats
