@@ -1,0 +1,746 @@
+// The dense SOCP interior-point solver: validation, the conic standard form (bounds and rows as orthant
+// constraints, cones as they are), Nesterov–Todd scaling, the reduced KKT system and the homogeneous
+// self-dual Mehrotra iteration (the formulation of ECOS and Clarabel, derived again for this code).
+#include "cuffwatch/opt/dense_socp.hpp"
+
+#include <Eigen/QR>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <limits>
+#include <sstream>
+
+namespace cuffwatch::opt {
+
+std::string_view to_string(DenseSocpStatus s) {
+  switch (s) {
+    case DenseSocpStatus::solved: return "solved";
+    case DenseSocpStatus::acceptable: return "acceptable";
+    case DenseSocpStatus::infeasible: return "infeasible";
+    case DenseSocpStatus::dual_infeasible: return "dual_infeasible";
+    case DenseSocpStatus::max_iterations: return "max_iterations";
+    case DenseSocpStatus::time_limit: return "time_limit";
+    case DenseSocpStatus::invalid_problem: return "invalid_problem";
+    case DenseSocpStatus::numerical_error: return "numerical_error";
+  }
+  return "numerical_error";
+}
+
+DenseSocpSizes DenseSocpSizes::of(const DenseSocpProblem& p) {
+  DenseSocpSizes s;
+  s.n = p.num_variables();
+  s.num_eq = static_cast<int>(p.b_eq.size());
+  s.num_in = static_cast<int>(p.l_A.size());
+  for (const SecondOrderCone& c : p.cones) s.cone_dims.push_back(c.dim());
+  return s;
+}
+
+namespace {
+int total(const std::vector<int>& dims) {
+  int t = 0;
+  for (int d : dims) t += d;
+  return t;
+}
+}  // namespace
+
+DenseSocpResult::DenseSocpResult(const DenseSocpSizes& sz)
+    : x(Vector::Zero(sz.n)), y_eq(Vector::Zero(sz.num_eq)), lambda_in(Vector::Zero(sz.num_in)), z_lower(Vector::Zero(sz.n)),
+      z_upper(Vector::Zero(sz.n)), u_cones(Vector::Zero(total(sz.cone_dims))) {
+  message.reserve(512);   // so that the messages of a running solve never allocate
+}
+
+DenseSocpWorkspace::DenseSocpWorkspace(const DenseSocpSizes& sz) : sizes_(sz), ldlt_(sz.n + sz.num_eq), ldlt_eq_(sz.num_eq) {
+  const int n = sz.n, p = sz.num_eq, ni = sz.num_in;
+  m_orthant_max_ = 2 * n + 2 * ni;
+  m_cone_ = total(sz.cone_dims);
+  const int m = m_orthant_max_ + m_cone_;
+  o_kind_.setZero(m_orthant_max_), o_index_.setZero(m_orthant_max_);
+  o_sign_.setZero(m_orthant_max_), o_h_.setZero(m_orthant_max_);
+  for (Vector* v : {&h_, &s_, &z_, &ds_, &dz_, &lambda_, &w_orth_, &tmp_m1_, &tmp_m2_, &tmp_m3_, &dsa_, &dza_, &x1z_, &x2z_, &rz_, &e3_, &cz_, &rz3_, &x1zs_, &x2zs_})
+    v->setZero(m);
+  for (Vector* v : {&x_, &x1_, &x2_, &rx_, &dx_, &tmp_n_, &tmp_n2_, &hx_, &e1_, &cx_, &gtz_}) v->setZero(n);
+  for (Vector* v : {&y_, &y1_, &y2_, &ry_, &dy_, &e2_, &cy_}) v->setZero(p);
+  row_w_.setZero(ni), tmp_in_.setZero(ni);
+  for (Vector* v : {&rhs_, &sol_, &res_}) v->setZero(n + p);
+  M_.setZero(n, n), K_.setZero(n + p, n + p), aat_.setZero(p, p);
+  for (int q : sz.cone_dims) {
+    Cone c;
+    c.G.setZero(q, n), c.W.setZero(q, q), c.Winv.setZero(q, q), c.T.setZero(q, n);
+    c.wbar.setZero(q), c.t1.setZero(q), c.t2.setZero(q);
+    cones_.push_back(std::move(c));
+  }
+  cone_offset_.assign(sz.cone_dims.size(), 0);
+}
+
+// ---- the solver, with access to the workspace -----------------------------------------------------------
+
+struct DenseSocpSolverAccess {
+  using Clock = std::chrono::steady_clock;
+  const DenseSocpProblem& P;
+  DenseSocpWorkspace& w;
+  DenseSocpResult& r;
+  const DenseSocpOptions& o;
+  int n, p, ni, m_o = 0, m = 0;
+  int degree = 0;   // orthant entries + cones: the rank of the cone's Jordan algebra, for μ = sᵀz / degree
+
+  DenseSocpSolverAccess(const DenseSocpProblem& problem, DenseSocpWorkspace& ws, DenseSocpResult& res, const DenseSocpOptions& opt)
+      : P(problem), w(ws), r(res), o(opt), n(ws.sizes_.n), p(ws.sizes_.num_eq), ni(ws.sizes_.num_in) {}
+
+  // ---- validation (the only part that may allocate: it builds the message) ----
+
+  static std::string num(double v) {
+    std::ostringstream s;
+    s.precision(10);
+    s << v;
+    return s.str();
+  }
+  static std::string dims(Eigen::Index rows, Eigen::Index cols) { return std::to_string(rows) + " x " + std::to_string(cols); }
+
+  bool fail(std::string message) {
+    r.status = DenseSocpStatus::invalid_problem;
+    r.message = std::move(message);
+    return false;
+  }
+  // A field's name, built only when a check fails (so that validating a good problem never allocates).
+  struct Name {
+    const char* base;
+    int k = -1;
+    const char* field = "";
+    std::string str() const { return std::string(base) + (k >= 0 ? "[" + std::to_string(k) + "]" : "") + field; }
+  };
+  bool check_matrix(Name name, const Eigen::MatrixXd& M, Eigen::Index rows, Eigen::Index cols) {
+    if (M.rows() != rows || M.cols() != cols)
+      return fail(name.str() + " is " + dims(M.rows(), M.cols()) + ", the workspace was made for " + dims(rows, cols));
+    for (Eigen::Index j = 0; j < cols; ++j)
+      for (Eigen::Index i = 0; i < rows; ++i)
+        if (!std::isfinite(M(i, j)))
+          return fail(name.str() + "(" + std::to_string(i) + ", " + std::to_string(j) + ") = " + num(M(i, j)) + " is not finite");
+    return true;
+  }
+  bool check_vector(Name name, const Vector& v, Eigen::Index size, bool finite = true) {
+    if (v.size() != size)
+      return fail(name.str() + " has " + std::to_string(v.size()) + " entries, the workspace was made for " + std::to_string(size));
+    for (Eigen::Index i = 0; i < size; ++i)
+      if (finite ? !std::isfinite(v[i]) : std::isnan(v[i]))
+        return fail(name.str() + "[" + std::to_string(i) + "] = " + num(v[i]) + (finite ? " is not finite" : " is NaN"));
+    return true;
+  }
+  bool check_bounds(Name lo, const Vector& l, Name up, const Vector& u, Eigen::Index size) {
+    if (!check_vector(lo, l, size, false) || !check_vector(up, u, size, false)) return false;
+    for (Eigen::Index i = 0; i < size; ++i) {
+      const auto at = [&](Name nm) { return nm.str() + "[" + std::to_string(i) + "]"; };
+      if (l[i] == infinity) return fail(at(lo) + " is +infinity");
+      if (u[i] == -infinity) return fail(at(up) + " is -infinity");
+      if (l[i] > u[i]) return fail(at(up) + " = " + num(u[i]) + " < " + at(lo) + " = " + num(l[i]));
+    }
+    return true;
+  }
+  bool check_options() {
+    for (auto [name, v] : {std::pair{"tolerance_feasibility", o.tolerance_feasibility}, {"tolerance_gap_abs", o.tolerance_gap_abs},
+                           {"tolerance_gap_rel", o.tolerance_gap_rel}, {"tolerance_infeasibility", o.tolerance_infeasibility},
+                           {"max_time", o.max_time}, {"min_step", o.min_step}, {"warm_start_push", o.warm_start_push},
+                           {"acceptable_feasibility", o.acceptable_feasibility}, {"acceptable_gap", o.acceptable_gap}})
+      if (!(std::isfinite(v) && v > 0)) return fail(std::string("options.") + name + " must be a positive finite number (got " + num(v) + ")");
+    if (o.max_iterations < 1) return fail("options.max_iterations must be >= 1 (got " + std::to_string(o.max_iterations) + ")");
+    if (!(o.step_fraction > 0 && o.step_fraction < 1)) return fail("options.step_fraction must be in (0, 1) (got " + num(o.step_fraction) + ")");
+    if (!(std::isfinite(o.regularization) && o.regularization >= 0))
+      return fail("options.regularization must be a finite number >= 0 (got " + num(o.regularization) + ")");
+    if (o.refinement_steps < 0) return fail("options.refinement_steps must be >= 0 (got " + std::to_string(o.refinement_steps) + ")");
+    return true;
+  }
+  bool validate(const DenseSocpWarmStart& ws) {
+    if (!check_options()) return false;
+    if (n <= 0) return fail("the workspace has n = " + std::to_string(n) + " variables: a problem needs at least one");
+    if (r.x.size() != n || r.y_eq.size() != p || r.lambda_in.size() != ni || r.z_lower.size() != n || r.z_upper.size() != n ||
+        r.u_cones.size() != w.m_cone_)
+      return fail("result was not made for the workspace's sizes: construct it as DenseSocpResult(workspace.sizes())");
+    if (!check_matrix({"problem.H"}, P.H, n, n) || !check_vector({"problem.g"}, P.g, n) || !check_matrix({"problem.A_eq"}, P.A_eq, p, n) ||
+        !check_vector({"problem.b_eq"}, P.b_eq, p) || !check_matrix({"problem.A_in"}, P.A_in, ni, n) ||
+        !check_bounds({"problem.l_A"}, P.l_A, {"problem.u_A"}, P.u_A, ni) || !check_bounds({"problem.lb"}, P.lb, {"problem.ub"}, P.ub, n))
+      return false;
+    const double h_scale = std::max(1.0, P.H.cwiseAbs().maxCoeff());
+    for (int j = 0; j < n; ++j)
+      for (int i = j + 1; i < n; ++i)
+        if (std::abs(P.H(i, j) - P.H(j, i)) > 1e-10 * h_scale)
+          return fail("problem.H is not symmetric: H(" + std::to_string(i) + ", " + std::to_string(j) + ") = " + num(P.H(i, j)) + " but H(" +
+                      std::to_string(j) + ", " + std::to_string(i) + ") = " + num(P.H(j, i)));
+    const auto& cd = w.sizes_.cone_dims;
+    if (P.cones.size() != cd.size())
+      return fail("problem.cones has " + std::to_string(P.cones.size()) + " cones, the workspace was made for " + std::to_string(cd.size()));
+    for (std::size_t k = 0; k < cd.size(); ++k) {
+      const SecondOrderCone& c = P.cones[k];
+      const int kk = static_cast<int>(k);
+      if (cd[k] < 2) return fail(Name{"problem.cones", kk}.str() + ": the workspace was made for a cone of dimension " + std::to_string(cd[k]) + " (at least 2)");
+      if (!check_matrix({"problem.cones", kk, ".C"}, c.C, cd[k] - 1, n) || !check_vector({"problem.cones", kk, ".d"}, c.d, cd[k] - 1) ||
+          !check_vector({"problem.cones", kk, ".e"}, c.e, n))
+        return false;
+      if (!std::isfinite(c.f)) return fail(Name{"problem.cones", kk, ".f"}.str() + " = " + num(c.f) + " is not finite");
+    }
+    if (const DenseSocpResult* prev = ws.previous) {
+      if (!check_vector({"warm_start.previous->x"}, prev->x, n) || !check_vector({"warm_start.previous->y_eq"}, prev->y_eq, p) ||
+          !check_vector({"warm_start.previous->lambda_in"}, prev->lambda_in, ni) ||
+          !check_vector({"warm_start.previous->z_lower"}, prev->z_lower, n) ||
+          !check_vector({"warm_start.previous->z_upper"}, prev->z_upper, n) ||
+          !check_vector({"warm_start.previous->u_cones"}, prev->u_cones, w.m_cone_))
+        return false;
+    }
+    return true;
+  }
+
+  // ---- the conic standard form: G x + s = h, s ∈ K = orthant × cones ----
+
+  void setup() {
+    m_o = 0;
+    auto add = [&](int kind, int index, double sign, double h) {
+      w.o_kind_[m_o] = kind, w.o_index_[m_o] = index, w.o_sign_[m_o] = sign, w.o_h_[m_o] = h;
+      ++m_o;
+    };
+    for (int j = 0; j < n; ++j) {
+      if (std::isfinite(P.lb[j])) add(0, j, -1, -P.lb[j]);
+      if (std::isfinite(P.ub[j])) add(0, j, +1, P.ub[j]);
+    }
+    for (int i = 0; i < ni; ++i) {
+      if (std::isfinite(P.l_A[i])) add(1, i, -1, -P.l_A[i]);
+      if (std::isfinite(P.u_A[i])) add(1, i, +1, P.u_A[i]);
+    }
+    m = m_o;
+    w.h_.head(m_o) = w.o_h_.head(m_o);
+    for (std::size_t k = 0; k < w.cones_.size(); ++k) {
+      const SecondOrderCone& c = P.cones[k];
+      auto& wc = w.cones_[k];
+      const int q = c.dim();
+      w.cone_offset_[k] = m;
+      wc.G.row(0) = -c.e.transpose();
+      wc.G.bottomRows(q - 1) = -c.C;
+      w.h_[m] = c.f;
+      w.h_.segment(m + 1, q - 1) = c.d;
+      m += q;
+    }
+    degree = m_o + static_cast<int>(w.cones_.size());
+  }
+
+  // out = G v
+  void G_mul(const Vector& v, Vector& out) {
+    if (ni > 0) w.tmp_in_.noalias() = P.A_in * v;
+    for (int k = 0; k < m_o; ++k) out[k] = w.o_sign_[k] * (w.o_kind_[k] == 0 ? v[w.o_index_[k]] : w.tmp_in_[w.o_index_[k]]);
+    for (std::size_t k = 0; k < w.cones_.size(); ++k) {
+      auto& wc = w.cones_[k];
+      out.segment(w.cone_offset_[k], wc.G.rows()).noalias() = wc.G * v;
+    }
+  }
+  // out += Gᵀ u
+  void Gt_mul_add(const Vector& u, Vector& out) {
+    if (ni > 0) w.row_w_.setZero();
+    for (int k = 0; k < m_o; ++k) {
+      if (w.o_kind_[k] == 0) out[w.o_index_[k]] += w.o_sign_[k] * u[k];
+      else w.row_w_[w.o_index_[k]] += w.o_sign_[k] * u[k];
+    }
+    if (ni > 0) out.noalias() += P.A_in.transpose() * w.row_w_;
+    for (std::size_t k = 0; k < w.cones_.size(); ++k) {
+      auto& wc = w.cones_[k];
+      out.noalias() += wc.G.transpose() * u.segment(w.cone_offset_[k], wc.G.rows());
+    }
+  }
+
+  // ---- cone algebra (orthant: elementwise; second-order cones: Jordan product with e = (1, 0, …)) ----
+
+  template <class V>
+  static double soc_residual(const V& v) {   // v0² − ‖v1‖², > 0 inside; as a product, which keeps its digits near the boundary
+    const double r = v.tail(v.size() - 1).norm();
+    return (v[0] - r) * (v[0] + r);
+  }
+  // Largest α ≤ cap with v + α dv in the cone (the first positive root of the cone's quadratic).
+  template <class V>
+  static double soc_max_step(const V& v, const V& dv, double cap) {
+    const Eigen::Index q1 = v.size() - 1;
+    const double a = dv[0] * dv[0] - dv.tail(q1).squaredNorm();
+    const double b = v[0] * dv[0] - v.tail(q1).dot(dv.tail(q1));
+    const double c = std::max(soc_residual(v), 0.0);
+    double alpha = cap;
+    if (std::abs(a) < 1e-14 * (std::abs(b) + c + 1e-300)) {
+      if (b < 0) alpha = std::min(alpha, -c / (2 * b));
+    } else {
+      const double disc = b * b - a * c;
+      if (disc >= 0) {
+        const double sq = std::sqrt(disc);
+        const double qq = -(b + (b >= 0 ? sq : -sq));
+        for (double root : {qq / a, qq != 0 ? c / qq : std::numeric_limits<double>::infinity()})
+          if (root > 0) alpha = std::min(alpha, root);
+      }
+    }
+    if (dv[0] < 0) alpha = std::min(alpha, -v[0] / dv[0]);   // never onto the other nappe
+    return alpha;
+  }
+  double max_step(const Vector& v, const Vector& dv, double cap) {
+    double alpha = cap;
+    for (int k = 0; k < m_o; ++k)
+      if (dv[k] < 0) alpha = std::min(alpha, -v[k] / dv[k]);
+    for (std::size_t k = 0; k < w.cones_.size(); ++k) {
+      const int off = w.cone_offset_[k], q = static_cast<int>(w.cones_[k].G.rows());
+      alpha = std::min(alpha, soc_max_step(v.segment(off, q), dv.segment(off, q), alpha));
+    }
+    return alpha;
+  }
+  // Nesterov–Todd scaling W (symmetric) with W z = W⁻¹ s = λ (the construction of Vandenberghe's CVXOPT notes).
+  bool update_scaling() {
+    for (int k = 0; k < m_o; ++k) {
+      if (!(w.s_[k] > 0 && w.z_[k] > 0)) return false;
+      w.w_orth_[k] = std::sqrt(w.s_[k] / w.z_[k]);
+      w.lambda_[k] = std::sqrt(w.s_[k] * w.z_[k]);
+    }
+    for (std::size_t k = 0; k < w.cones_.size(); ++k) {
+      auto& wc = w.cones_[k];
+      const int off = w.cone_offset_[k], q = static_cast<int>(wc.G.rows());
+      auto s = w.s_.segment(off, q);
+      auto z = w.z_.segment(off, q);
+      const double sr = soc_residual(s), zr = soc_residual(z);
+      if (!(sr > 0 && zr > 0 && s[0] > 0 && z[0] > 0)) return false;
+      const double ss = std::sqrt(sr), zs = std::sqrt(zr);
+      wc.t1 = s / ss;   // s̄
+      wc.t2 = z / zs;   // z̄
+      const double gamma = std::sqrt(0.5 * (1 + wc.t1.dot(wc.t2)));
+      // w̄ = (s̄ + J z̄) / (2γ), with w̄ᵀJw̄ = 1: w̄0 from w̄1 so that it holds to rounding (W⁻¹ depends on it).
+      wc.wbar.tail(q - 1) = (wc.t1.tail(q - 1) - wc.t2.tail(q - 1)) / (2 * gamma);
+      wc.wbar[0] = std::sqrt(1 + wc.wbar.tail(q - 1).squaredNorm());
+      // W = η [w̄0, w̄1ᵀ; w̄1, I + w̄1w̄1ᵀ/(1 + w̄0)] (so W² = η²(2w̄w̄ᵀ − J)); W⁻¹ the same with −w̄1 and 1/η.
+      const double eta = std::sqrt(ss / zs), w0 = wc.wbar[0];
+      auto w1 = wc.wbar.tail(q - 1);
+      wc.W(0, 0) = eta * w0;
+      wc.W.row(0).tail(q - 1) = eta * w1.transpose();
+      wc.W.col(0).tail(q - 1) = eta * w1;
+      wc.W.bottomRightCorner(q - 1, q - 1).noalias() = (eta / (1 + w0)) * w1 * w1.transpose();
+      wc.W.bottomRightCorner(q - 1, q - 1).diagonal().array() += eta;
+      wc.Winv = wc.W / (eta * eta);
+      wc.Winv.row(0).tail(q - 1) *= -1;
+      wc.Winv.col(0).tail(q - 1) *= -1;
+      w.lambda_.segment(off, q).noalias() = wc.W * z;
+    }
+    return true;
+  }
+  void identity_scaling() {
+    w.w_orth_.head(m_o).setOnes();
+    for (auto& wc : w.cones_) wc.W.setIdentity(), wc.Winv.setIdentity();
+  }
+  void apply_W(const Vector& v, Vector& out, bool inverse) {
+    for (int k = 0; k < m_o; ++k) out[k] = inverse ? v[k] / w.w_orth_[k] : v[k] * w.w_orth_[k];
+    for (std::size_t k = 0; k < w.cones_.size(); ++k) {
+      auto& wc = w.cones_[k];
+      const int off = w.cone_offset_[k], q = static_cast<int>(wc.G.rows());
+      out.segment(off, q).noalias() = (inverse ? wc.Winv : wc.W) * v.segment(off, q);
+    }
+  }
+  // out = u ∘ v
+  void jordan_product(const Vector& u, const Vector& v, Vector& out) {
+    for (int k = 0; k < m_o; ++k) out[k] = u[k] * v[k];
+    for (std::size_t k = 0; k < w.cones_.size(); ++k) {
+      const int off = w.cone_offset_[k], q = static_cast<int>(w.cones_[k].G.rows());
+      auto uu = u.segment(off, q), vv = v.segment(off, q);
+      auto oo = out.segment(off, q);
+      const double first = uu.dot(vv);
+      oo.tail(q - 1) = uu[0] * vv.tail(q - 1) + vv[0] * uu.tail(q - 1);
+      oo[0] = first;
+    }
+  }
+  // out solves λ ∘ out = d
+  void jordan_divide(const Vector& lambda, const Vector& d, Vector& out) {
+    for (int k = 0; k < m_o; ++k) out[k] = d[k] / lambda[k];
+    for (std::size_t k = 0; k < w.cones_.size(); ++k) {
+      const int off = w.cone_offset_[k], q = static_cast<int>(w.cones_[k].G.rows());
+      auto l = lambda.segment(off, q), dd = d.segment(off, q);
+      auto oo = out.segment(off, q);
+      const double x0 = (l[0] * dd[0] - l.tail(q - 1).dot(dd.tail(q - 1))) / soc_residual(l);
+      oo.tail(q - 1) = (dd.tail(q - 1) - x0 * l.tail(q - 1)) / l[0];
+      oo[0] = x0;
+    }
+  }
+  // v += a·e
+  void add_identity(Vector& v, double a) {
+    for (int k = 0; k < m_o; ++k) v[k] += a;
+    for (std::size_t k = 0; k < w.cones_.size(); ++k) v[w.cone_offset_[k]] += a;
+  }
+  // How far v is outside the cone: max over parts of −(min eigenvalue); orthant −v_k, cone ‖v1‖ − v0.
+  double outside(const Vector& v) {
+    double a = -std::numeric_limits<double>::infinity();
+    for (int k = 0; k < m_o; ++k) a = std::max(a, -v[k]);
+    for (std::size_t k = 0; k < w.cones_.size(); ++k) {
+      const int off = w.cone_offset_[k], q = static_cast<int>(w.cones_[k].G.rows());
+      a = std::max(a, v.segment(off + 1, q - 1).norm() - v[off]);
+    }
+    return a;
+  }
+
+  // ---- the reduced KKT system [H + GᵀW⁻²G, A_eqᵀ; A_eq, 0], regularised, LDLᵀ ----
+
+  bool factor() {
+    w.M_ = P.H;
+    if (ni > 0) w.row_w_.setZero();
+    for (int k = 0; k < m_o; ++k) {
+      const double d = 1 / (w.w_orth_[k] * w.w_orth_[k]);
+      if (w.o_kind_[k] == 0) w.M_(w.o_index_[k], w.o_index_[k]) += d;
+      else w.row_w_[w.o_index_[k]] += d;
+    }
+    for (int i = 0; i < ni; ++i) {
+      if (w.row_w_[i] == 0) continue;
+      w.tmp_n_ = P.A_in.row(i).transpose();
+      w.tmp_n2_ = w.row_w_[i] * w.tmp_n_;
+      w.M_.noalias() += w.tmp_n2_ * w.tmp_n_.transpose();
+    }
+    for (auto& wc : w.cones_) {
+      wc.T.noalias() = wc.Winv * wc.G;   // Ĝ_k
+      w.M_.noalias() += wc.T.transpose() * wc.T;
+    }
+    // Clarabel's static regularisation: a constant plus ε² times the largest diagonal entry (a multiple of the
+    // largest entry would perturb the free directions as much as W⁻² grows on the active ones).
+    const double eps = std::numeric_limits<double>::epsilon();
+    const double delta = o.regularization + eps * eps * w.M_.diagonal().cwiseAbs().maxCoeff();
+    w.K_.topLeftCorner(n, n) = w.M_;
+    w.K_.topLeftCorner(n, n).diagonal().array() += delta;
+    if (p > 0) {
+      w.K_.topRightCorner(n, p) = P.A_eq.transpose();
+      w.K_.bottomLeftCorner(p, n) = P.A_eq;
+      w.K_.bottomRightCorner(p, p).setZero();
+      w.K_.bottomRightCorner(p, p).diagonal().setConstant(-std::max(delta, 1e-14));
+    }
+    w.ldlt_.compute(w.K_);
+    return w.ldlt_.info() == Eigen::Success;
+  }
+
+  // The KKT system K [dx; dy; dz] = [r1; r2; r3], K = [H, A_eqᵀ, Gᵀ; A_eq, 0, 0; G, 0, −W²], is solved in the
+  // scaled multiplier ẑ = W dz (as CVXOPT does): with Ĝ = W⁻¹G it reads H dx + A_eqᵀdy + Ĝᵀẑ = r1, A_eq dx = r2,
+  // Ĝ dx − ẑ = W⁻¹r3, so ẑ = Ĝ dx − W⁻¹r3 and [H + ĜᵀĜ, A_eqᵀ; A_eq, 0] [dx; dy] = [r1 + ĜᵀW⁻¹r3; r2]. Never
+  // forming W² or W⁻² keeps the digits that a cone near its boundary (W badly conditioned) would cost.
+  void reduced_solve(const Vector& r1, const Vector& r2, const Vector& r3_scaled, Vector& dx, Vector& dy, Vector& dz_scaled) {
+    apply_W(r3_scaled, w.tmp_m3_, true);   // W⁻¹ (W⁻¹ r3): Ĝᵀ u = Gᵀ W⁻¹ u
+    w.rhs_.head(n) = r1;
+    w.gtz_.setZero();
+    Gt_mul_add(w.tmp_m3_, w.gtz_);
+    w.rhs_.head(n) += w.gtz_;
+    if (p > 0) w.rhs_.tail(p) = r2;
+    w.sol_ = w.rhs_;
+    w.ldlt_.solveInPlace(w.sol_);
+    dx = w.sol_.head(n);
+    if (p > 0) dy = w.sol_.tail(p);
+    G_mul(dx, w.tmp_m3_);
+    apply_W(w.tmp_m3_, dz_scaled, true);
+    dz_scaled.head(m) -= r3_scaled.head(m);
+  }
+
+  // With iterative refinement against K itself (in the scaled form): the regularisation and the elimination
+  // each cost digits that the refinement recovers (as ECOS and Clarabel do). dz = W⁻¹ẑ on return, ẑ in dz_scaled.
+  void solve_kkt(const Vector& r1, const Vector& r2, const Vector& r3, Vector& dx, Vector& dy, Vector& dz, Vector& dz_scaled) {
+    apply_W(r3, w.rz3_, true);   // W⁻¹ r3
+    reduced_solve(r1, r2, w.rz3_, dx, dy, dz_scaled);
+    const double scale = 1 + std::max(r1.cwiseAbs().maxCoeff(), m > 0 ? w.rz3_.head(m).cwiseAbs().maxCoeff() : 0.0);
+    for (int it = 0; it < o.refinement_steps; ++it) {
+      // e = r − K d: e1 = r1 − H dx − A_eqᵀdy − Ĝᵀẑ, e2 = r2 − A_eq dx, ê3 = W⁻¹r3 − Ĝ dx + ẑ
+      w.e1_.noalias() = r1 - P.H * dx;
+      if (p > 0) {
+        w.e1_.noalias() -= P.A_eq.transpose() * dy;
+        w.e2_.noalias() = r2 - P.A_eq * dx;
+      }
+      apply_W(dz_scaled, w.tmp_m3_, true);
+      w.gtz_.setZero();
+      Gt_mul_add(w.tmp_m3_, w.gtz_);
+      w.e1_ -= w.gtz_;
+      G_mul(dx, w.tmp_m3_);
+      apply_W(w.tmp_m3_, w.e3_, true);
+      w.e3_.head(m) = w.rz3_.head(m) - w.e3_.head(m) + dz_scaled.head(m);
+      const double err = std::max({w.e1_.cwiseAbs().maxCoeff(), p > 0 ? w.e2_.cwiseAbs().maxCoeff() : 0.0,
+                                   m > 0 ? w.e3_.head(m).cwiseAbs().maxCoeff() : 0.0});
+      if (!(err > 1e-15 * scale)) break;
+      reduced_solve(w.e1_, w.e2_, w.e3_, w.cx_, w.cy_, w.cz_);
+      dx += w.cx_;
+      if (p > 0) dy += w.cy_;
+      dz_scaled.head(m) += w.cz_.head(m);
+    }
+    apply_W(dz_scaled, dz, true);
+  }
+
+  // ---- initial points ----
+
+  bool cold_start() {
+    identity_scaling();
+    if (!factor()) return false;
+    // Primal: min ½xᵀHx + ½‖Gx − h‖² s.t. A_eq x = b_eq, s = h − Gx; dual: the least-squares multipliers of −g.
+    w.rx_.setZero();
+    solve_kkt(w.rx_, P.b_eq, w.h_, w.x_, w.y_, w.tmp_m1_, w.tmp_m2_);
+    w.s_.head(m) = -w.tmp_m1_.head(m);
+    w.rx_ = -P.g;
+    w.ry_.setZero();
+    w.rz_.head(m).setZero();
+    solve_kkt(w.rx_, w.ry_, w.rz_, w.dx_, w.y_, w.z_, w.tmp_m2_);
+    // Shift both into the interior (ECOS's rule): by 1 + how far they are outside, if they are.
+    if (const double a = outside(w.s_); a >= 0) add_identity(w.s_, 1 + a);
+    if (const double a = outside(w.z_); a >= 0) add_identity(w.z_, 1 + a);
+    w.tau_ = 1, w.kappa_ = 1;
+    return true;
+  }
+
+  void warm_start(const DenseSocpResult& prev) {
+    w.x_ = prev.x;
+    if (p > 0) w.y_ = prev.y_eq;
+    G_mul(w.x_, w.s_);
+    w.s_.head(m) = w.h_.head(m) - w.s_.head(m);
+    for (int k = 0; k < m_o; ++k) {
+      const int i = w.o_index_[k];
+      const bool up = w.o_sign_[k] > 0;
+      w.z_[k] = w.o_kind_[k] == 0 ? (up ? prev.z_upper[i] : prev.z_lower[i]) : std::max(up ? prev.lambda_in[i] : -prev.lambda_in[i], 0.0);
+    }
+    for (std::size_t k = 0, src = 0; k < w.cones_.size(); ++k) {
+      const int q = static_cast<int>(w.cones_[k].G.rows());
+      w.z_.segment(w.cone_offset_[k], q) = prev.u_cones.segment(src, q);
+      src += q;
+    }
+    // Push inside: every slack and multiplier at least push·max(1, scale) from its boundary.
+    const double ps = o.warm_start_push * std::max(1.0, w.s_.head(m).cwiseAbs().maxCoeff());
+    const double pz = o.warm_start_push * std::max(1.0, w.z_.head(m).cwiseAbs().maxCoeff());
+    for (int k = 0; k < m_o; ++k) w.s_[k] = std::max(w.s_[k], ps), w.z_[k] = std::max(w.z_[k], pz);
+    for (std::size_t k = 0; k < w.cones_.size(); ++k) {
+      const int off = w.cone_offset_[k], q = static_cast<int>(w.cones_[k].G.rows());
+      w.s_[off] = std::max(w.s_[off], w.s_.segment(off + 1, q - 1).norm() + ps);
+      w.z_[off] = std::max(w.z_[off], w.z_.segment(off + 1, q - 1).norm() + pz);
+    }
+    w.tau_ = 1;
+    w.kappa_ = std::max(w.s_.head(m).dot(w.z_.head(m)) / std::max(degree, 1), ps * pz);
+  }
+
+  // ---- the iteration ----
+
+  DenseSocpStatus finish(DenseSocpStatus status, const char* message) {
+    r.status = status;
+    r.message.assign(message);
+    return status;
+  }
+
+  // Writes x/τ and the multipliers by group into the result; residuals and objective at that point.
+  void write_solution(double scale, double x_scale) {
+    r.x = w.x_ * x_scale;
+    if (p > 0) r.y_eq = w.y_ * scale;
+    r.z_lower.setZero(), r.z_upper.setZero(), r.lambda_in.setZero();
+    for (int k = 0; k < m_o; ++k) {
+      const int i = w.o_index_[k];
+      const double z = w.z_[k] * scale;
+      if (w.o_kind_[k] == 0) (w.o_sign_[k] > 0 ? r.z_upper[i] : r.z_lower[i]) = z;
+      else r.lambda_in[i] += w.o_sign_[k] * z;
+    }
+    for (std::size_t k = 0, dst = 0; k < w.cones_.size(); ++k) {
+      const int q = static_cast<int>(w.cones_[k].G.rows());
+      r.u_cones.segment(dst, q) = w.z_.segment(w.cone_offset_[k], q) * scale;
+      dst += q;
+    }
+    w.tmp_n_.noalias() = P.H * r.x;
+    r.objective = 0.5 * r.x.dot(w.tmp_n_) + P.g.dot(r.x);
+  }
+
+  // Contradictory equalities make the KKT system inconsistent (the regularisation then sends y to 1/δ before
+  // the embedding can show a certificate), so they are checked first: the least-squares residual
+  // r = b − A_eq A_eqᵀ (A_eq A_eqᵀ)⁺ b (LDLᵀ with pivoting; a zero pivot acts as a pseudo-inverse) must vanish,
+  // and if it does not, y = −r/‖r‖² is a certificate (A_eqᵀy = 0, b_eqᵀy = −1).
+  bool equalities_consistent() {
+    if (p == 0) return true;
+    w.aat_.noalias() = P.A_eq * P.A_eq.transpose();
+    w.ldlt_eq_.compute(w.aat_);
+    w.e2_ = P.b_eq;
+    w.ldlt_eq_.solveInPlace(w.e2_);
+    w.tmp_n_.noalias() = P.A_eq.transpose() * w.e2_;
+    w.e2_ = P.b_eq;
+    w.e2_.noalias() -= P.A_eq * w.tmp_n_;
+    const double scale = (1 + P.b_eq.cwiseAbs().maxCoeff()) * std::max(1.0, P.A_eq.cwiseAbs().maxCoeff());
+    if (w.e2_.cwiseAbs().maxCoeff() <= 1e-9 * scale) return true;
+    // An infeasible frame: the exact least-squares residual (a basic solution's is not orthogonal to the
+    // range of A_eq) for the certificate; this path may allocate.
+    const Eigen::CompleteOrthogonalDecomposition<Eigen::MatrixXd> cod(P.A_eq);
+    const Vector residual = P.b_eq - P.A_eq * cod.solve(P.b_eq);
+    w.x_.setZero(), w.z_.setZero();
+    w.y_ = -residual / residual.squaredNorm();
+    write_solution(1.0, 1.0);
+    return false;
+  }
+
+  DenseSocpStatus run(const DenseSocpWarmStart& ws, Clock::time_point start) {
+    setup();
+    if (!equalities_consistent())
+      return finish(DenseSocpStatus::infeasible, "primal infeasible: the equalities A_eq x = b_eq contradict each other (y_eq is the certificate)");
+    if (ws.previous) warm_start(*ws.previous);
+    else if (!cold_start()) return finish(DenseSocpStatus::numerical_error, "the initial KKT factorisation failed");
+
+    const double b_norm = p > 0 ? P.b_eq.cwiseAbs().maxCoeff() : 0.0;
+    const double h_norm = m > 0 ? w.h_.head(m).cwiseAbs().maxCoeff() : 0.0;
+    const double g_norm = P.g.cwiseAbs().maxCoeff();
+    int stalls = 0;
+    bool acceptable = false;   // the current iterate meets the acceptable tolerances
+    // Numerical trouble (a cone's scaling losing its digits near the boundary) after the iterate already met
+    // the acceptable tolerances ends the solve as `acceptable` rather than numerical_error.
+    auto trouble = [&](const char* message) {
+      write_solution(1 / w.tau_, 1 / w.tau_);
+      if (acceptable) return finish(DenseSocpStatus::acceptable, "stopped at the acceptable tolerances: numerical trouble before the tight ones");
+      return finish(DenseSocpStatus::numerical_error, message);
+    };
+    Vector& x = w.x_;
+    Vector& s = w.s_;
+    Vector& z = w.z_;
+    double& tau = w.tau_;
+    double& kappa = w.kappa_;
+
+    for (int iter = 0;; ++iter) {
+      r.iterations = iter;
+      // Residuals of the homogeneous embedding.
+      w.hx_.noalias() = P.H * x;
+      const double xhx = x.dot(w.hx_);
+      w.rx_ = w.hx_ + tau * P.g;
+      if (p > 0) w.rx_.noalias() += P.A_eq.transpose() * w.y_;
+      Gt_mul_add(z, w.rx_);
+      if (p > 0) {
+        w.ry_.noalias() = P.A_eq * x;
+        w.ry_ -= tau * P.b_eq;
+      }
+      G_mul(x, w.rz_);
+      w.rz_.head(m) += s.head(m) - tau * w.h_.head(m);
+      const double bty_htz = (p > 0 ? P.b_eq.dot(w.y_) : 0.0) + w.h_.head(m).dot(z.head(m));
+      const double gtx = P.g.dot(x);
+      const double rtau = kappa + gtx + bty_htz + xhx / tau;
+
+      // Convergence, on the unscaled point x/τ, s/τ, y/τ, z/τ.
+      const double pres = std::max(p > 0 ? w.ry_.cwiseAbs().maxCoeff() / tau / (1 + b_norm) : 0.0,
+                                   m > 0 ? w.rz_.head(m).cwiseAbs().maxCoeff() / tau / (1 + h_norm) : 0.0);
+      const double dres = w.rx_.cwiseAbs().maxCoeff() / tau / (1 + g_norm);
+      const double gap = s.head(m).dot(z.head(m)) / (tau * tau);
+      const double pobj = (0.5 * xhx / tau + gtx) / tau, dobj = -0.5 * xhx / (tau * tau) - bty_htz / tau;
+      const double gap_measure = std::max(gap, std::abs(pobj - dobj));
+      r.primal_residual = pres, r.dual_residual = dres, r.gap = gap;
+      acceptable = pres <= o.acceptable_feasibility && dres <= o.acceptable_feasibility &&
+                   (gap_measure <= o.acceptable_gap || gap_measure <= o.acceptable_gap * std::max(1.0, std::min(std::abs(pobj), std::abs(dobj))));
+      if (pres <= o.tolerance_feasibility && dres <= o.tolerance_feasibility &&
+          (gap_measure <= o.tolerance_gap_abs || gap_measure <= o.tolerance_gap_rel * std::max(1.0, std::min(std::abs(pobj), std::abs(dobj))))) {
+        write_solution(1 / tau, 1 / tau);
+        r.message.clear();
+        r.status = DenseSocpStatus::solved;
+        return r.status;
+      }
+      // Certificates: primal infeasibility A_eqᵀy + Gᵀz ≈ 0 with bᵀy + hᵀz < 0; dual: Hx ≈ 0, A_eq x ≈ 0,
+      // Gx + s ≈ 0 with gᵀx < 0. Only once κ has overtaken τ (the embedding's sign of a certificate).
+      if (kappa > tau) {
+        if (bty_htz < 0) {
+          w.tmp_n_.setZero();
+          if (p > 0) w.tmp_n_.noalias() += P.A_eq.transpose() * w.y_;
+          Gt_mul_add(z, w.tmp_n_);
+          if (w.tmp_n_.cwiseAbs().maxCoeff() <= o.tolerance_infeasibility * -bty_htz) {
+            write_solution(1 / -bty_htz, 1 / tau);   // the certificate, normalised to bᵀy + hᵀz = −1
+            return finish(DenseSocpStatus::infeasible, "primal infeasible: a certificate (y_eq, lambda_in, z, u_cones with b_eqᵀy + hᵀz = -1) was found");
+          }
+        }
+        if (gtx < 0) {
+          G_mul(x, w.tmp_m1_);
+          w.tmp_m1_.head(m) += s.head(m);
+          if (p > 0) w.dy_.noalias() = P.A_eq * x;
+          const double worst = std::max({w.hx_.cwiseAbs().maxCoeff(), p > 0 ? w.dy_.cwiseAbs().maxCoeff() : 0.0,
+                                         m > 0 ? w.tmp_m1_.head(m).cwiseAbs().maxCoeff() : 0.0});
+          if (worst <= o.tolerance_infeasibility * -gtx) {
+            write_solution(1 / tau, 1 / -gtx);
+            return finish(DenseSocpStatus::dual_infeasible, "dual infeasible: the objective is unbounded below along x (normalised to gᵀx = -1)");
+          }
+        }
+      }
+      if (iter >= o.max_iterations) {
+        write_solution(1 / tau, 1 / tau);
+        return finish(DenseSocpStatus::max_iterations, "options.max_iterations reached; x is the last iterate");
+      }
+      if (std::chrono::duration<double>(Clock::now() - start).count() >= o.max_time) {
+        write_solution(1 / tau, 1 / tau);
+        return finish(DenseSocpStatus::time_limit, "options.max_time reached; x is the last iterate");
+      }
+
+      if (!update_scaling() || !factor()) return trouble("the KKT factorisation failed (iterate left the cone interior or the matrix is singular)");
+      // The direction that the τ column of the embedding contributes: K [x1; y1; z1] = [−g; b; h].
+      w.tmp_n_ = -P.g;
+      solve_kkt(w.tmp_n_, P.b_eq, w.h_, w.x1_, w.y1_, w.x1z_, w.x1zs_);
+      // c = g + 2Hx/τ: the derivative of the quadratic term xᵀHx/τ in the τ row.
+      const double xi_h_xi = xhx / (tau * tau);
+      auto c_dot = [&](const Vector& dx) { return P.g.dot(dx) + 2 * w.hx_.dot(dx) / tau; };
+      // The τ row's pivot −κ/τ − ξᵀHξ + cᵀx1 + bᵀy1 + hᵀz1 equals −κ/τ − ‖x1 − ξ‖²_H − ‖W z1‖² (substituting the
+      // K system): the second form has no cancellation, which matters near the end where it is O(gap).
+      (void)xi_h_xi;
+      w.tmp_n_ = w.x1_ - x / tau;
+      w.gtz_.noalias() = P.H * w.tmp_n_;
+      const double denom = -kappa / tau - w.tmp_n_.dot(w.gtz_) - w.x1zs_.head(m).squaredNorm();
+      const double mu = (s.head(m).dot(z.head(m)) + tau * kappa) / (degree + 1);
+
+      // One Newton direction for residual scale `keep` (1: affine, 1 − σ: combined) and complementarity target ds, dkappa.
+      double dtau = 0, dkappa = 0;
+      auto direction = [&](double keep, const Vector& ds_target, double dk_target) {
+        jordan_divide(w.lambda_, ds_target, w.tmp_m1_);                 // λ \ d_s
+        apply_W(w.tmp_m1_, w.tmp_m2_, false);                           // W (λ \ d_s)
+        w.tmp_m2_.head(m) -= keep * w.rz_.head(m);                      // −d_z + W(λ\d_s)
+        w.tmp_n_ = -keep * w.rx_;
+        w.dy_ = -keep * w.ry_;
+        solve_kkt(w.tmp_n_, w.dy_, w.tmp_m2_, w.x2_, w.y2_, w.x2z_, w.x2zs_);
+        dtau = (-keep * rtau + dk_target / tau - c_dot(w.x2_) - (p > 0 ? P.b_eq.dot(w.y2_) : 0.0) - w.h_.head(m).dot(w.x2z_.head(m))) / denom;
+        w.dx_ = w.x2_ + dtau * w.x1_;
+        if (p > 0) w.dy_ = w.y2_ + dtau * w.y1_;
+        w.dz_.head(m) = w.x2z_.head(m) + dtau * w.x1z_.head(m);
+        // Δs from the linearised constraint G Δx + Δs − h Δτ = −d_z rather than from the complementarity row
+        // (Δs = −W(λ\d_s + WΔz), equal in exact arithmetic): W loses digits as a cone nears its boundary, and
+        // this way the primal residual still shrinks by exactly 1 − α·keep, the complementarity absorbing the error.
+        G_mul(w.dx_, w.ds_);
+        w.ds_.head(m) = dtau * w.h_.head(m) - keep * w.rz_.head(m) - w.ds_.head(m);
+        dkappa = -(dk_target + kappa * dtau) / tau;
+      };
+      auto step_length = [&](double cap) {
+        double a = std::min(max_step(s, w.ds_, cap), max_step(z, w.dz_, cap));
+        if (dtau < 0) a = std::min(a, -tau / dtau);
+        if (dkappa < 0) a = std::min(a, -kappa / dkappa);
+        return a;
+      };
+
+      // Predictor (affine scaling).
+      jordan_product(w.lambda_, w.lambda_, w.tmp_m3_);
+      w.dsa_.head(m) = w.tmp_m3_.head(m);   // d_s = λ∘λ (kept: the corrector adds to it)
+      direction(1.0, w.dsa_, tau * kappa);
+      const double alpha_aff = step_length(1.0);
+      const double sigma = std::pow(1 - alpha_aff, 3);
+      // Corrector: d_s = λ∘λ + (W⁻¹Δs_a)∘(WΔz_a) − σμe, d_κ = τκ + Δτ_aΔκ_a − σμ.
+      apply_W(w.ds_, w.tmp_m1_, true);
+      apply_W(w.dz_, w.tmp_m2_, false);
+      jordan_product(w.tmp_m1_, w.tmp_m2_, w.dza_);
+      w.dsa_.head(m) += w.dza_.head(m);
+      add_identity(w.dsa_, -sigma * mu);
+      const double dk_comb = tau * kappa + dtau * dkappa - sigma * mu;
+      direction(1 - sigma, w.dsa_, dk_comb);
+      const double alpha = o.step_fraction * step_length(1.0 / o.step_fraction);
+      const double a = std::min(alpha, 1.0);
+      if (!(a > o.min_step)) {
+        if (++stalls >= 2) return trouble("the iterates stalled: two steps in a row shorter than options.min_step");
+      } else {
+        stalls = 0;
+      }
+      x += a * w.dx_;
+      if (p > 0) w.y_ += a * w.dy_;
+      s.head(m) += a * w.ds_.head(m);
+      z.head(m) += a * w.dz_.head(m);
+      tau += a * dtau;
+      kappa += a * dkappa;
+      if (!std::isfinite(tau + kappa + x.sum() + s.head(m).sum() + z.head(m).sum()) || !(tau > 0)) {
+        w.x_.setZero(), w.y_.setZero(), w.z_.setZero();
+        write_solution(1.0, 1.0);
+        return finish(DenseSocpStatus::numerical_error, "a non-finite iterate: the problem is badly scaled");
+      }
+    }
+  }
+};
+
+DenseSocpStatus solve_dense_socp(const DenseSocpProblem& problem, DenseSocpWorkspace& workspace, DenseSocpResult& result,
+                                 const DenseSocpOptions& options, const DenseSocpWarmStart& warm_start) {
+  const auto start = DenseSocpSolverAccess::Clock::now();
+  DenseSocpSolverAccess solver(problem, workspace, result, options);
+  result.iterations = 0;
+  if (!solver.validate(warm_start)) {
+    result.solve_time = std::chrono::duration<double>(DenseSocpSolverAccess::Clock::now() - start).count();
+    return result.status;
+  }
+  solver.run(warm_start, start);
+  result.solve_time = std::chrono::duration<double>(DenseSocpSolverAccess::Clock::now() - start).count();
+  return result.status;
+}
+
+}  // namespace cuffwatch::opt
