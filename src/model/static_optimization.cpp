@@ -237,9 +237,25 @@ double applied_moment_arms(const Model& model, Data& data, const GeometryPath& p
   auto& ja = data.point_jacobian_a;
   auto& jb = data.point_jacobian_b;
   const auto& nodes = data.path_nodes;
+  double same_body_speed = 0;
   for (std::size_t k = 0; k + 1 < nodes.size(); ++k) {
     const PathNode &a = nodes[k], &b = nodes[k + 1];
-    if (a.body == b.body) continue;   // no force between points of one body (a wrap's two tangent points among them)
+    if (a.body == b.body) {
+      // No force between points of one body (a wrap's two tangent points among them), but a moving point
+      // stretches its segment: GeometryPath::getLengtheningSpeed (every segment's speed between its points) counts it.
+      const bool ma = a.point >= 0 && path.points[static_cast<std::size_t>(a.point)].kind == PathPointKind::moving;
+      const bool mb = b.point >= 0 && path.points[static_cast<std::size_t>(b.point)].kind == PathPointKind::moving;
+      if (!ma && !mb) continue;
+      const Vec3 seg = b.ground - a.ground;
+      const double len = seg.norm();
+      if (len < 1e-15) continue;
+      ja.setZero(3, q.size());
+      jb.setZero(3, q.size());
+      if (ma) add_moving_point_jacobian(data, path.points[static_cast<std::size_t>(a.point)], q, ja);
+      if (mb) add_moving_point_jacobian(data, path.points[static_cast<std::size_t>(b.point)], q, jb);
+      same_body_speed += (seg / len).dot((jb - ja) * qdot);
+      continue;
+    }
     const Vec3 seg = b.ground - a.ground;
     const double len = seg.norm();
     if (len < 1e-15) continue;
@@ -251,7 +267,7 @@ double applied_moment_arms(const Model& model, Data& data, const GeometryPath& p
     r.noalias() -= jb.transpose() * u;
     r.noalias() += ja.transpose() * u;
   }
-  return -r.dot(qdot);
+  return -r.dot(qdot) + same_body_speed;
 }
 
 int StaticOptimizationResult::failed_frames() const {

@@ -81,7 +81,6 @@ RmrData::RmrData(const RmrModel& rmr) : model_data(rmr.model()), llt(rmr.num_fre
   tau_per_x.setZero(nf, nx), tau_passive.setZero(nf);
   arm_pull.setZero(3, rmr.num_muscles());
   reaction_rate.setZero(3, nf);
-  own_motion.setZero(3, nc);
 }
 
 FrameStatus build_frame(const RmrModel& rmr, RmrData& d, const Eigen::Ref<const Eigen::VectorXd>& q,
@@ -182,28 +181,9 @@ FrameStatus build_frame(const RmrModel& rmr, RmrData& d, const Eigen::Ref<const 
       const double l = model::path_nodes_length(md.path_nodes);
       Eigen::Vector3d pull = Eigen::Vector3d::Zero();
       const auto& nodes = md.path_nodes;
-      double same_body_speed = 0;
       for (std::size_t s = 0; s + 1 < nodes.size(); ++s) {
         const model::PathNode &a = nodes[s], &bn = nodes[s + 1];
-        if (a.body == bn.body) {
-          // No force between points of one body (OpenSim applies none), but a moving point stretches the segment:
-          // OpenSim's lengthening speed (computeLengtheningSpeed, every segment's calcSpeedBetween) counts it.
-          const bool ma = a.point >= 0 && path.points[static_cast<std::size_t>(a.point)].kind == model::PathPointKind::moving;
-          const bool mb = bn.point >= 0 && path.points[static_cast<std::size_t>(bn.point)].kind == model::PathPointKind::moving;
-          if (!ma && !mb) continue;
-          const model::Vec3 seg = bn.ground - a.ground;
-          const double len = seg.norm();
-          if (len < 1e-15) continue;
-          d.own_motion.setZero();
-          if (mb) model::add_moving_point_jacobian(md, path.points[static_cast<std::size_t>(bn.point)], d.q, d.own_motion);
-          if (ma) {
-            d.own_motion = -d.own_motion;
-            model::add_moving_point_jacobian(md, path.points[static_cast<std::size_t>(a.point)], d.q, d.own_motion);
-            d.own_motion = -d.own_motion;
-          }
-          same_body_speed += (seg / len).dot(d.own_motion * d.qdot);
-          continue;
-        }
+        if (a.body == bn.body) continue;   // no force between points of one body
         const model::Vec3 seg = bn.ground - a.ground;
         const double len = seg.norm();
         if (len < 1e-15) continue;
@@ -212,7 +192,7 @@ FrameStatus build_frame(const RmrModel& rmr, RmrData& d, const Eigen::Ref<const 
         if (rmr.outboard(bn.body)) pull -= u;
       }
       d.arm_pull.col(i) = pull;
-      const double v = v_applied + same_body_speed;
+      const double v = v_applied;   // OpenSim's lengthening speed, same-body moving-point segments included
       const model::RigidTendonForce f = model::rigid_tendon_force(rmr.muscles()[static_cast<std::size_t>(i)], l, v);
       out.active_force[i] = f.active, out.passive_force[i] = f.passive, out.muscle_length[i] = l, out.lengthening_speed[i] = v;
       for (Index k = 0; k < nf; ++k) {

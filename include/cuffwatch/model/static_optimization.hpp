@@ -35,8 +35,9 @@ namespace cuffwatch::model {
 // are the moment arms OpenSim's static optimisation works with: the −dl/dq of path_length_derivative for geodesic
 // wraps, not for ellipsoids and single-wrap cylinders (kinematics.hpp) — on arm26, BIClong's shoulder moment arm
 // over its ellipsoid is 0.0216 m here against 0.0213 m from −dl/dq. Written to `r` (one entry per coordinate);
-// `data` must hold forward_kinematics(q). Returns the lengthening speed computed the same way
-// (GeometryPath::getLengtheningSpeed: the segments' stretch rates, tangent points fixed): −r·q̇.
+// `data` must hold forward_kinematics(q). Returns the lengthening speed as GeometryPath::getLengtheningSpeed
+// computes it (every segment's stretch rate, tangent points fixed in their wrap body): −r·q̇, plus the stretch of
+// segments between two points of one body where one of them is a MovingPathPoint (no force acts along those).
 double applied_moment_arms(const Model& model, Data& data, const GeometryPath& path, const Eigen::VectorXd& q, const Eigen::VectorXd& qdot,
                            Eigen::Ref<Eigen::VectorXd> r);
 

@@ -102,7 +102,6 @@ struct RmrData {
   Eigen::VectorXd tau_passive;                     // nf: Σ r·P − h on the free coordinates
   Eigen::Matrix<double, 3, Eigen::Dynamic> arm_pull;   // per muscle: the force on the joint's outboard bodies per unit tension
   Eigen::Matrix<double, 3, Eigen::Dynamic> reaction_rate;   // nf: ∂(force on the child)/∂q̈_free
-  Eigen::Matrix<double, 3, Eigen::Dynamic> own_motion;      // a moving path point's velocity in its body per unit q̇
 };
 
 // Builds the frame at free coordinates q, speeds qdot, accelerations qddot (nf each, RmrModel::free_coordinates
