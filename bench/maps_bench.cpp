@@ -1,5 +1,6 @@
 // Map lookups and map files: one trilinear lookup with gradient on the standard grid (passive, and active with
-// 100 activation levels), and writing/reading a checksummed map file. Target (issue 5): lookup ≤ 50 ns.
+// 100 activation levels) by ScalarMap and by its MapLookup copy (single, batched, cache-cold), and writing/reading
+// a checksummed map file. Target (issue 5): lookup ≤ 50 ns. "allocations" counts heap allocations in the loop (0).
 // Run: build/bench/maps_bench
 #include <benchmark/benchmark.h>
 
@@ -14,6 +15,8 @@
 #include "cuffwatch/maps/map_file.hpp"
 #include "cuffwatch/maps/map_lookup.hpp"
 #include "cuffwatch/maps/scalar_map.hpp"
+
+#include "allocation_counter.hpp"   // last: it declares glibc's allocation functions, which system headers also do
 
 using namespace cuffwatch::maps;
 
@@ -117,11 +120,13 @@ void BM_MapLookupActive100Levels(benchmark::State& state) {
   const MapLookup& l = active_lookup();
   const Queries q(4096);
   std::size_t i = 0;
+  const long before = g_allocations.load();
   for (auto _ : state) {
     const MapSample s = l.sample(q.ar[i], q.pe[i], q.se[i], q.act[i]);
     benchmark::DoNotOptimize(s);
     i = (i + 1) & 4095;
   }
+  state.counters["allocations"] = static_cast<double>(g_allocations.load() - before);
 }
 BENCHMARK(BM_MapLookupActive100Levels)->Unit(benchmark::kNanosecond);
 
@@ -146,11 +151,13 @@ void BM_MapLookupActive100LevelsBatch64(benchmark::State& state) {
   for (std::size_t n = 0; n < 4096; ++n) queries.push_back({q.ar[n], q.pe[n], q.se[n], q.act[n]});
   std::vector<MapSample> out(64);
   std::size_t i = 0;
+  const long before = g_allocations.load();
   for (auto _ : state) {
     l.sample_many(std::span<const MapQuery>(queries).subspan(i, 64), out);
     benchmark::DoNotOptimize(out.data());
     i = (i + 64) & 4095;
   }
+  state.counters["allocations"] = static_cast<double>(g_allocations.load() - before);
   state.counters["ns_per_query"] =
       benchmark::Counter(64.0 * 1e-9, benchmark::Counter::kIsIterationInvariantRate | benchmark::Counter::kInvert);
 }

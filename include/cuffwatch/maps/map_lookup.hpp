@@ -61,9 +61,8 @@ class MapLookup {
   // Bytes of the lookup table (the copy's whole cost beyond a few hundred bytes of axes and levels).
   std::size_t table_bytes() const { return table_floats_ * sizeof(float); }
 
-  struct Place;   // where one query lands in the table (internal)
-
  private:
+  struct Place;   // where one query lands in the table: its corners' offsets, the fractions, the level slab
   struct FreeTable {
     void operator()(float* p) const { std::free(p); }
   };
