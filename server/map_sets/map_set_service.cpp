@@ -185,8 +185,14 @@ std::optional<strain::JobStatus> MapSetService::job_status(const std::string& ca
   return jobs_->status(cache_key);
 }
 
-void MapSetService::wait(const std::string& cache_key, std::chrono::milliseconds timeout) const {
+bool MapSetService::wait(const std::string& cache_key, std::chrono::milliseconds timeout) const {
+  struct Slot {   // the waiter count goes back down however this returns
+    std::atomic<int>& n;
+    ~Slot() { n.fetch_sub(1); }
+  } slot{waiters_};
+  if (waiters_.fetch_add(1) >= options_.max_waiters) return false;
   jobs_->wait(cache_key, timeout);
+  return true;
 }
 
 bool MapSetService::cancel(const store::MapSetRecord& set) {

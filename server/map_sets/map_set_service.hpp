@@ -30,6 +30,9 @@ struct MapSetServiceOptions {
   std::filesystem::path data_dir;                         // the cache is <data_dir>/map-sets
   unsigned build_threads = 0;                             // per build (0: every core)
   std::size_t memory_cache_bytes = std::size_t{512} << 20;   // maps kept loaded for slicing (LRU)
+  // Long polls (GET …?wait=) hold a thread of the server's small blocking pool (it also hashes passwords and reads
+  // maps): at most this many wait at once; the others are answered at once, as a plain GET.
+  int max_waiters = 1;
 };
 
 class MapSetService {
@@ -49,8 +52,9 @@ class MapSetService {
 
   // Live progress of a row's job (nullopt when no job of this process knows the key).
   std::optional<strain::JobStatus> job_status(const std::string& cache_key) const;
-  // Blocks until the key's job is final or `timeout` passes (for GET ...?wait=); at once when no job runs.
-  void wait(const std::string& cache_key, std::chrono::milliseconds timeout) const;
+  // Blocks until the key's job is final or `timeout` passes (for GET ...?wait=); at once when no job runs or when
+  // max_waiters others are waiting already (then false).
+  bool wait(const std::string& cache_key, std::chrono::milliseconds timeout) const;
   // Cancels a queued or building set; false when it was neither.
   bool cancel(const store::MapSetRecord& set);
 
@@ -88,6 +92,7 @@ class MapSetService {
   std::size_t lru_bytes_ = 0;
 
   std::atomic<bool> stopping_{false};
+  mutable std::atomic<int> waiters_{0};
   std::unique_ptr<strain::MapBuildJobs> jobs_;   // last: its worker calls back into the members above
 };
 

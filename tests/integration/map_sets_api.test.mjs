@@ -294,6 +294,21 @@ describe('build jobs', () => {
     assertError(await call(ctx.base, 'POST', `/api/v1/map-sets/${r.body.id}/cancel`, { token: ctx.adminToken }), 409, 'not_running');
   });
 
+  test('one long poll waits at a time; a second is answered at once (the blocking pool stays free)', async () => {
+    // 20 activation levels of one element on the standard grid: a build of a few seconds.
+    const levels = Array.from({ length: 20 }, (_, i) => 0.3 + i / 100);
+    const r = await call(ctx.base, 'POST', '/api/v1/map-sets', { token: ctx.adminToken, body: { elements: ['Infraspinatus_S'], activation_levels: levels } });
+    assert.equal(r.status, 202, r.text);
+    const first = call(ctx.base, 'GET', `/api/v1/map-sets/${r.body.id}?wait=60`, { token: ctx.adminToken });
+    await sleep(200);   // the first is waiting now
+    const t0 = Date.now();
+    const second = await call(ctx.base, 'GET', `/api/v1/map-sets/${r.body.id}?wait=60`, { token: ctx.adminToken });
+    assert.ok(Date.now() - t0 < 2000, 'the second long poll did not wait');
+    assert.ok(['queued', 'building'].includes(second.body.status), second.body.status);
+    const done = await first;
+    assert.equal(done.body.status, 'ready', 'the first waited for the end of the build');
+  });
+
   test('an active set serves the level nearest the activation asked for', async () => {
     const body = { model_id: generic.id, elements: ['Supraspinatus_A'], activation_levels: [0.1, 0.3], grid: COARSE };
     const r = await call(ctx.base, 'POST', '/api/v1/map-sets', { token: ctx.adminToken, body });
