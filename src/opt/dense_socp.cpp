@@ -190,7 +190,23 @@ struct DenseSocpSolverAccess {
 
   // ---- the conic standard form: G x + s = h, s ∈ K = orthant × cones ----
 
+  bool h_diagonal = false;   // RMR's H is diagonal: its products are then n multiplications
+
+  // out = H v
+  template <class Out>
+  void H_mul(const Vector& v, Out&& out) {
+    if (h_diagonal) out = P.H.diagonal().cwiseProduct(v);
+    else out.noalias() = P.H * v;
+  }
+
   void setup() {
+    h_diagonal = true;
+    for (int j = 0; j < n && h_diagonal; ++j)
+      for (int i = 0; i < n; ++i)
+        if (i != j && P.H(i, j) != 0) {
+          h_diagonal = false;
+          break;
+        }
     m_o = 0;
     auto add = [&](int kind, int index, double sign, double h) {
       w.o_kind_[m_o] = kind, w.o_index_[m_o] = index, w.o_sign_[m_o] = sign, w.o_h_[m_o] = h;
@@ -323,7 +339,8 @@ struct DenseSocpSolverAccess {
     for (auto& wc : w.cones_) wc.W.setIdentity(), wc.Winv.setIdentity();
   }
   void apply_W(const Vector& v, Vector& out, bool inverse) {
-    for (int k = 0; k < m_o; ++k) out[k] = inverse ? v[k] / w.w_orth_[k] : v[k] * w.w_orth_[k];
+    if (inverse) out.head(m_o) = v.head(m_o).cwiseQuotient(w.w_orth_.head(m_o));
+    else out.head(m_o) = v.head(m_o).cwiseProduct(w.w_orth_.head(m_o));
     for (std::size_t k = 0; k < w.cones_.size(); ++k) {
       auto& wc = w.cones_[k];
       const int off = w.cone_offset_[k], q = static_cast<int>(wc.G.rows());
@@ -434,7 +451,8 @@ struct DenseSocpSolverAccess {
     const double scale = 1 + std::max(r1.cwiseAbs().maxCoeff(), m > 0 ? w.rz3_.head(m).cwiseAbs().maxCoeff() : 0.0);
     for (int it = 0; it < o.refinement_steps; ++it) {
       // e = r − K d: e1 = r1 − H dx − A_eqᵀdy − Ĝᵀẑ, e2 = r2 − A_eq dx, ê3 = W⁻¹r3 − Ĝ dx + ẑ
-      w.e1_.noalias() = r1 - P.H * dx;
+      H_mul(dx, w.e1_);
+      w.e1_ = r1 - w.e1_;
       if (p > 0) {
         w.e1_.noalias() -= P.A_eq.transpose() * dy;
         w.e2_.noalias() = r2 - P.A_eq * dx;
@@ -586,7 +604,7 @@ struct DenseSocpSolverAccess {
     for (int iter = 0;; ++iter) {
       r.iterations = iter;
       // Residuals of the homogeneous embedding.
-      w.hx_.noalias() = P.H * x;
+      H_mul(x, w.hx_);
       const double xhx = x.dot(w.hx_);
       w.rx_ = w.hx_ + tau * P.g;
       if (p > 0) w.rx_.noalias() += P.A_eq.transpose() * w.y_;
@@ -662,7 +680,7 @@ struct DenseSocpSolverAccess {
       // K system): the second form has no cancellation, which matters near the end where it is O(gap).
       (void)xi_h_xi;
       w.tmp_n_ = w.x1_ - x / tau;
-      w.gtz_.noalias() = P.H * w.tmp_n_;
+      H_mul(w.tmp_n_, w.gtz_);
       const double denom = -kappa / tau - w.tmp_n_.dot(w.gtz_) - w.x1zs_.head(m).squaredNorm();
       const double mu = (s.head(m).dot(z.head(m)) + tau * kappa) / (degree + 1);
 
@@ -739,6 +757,13 @@ DenseSocpStatus solve_dense_socp(const DenseSocpProblem& problem, DenseSocpWorks
     return result.status;
   }
   solver.run(warm_start, start);
+  // A warm start that went wrong (stalled, or ran out of iterations) gets one cold start within what is left
+  // of the time limit: a bad start must not cost the frame. The iterations of both count.
+  if (warm_start.previous && (result.status == DenseSocpStatus::numerical_error || result.status == DenseSocpStatus::max_iterations)) {
+    const int warm_iterations = result.iterations;
+    solver.run({}, start);
+    result.iterations += warm_iterations;
+  }
   result.solve_time = std::chrono::duration<double>(DenseSocpSolverAccess::Clock::now() - start).count();
   return result.status;
 }

@@ -90,7 +90,7 @@ struct DenseSocpOptions {
   int refinement_steps = 3;              // iterative-refinement passes per KKT solve on the full system, stopping early (Clarabel: up to 10)
   // Warm start: the previous solution is pushed this far inside every constraint and every multiplier
   // (scaled by max(1, |value|)), and the complementarity is re-centred on its mean (docs/solvers.md, "Warm start").
-  double warm_start_push = 1e-4;
+  double warm_start_push = 1e-6;
 };
 
 // The result, per constraint group. Allocated once for the sizes (DenseSocpResult(sizes)) and overwritten by
@@ -164,7 +164,8 @@ struct DenseSocpWarmStart {
 // workspace's; `result` must have been made for them too. Never throws for a bad problem: invalid_problem and a
 // message naming the field (e.g. "problem.ub[3] = 0.2 < problem.lb[3] = 0.5"); infeasible frames are reported
 // by certificate, never by looping or NaN. With a warm start whose previous result did not converge, the
-// previous x is still used (pushed inside). Returns result.status.
+// previous x is still used (pushed inside); a warm-started solve that ends in numerical_error or max_iterations is
+// run once more from a cold start (within the same max_time; result.iterations counts both). Returns result.status.
 DenseSocpStatus solve_dense_socp(const DenseSocpProblem& problem, DenseSocpWorkspace& workspace, DenseSocpResult& result,
                                  const DenseSocpOptions& options = {}, const DenseSocpWarmStart& warm_start = {});
 
