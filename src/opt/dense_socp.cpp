@@ -62,7 +62,7 @@ DenseSocpWorkspace::DenseSocpWorkspace(const DenseSocpSizes& sz) : sizes_(sz), l
   for (Vector* v : {&x_, &x1_, &x2_, &rx_, &dx_, &tmp_n_, &tmp_n2_, &hx_, &e1_, &cx_, &gtz_}) v->setZero(n);
   for (Vector* v : {&y_, &y1_, &y2_, &ry_, &dy_, &e2_, &cy_}) v->setZero(p);
   row_w_.setZero(ni), tmp_in_.setZero(ni);
-  for (Vector* v : {&rhs_, &sol_, &res_}) v->setZero(n + p);
+  for (Vector* v : {&rhs_, &sol_}) v->setZero(n + p);
   M_.setZero(n, n), K_.setZero(n + p, n + p), aat_.setZero(p, p);
   for (int q : sz.cone_dims) {
     Cone c;
@@ -674,11 +674,9 @@ struct DenseSocpSolverAccess {
       w.tmp_n_ = -P.g;
       solve_kkt(w.tmp_n_, P.b_eq, w.h_, w.x1_, w.y1_, w.x1z_, w.x1zs_);
       // c = g + 2Hx/τ: the derivative of the quadratic term xᵀHx/τ in the τ row.
-      const double xi_h_xi = xhx / (tau * tau);
       auto c_dot = [&](const Vector& dx) { return P.g.dot(dx) + 2 * w.hx_.dot(dx) / tau; };
       // The τ row's pivot −κ/τ − ξᵀHξ + cᵀx1 + bᵀy1 + hᵀz1 equals −κ/τ − ‖x1 − ξ‖²_H − ‖W z1‖² (substituting the
       // K system): the second form has no cancellation, which matters near the end where it is O(gap).
-      (void)xi_h_xi;
       w.tmp_n_ = w.x1_ - x / tau;
       H_mul(w.tmp_n_, w.gtz_);
       const double denom = -kappa / tau - w.tmp_n_.dot(w.gtz_) - w.x1zs_.head(m).squaredNorm();

@@ -290,6 +290,22 @@ TEST(DenseSocp, RmrShapedFrameMatchesIpoptWithTheConeActive) {
   std::printf("RMR-shaped vs Ipopt: max |dx| %.3g, max rel |df| %.3g\n", max_dx, max_df);
 }
 
+// A fixed variable (lb = ub) has no interior; it still converges to Ipopt's solution.
+TEST(DenseSocp, FixedVariableMatchesIpopt) {
+  std::mt19937 rng(13);
+  Vector xf;
+  DenseSocpProblem p = random_qp(rng, 10, 2, 1, &xf);
+  p.lb[3] = p.ub[3] = xf[3];
+  DenseSocpWorkspace ws(DenseSocpSizes::of(p));
+  DenseSocpResult r(ws.sizes());
+  solve_dense_socp(p, ws, r);
+  ASSERT_TRUE(r.converged()) << to_string(r.status) << ": " << r.message;
+  EXPECT_NEAR(r.x[3], xf[3], 1e-8);
+  double max_dx = 0, max_df = 0;
+  expect_matches_ipopt(p, r, ipopt_reference(p), &max_dx, &max_df);
+  std::printf("fixed variable: %s in %d iterations, |dx| %.3g\n", std::string(to_string(r.status)).c_str(), r.iterations, max_dx);
+}
+
 TEST(DenseSocp, ContradictoryEqualitiesAreInfeasible) {
   DenseSocpProblem p;
   p.H = MatrixXd::Identity(3, 3), p.g = Vector::Zero(3);

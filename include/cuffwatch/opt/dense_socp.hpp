@@ -77,19 +77,22 @@ std::string_view to_string(DenseSocpStatus s);
 // Every default is ours; Clarabel's defaults are given where they differ (docs/solvers.md, "Dense SOCP").
 struct DenseSocpOptions {
   double tolerance_feasibility = 1e-9;   // primal and dual residual, relative (Clarabel tol_feas 1e-8)
-  double tolerance_gap_abs = 1e-12;      // duality gap sᵀz, absolute (Clarabel 1e-8) …
-  double tolerance_gap_rel = 1e-12;      // … or relative to max(1, |objective|) (Clarabel 1e-8)
+  // Duality gap (sᵀz and |primal − dual objective|), absolute or relative to max(1, |objective|) (Clarabel 1e-8):
+  // tight, because with an active cone x converges like √gap (at 1e-9, x was 2e-5 from Ipopt's).
+  double tolerance_gap_abs = 1e-12;
+  double tolerance_gap_rel = 1e-12;
   double tolerance_infeasibility = 1e-8; // certificate residual relative to its objective (Clarabel 1e-8)
   double acceptable_feasibility = 1e-7;  // residuals and gap of a point that ends as `acceptable` when numerical
   double acceptable_gap = 1e-8;          //   trouble stops the solve (Clarabel's reduced-accuracy tolerances: 1e-4, 5e-5)
-  int max_iterations = 50;               // an RMR frame takes 8-15 cold, 4-8 warm (Clarabel 200)
+  int max_iterations = 50;               // a synthetic RMR frame takes ≈ 18 cold, ≈ 6 warm (Clarabel 200)
   double max_time = 0.005;               // s of wall time from the call, checked once per iteration (one RMR frame at 200 Hz)
   double step_fraction = 0.99;           // fraction of the step to the cone boundary taken (Clarabel max_step_fraction)
   double min_step = 1e-8;                // a step shorter than this, twice in a row, is numerical_error
   double regularization = 1e-8;          // static regularisation of the reduced KKT system, + ε²·max diagonal (Clarabel's)
   int refinement_steps = 3;              // iterative-refinement passes per KKT solve on the full system, stopping early (Clarabel: up to 10)
-  // Warm start: the previous solution is pushed this far inside every constraint and every multiplier
-  // (scaled by max(1, |value|)), and the complementarity is re-centred on its mean (docs/solvers.md, "Warm start").
+  // Warm start: the previous solution's slacks (recomputed for the new problem) and multipliers are pushed at
+  // least this far inside their cones, times max(1, the group's largest magnitude); κ starts at the mean
+  // complementarity. 1e-6 took the fewest iterations on the bench's motion (docs/solvers.md, "Warm start").
   double warm_start_push = 1e-6;
 };
 
@@ -138,7 +141,7 @@ class DenseSocpWorkspace {
   int m_orthant_ = 0;
 
   Vector h_, s_, z_, ds_, dz_, lambda_, w_orth_, tmp_m1_, tmp_m2_, tmp_m3_, dsa_, dza_, x1z_, x2z_, rz_;
-  Vector x_, y_, x1_, y1_, x2_, y2_, rx_, ry_, dx_, dy_, tmp_n_, tmp_n2_, row_w_, tmp_in_, rhs_, sol_, res_, hx_;
+  Vector x_, y_, x1_, y1_, x2_, y2_, rx_, ry_, dx_, dy_, tmp_n_, tmp_n2_, row_w_, tmp_in_, rhs_, sol_, hx_;
   Vector e1_, e2_, e3_, cx_, cy_, cz_, gtz_, rz3_, x1zs_, x2zs_;   // iterative refinement: residuals and corrections
   Eigen::MatrixXd M_, K_;   // P + GᵀW⁻²G (n × n); the regularised reduced KKT matrix (n + num_eq)
   Eigen::LDLT<Eigen::MatrixXd> ldlt_;
@@ -153,8 +156,8 @@ class DenseSocpWorkspace {
   double tau_ = 1, kappa_ = 1;
 };
 
-// A start from a previous solve: its x and all its multipliers (typically warm_start_from(previous result)).
-// Only read during the call.
+// A start from a previous solve: its x and all its multipliers, e.g. {&previous_frame_result}. Only read at the
+// start of the call, so `previous` may be the very result the call overwrites.
 struct DenseSocpWarmStart {
   const DenseSocpResult* previous = nullptr;
 };
