@@ -1,6 +1,7 @@
 #include "cuffwatch/maps/map_file.hpp"
 
 #include "cuffwatch/common/atomic_file.hpp"
+#include "cuffwatch/maps/cache_key.hpp"
 
 #include <fcntl.h>
 #include <sys/stat.h>
@@ -45,13 +46,6 @@ std::uint64_t get_le(const std::string& in, std::size_t at, int bytes) {
 void checksum(const unsigned char* data, std::size_t n, unsigned char out[kChecksum]) {
   if (sodium_init() < 0) throw MapError("libsodium could not be initialised");
   crypto_generichash(out, kChecksum, data, n, nullptr, 0);
-}
-
-std::string hex(const unsigned char* data, std::size_t n) {
-  std::string s(2 * n + 1, '\0');
-  sodium_bin2hex(s.data(), s.size(), data, n);
-  s.pop_back();
-  return s;
 }
 
 json axis_json(const common::PoseAxis& a) { return {{"start_deg", a.start_deg}, {"step_deg", a.step_deg}, {"count", a.count}}; }
@@ -468,26 +462,11 @@ ScalarMap import_npy(const std::string& path, const common::PoseGrid& grid, std:
 }
 
 std::string map_cache_key(const MapInfo& info, const common::PoseGrid& grid, const std::vector<double>& activation_levels) {
-  // Length-prefixed fields (no separator can be forged by a value) and doubles by their bits (no formatting);
-  // −0 is folded onto +0, the same node.
-  std::string c = "cuffwatch.map_cache_key/1";
-  const auto field = [&c](const std::string& s) { c += '\n' + std::to_string(s.size()) + ':' + s; };
-  const auto number = [&c](double x) {
-    const auto bits = std::bit_cast<std::uint64_t>(x == 0 ? 0.0 : x);
-    char buf[17];
-    std::snprintf(buf, sizeof buf, "%016llx", static_cast<unsigned long long>(bits));
-    c += '\n';
-    c += buf;
-  };
-  field(info.quantity), field(info.units), field(info.element), field(info.aggregate), field(info.model_sha256);
-  field(std::to_string(info.build_parameters.size()));
-  for (const auto& [k, v] : info.build_parameters) field(k), field(v);   // std::map: sorted by key
-  for (const common::PoseAxis* a : {&grid.ar, &grid.pe, &grid.se}) number(a->start_deg), number(a->step_deg), field(std::to_string(a->count));
-  field(std::to_string(activation_levels.size()));
-  for (double l : activation_levels) number(l);
-  unsigned char sum[kChecksum];
-  checksum(reinterpret_cast<const unsigned char*>(c.data()), c.size(), sum);
-  return hex(sum, kChecksum);
+  CacheKeyEncoder k("cuffwatch.map_cache_key/1");
+  k.field(info.quantity).field(info.units).field(info.element).field(info.aggregate).field(info.model_sha256);
+  k.count(info.build_parameters.size());
+  for (const auto& [key, value] : info.build_parameters) k.field(key).field(value);   // std::map: sorted by key
+  return k.grid(grid).numbers(activation_levels).hex();
 }
 
 }  // namespace cuffwatch::maps

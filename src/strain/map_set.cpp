@@ -1,5 +1,7 @@
 #include "cuffwatch/strain/map_set.hpp"
 
+#include "cuffwatch/maps/cache_key.hpp"
+
 #include <sodium.h>
 
 #include <algorithm>
@@ -87,32 +89,11 @@ std::size_t MapSetSpec::values_per_map() const { return grid.size() * (activatio
 std::string map_set_key(const MapSetSpec& spec_in) {
   const MapSetSpec spec = spec_in.canonical();
   spec.validate();
-  // The encoding of maps::map_cache_key: length-prefixed fields (no value can forge a separator) and doubles by
-  // their bits (no formatting), −0 folded onto +0.
-  std::string c = kMapSetBuilderVersion;
-  const auto field = [&c](std::string_view s) { c += '\n' + std::to_string(s.size()) + ':' + std::string(s); };
-  const auto number = [&c](double x) {
-    const auto bits = std::bit_cast<std::uint64_t>(x == 0 ? 0.0 : x);
-    char buf[17];
-    std::snprintf(buf, sizeof buf, "%016llx", static_cast<unsigned long long>(bits));
-    c += '\n';
-    c += buf;
-  };
-  field(spec.model_sha256);
-  field(std::to_string(spec.elements.size()));
-  for (Element e : spec.elements) field(name(e));
-  field(name(spec.aggregate));
-  for (const common::PoseAxis* a : {&spec.grid.ar, &spec.grid.pe, &spec.grid.se})
-    number(a->start_deg), number(a->step_deg), field(std::to_string(a->count));
-  field(std::to_string(spec.activation_levels.size()));
-  for (double l : spec.activation_levels) number(l);
-  if (sodium_init() < 0) throw common::Error(common::ErrorKind::internal, "internal", "libsodium could not be initialised");
-  unsigned char sum[32];
-  crypto_generichash(sum, sizeof sum, reinterpret_cast<const unsigned char*>(c.data()), c.size(), nullptr, 0);
-  std::string hex(65, '\0');
-  sodium_bin2hex(hex.data(), hex.size(), sum, sizeof sum);
-  hex.pop_back();
-  return hex;
+  // The encoding of maps::map_cache_key (maps/cache_key.hpp), under the builder's version.
+  maps::CacheKeyEncoder k(kMapSetBuilderVersion);
+  k.field(spec.model_sha256).count(spec.elements.size());
+  for (Element e : spec.elements) k.field(name(e));
+  return k.field(name(spec.aggregate)).grid(spec.grid).numbers(spec.activation_levels).hex();
 }
 
 std::vector<std::string> map_set_map_names(const MapSetSpec& spec_in) {
