@@ -4,23 +4,19 @@
 // Throughout, the page must log no console errors, raise no CSP violations and meet no unexpected HTTP errors.
 import { test, before, after } from 'node:test';
 import assert from 'node:assert/strict';
-import { mkdtempSync, mkdirSync, rmSync } from 'node:fs';
-import { tmpdir } from 'node:os';
+import { mkdirSync } from 'node:fs';
 import path from 'node:path';
-import { chromium } from 'playwright-core';
 import { startServer, api, login, ADMIN_PASSWORD, artifactsDir } from '../support/server.mjs';
+import { launchBrowser } from '../support/browser.mjs';
 
 const TIMEOUT = 60_000;
-const CHROMIUM_ARGS = ['--headless', '--no-sandbox', '--disable-gpu', '--disable-quic', '--disable-background-networking',
-  '--disable-component-update', '--disable-sync', '--no-first-run'];
 
 let server;
-let context;
+let browser;
 let page;
-let profileDir;
-const consoleErrors = [];   // console messages of type error, and uncaught page errors
-const cspViolations = [];   // securitypolicyviolation events reported from the page
-const httpErrors = [];      // responses with status >= 400
+let consoleErrors;   // console messages of type error, and uncaught page errors
+let cspViolations;   // securitypolicyviolation events reported from the page
+let httpErrors;      // responses with status >= 400
 
 // The one failure this test provokes on purpose: the wrong-password login answers 401, which Chromium also
 // logs to the console as "Failed to load resource". Anything else counts.
@@ -32,39 +28,15 @@ const patientName = `Zoë <O'Brien> & "Łukasz" <img src=x> Ünal 🦾`;
 
 before(async () => {
   server = await startServer();
-  profileDir = mkdtempSync(path.join(tmpdir(), 'cuffwatch-e2e-chromium-'));
-  context = await chromium.launchPersistentContext(profileDir, {
-    executablePath: '/usr/bin/chromium',
-    headless: true,
-    args: CHROMIUM_ARGS,
-    viewport: { width: 1280, height: 800 },
-  });
-  await context.exposeFunction('__cuffwatchCspViolation', (v) => { cspViolations.push(v); });
-  await context.addInitScript(() => {
-    document.addEventListener('securitypolicyviolation', (e) => {
-      window.__cuffwatchCspViolation(`${e.violatedDirective} blocked ${e.blockedURI || '(inline)'} at ${e.sourceFile}:${e.lineNumber}`);
-    });
-  });
-  page = context.pages()[0] || await context.newPage();
-  page.setDefaultTimeout(15_000);
-  page.on('console', (msg) => {
-    if (msg.type() !== 'error') return;
-    const loc = msg.location();
-    const m = /status of (\d{3})/.exec(msg.text());
-    consoleErrors.push({ text: msg.text(), url: loc?.url, status: m ? Number(m[1]) : undefined });
-  });
-  page.on('pageerror', (err) => consoleErrors.push({ text: `uncaught: ${err.message}` }));
-  page.on('response', (res) => {
-    if (res.status() >= 400) httpErrors.push({ url: res.url(), status: res.status(), method: res.request().method() });
-  });
+  browser = await launchBrowser({ viewport: { width: 1280, height: 800 } });
+  ({ page, consoleErrors, cspViolations, httpErrors } = browser);
 }, { timeout: TIMEOUT });
 
 after(async () => {
   try {
-    await context?.close();
+    await browser?.close();
   } finally {
     await server?.stop();
-    if (profileDir) rmSync(profileDir, { recursive: true, force: true });
   }
 }, { timeout: TIMEOUT });
 

@@ -4,26 +4,22 @@
 // its progress. No console errors, CSP violations or HTTP errors on the way.
 import { test, before, after } from 'node:test';
 import assert from 'node:assert/strict';
-import { mkdtempSync, mkdirSync, rmSync } from 'node:fs';
-import { tmpdir } from 'node:os';
+import { mkdirSync } from 'node:fs';
 import path from 'node:path';
-import { chromium } from 'playwright-core';
 import { startServer, api, login, ADMIN_PASSWORD, artifactsDir } from '../support/server.mjs';
+import { launchBrowser } from '../support/browser.mjs';
 
 const TIMEOUT = 120_000;
-const CHROMIUM_ARGS = ['--headless', '--no-sandbox', '--disable-gpu', '--disable-quic', '--disable-background-networking',
-  '--disable-component-update', '--disable-sync', '--no-first-run'];
 const CELL_PX = 12;   // web/js/views/strain_maps.js
 
 let server;
-let context;
+let browser;
 let page;
-let profileDir;
 let token;
 let setId;
-const consoleErrors = [];
-const cspViolations = [];
-const httpErrors = [];
+let consoleErrors;
+let cspViolations;
+let httpErrors;
 
 before(async () => {
   server = await startServer({ args: ['--no-demo'] });
@@ -35,29 +31,15 @@ before(async () => {
   assert.ok([200, 202].includes(built.status), built.text);
   setId = built.body.id;
 
-  profileDir = mkdtempSync(path.join(tmpdir(), 'cuffwatch-e2e-chromium-'));
-  context = await chromium.launchPersistentContext(profileDir, {
-    executablePath: '/usr/bin/chromium', headless: true, args: CHROMIUM_ARGS, viewport: { width: 1280, height: 1000 },
-  });
-  await context.exposeFunction('__cuffwatchCspViolation', (v) => { cspViolations.push(v); });
-  await context.addInitScript(() => {
-    document.addEventListener('securitypolicyviolation', (e) => {
-      window.__cuffwatchCspViolation(`${e.violatedDirective} blocked ${e.blockedURI || '(inline)'} at ${e.sourceFile}:${e.lineNumber}`);
-    });
-  });
-  page = context.pages()[0] || await context.newPage();
-  page.setDefaultTimeout(30_000);
-  page.on('console', (msg) => { if (msg.type() === 'error') consoleErrors.push(msg.text()); });
-  page.on('pageerror', (err) => consoleErrors.push(`uncaught: ${err.message}`));
-  page.on('response', (res) => { if (res.status() >= 400) httpErrors.push(`${res.request().method()} ${res.url()} ${res.status()}`); });
+  browser = await launchBrowser({ viewport: { width: 1280, height: 1000 }, timeoutMs: 30_000 });
+  ({ page, consoleErrors, cspViolations, httpErrors } = browser);
 }, { timeout: TIMEOUT });
 
 after(async () => {
   try {
-    await context?.close();
+    await browser?.close();
   } finally {
     await server?.stop();
-    if (profileDir) rmSync(profileDir, { recursive: true, force: true });
   }
 }, { timeout: TIMEOUT });
 
