@@ -35,7 +35,7 @@ std::vector<std::string> split_ws(const std::string& line, bool tabs_only) {
 
 }  // namespace
 
-MotionTable read_motion_string(const std::string& text, const std::string& source) {
+MotionTable read_motion_string(const std::string& text, const std::string& source, bool allow_non_finite_values) {
   std::istringstream in(text);
   MotionTable t;
   std::string line;
@@ -94,7 +94,8 @@ MotionTable read_motion_string(const std::string& text, const std::string& sourc
       char* end = nullptr;
       const double v = std::strtod(tok.c_str(), &end);
       if (*end != '\0') throw fail("'" + tok + "' is not a number");
-      if (!std::isfinite(v)) throw fail("a value is not finite");
+      if (!std::isfinite(v) && !allow_non_finite_values) throw fail("a value is not finite");
+      if (!std::isfinite(v) && r.empty()) throw fail("a time is not finite");
       r.push_back(v);
     }
     if (r.size() != labels.size())
@@ -111,7 +112,9 @@ MotionTable read_motion_string(const std::string& text, const std::string& sourc
   return t;
 }
 
-MotionTable read_motion_file(const std::string& path) { return read_motion_string(read_text_file(path), path); }
+MotionTable read_motion_file(const std::string& path, bool allow_non_finite_values) {
+  return read_motion_string(read_text_file(path), path, allow_non_finite_values);
+}
 
 Eigen::MatrixXd coordinates_from_motion(const Model& model, const MotionTable& motion, std::vector<std::string>* missing) {
   const auto frames = static_cast<Eigen::Index>(motion.time.size());
@@ -136,10 +139,14 @@ Eigen::MatrixXd coordinates_from_motion(const Model& model, const MotionTable& m
 }
 
 void write_sto(const std::string& path, const std::string& name, const std::vector<std::string>& columns,
-               const std::vector<double>& time, const Eigen::MatrixXd& values, bool in_degrees) {
+               const std::vector<double>& time, const Eigen::MatrixXd& values, bool in_degrees, const std::vector<std::string>& notes) {
+  for (const auto& n : notes)
+    if (n.find_first_of("=\n\r") != std::string::npos) throw ModelError(path + ": a header note must be one line without '=': " + n);
   std::ofstream out(path);
   if (!out) throw ModelError(path + ": cannot write the file");
-  out << name << "\nversion=1\nnRows=" << time.size() << "\nnColumns=" << columns.size() + 1
+  out << name;
+  for (const auto& n : notes) out << '\n' << n;
+  out << "\nversion=1\nnRows=" << time.size() << "\nnColumns=" << columns.size() + 1
       << "\ninDegrees=" << (in_degrees ? "yes" : "no") << "\nendheader\ntime";
   for (const auto& c : columns) out << '\t' << c;
   out << '\n' << std::setprecision(16);
