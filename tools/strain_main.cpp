@@ -147,7 +147,8 @@ void print_progress(const strain::MapBuildProgress& p) {
 }
 
 // --cache DIR: the set comes from the map-set cache when its key is there (said on stderr), else it is built
-// through MapBuildJobs into the cache (the same progress bar; Ctrl-C cancels, nothing stored) and read back.
+// through MapBuildJobs into the cache (the same progress bar, then one for the maps' Gaussian fits, which the cache
+// stores with them; Ctrl-C cancels, nothing stored) and read back.
 strain::MapBuildResult build_through_cache(const model::Model& m, const strain::MapBuildOptions& o, const std::string& cache_dir) {
   strain::MapSetSpec spec;
   spec.model_sha256 = o.model_sha256;
@@ -170,7 +171,21 @@ strain::MapBuildResult build_through_cache(const model::Model& m, const strain::
       const auto s = jobs.wait(key, std::chrono::milliseconds(200));
       if (!s) throw common::Error(common::ErrorKind::internal, "internal", "map set " + key + ": the build job vanished");
       if (g_cancel.load() && !strain::is_final(s->state)) jobs.cancel(key);
-      if (s->poses_done > 0 || s->state == strain::JobState::ready) {
+      if (s->phase == "fit" && s->state == strain::JobState::building) {
+        // The job's second phase: every map's Gaussian fit (one line per tenth on a pipe, as the maps' bar).
+        static int last_tenth = -1;
+        const double frac = s->fits_total ? double(s->fits_done) / s->fits_total : 0.0;
+        const double eta = s->eta_seconds > 0 ? s->eta_seconds : 0.0;
+        if (::isatty(2)) {
+          const int filled = static_cast<int>(frac * 30 + 0.5);
+          std::fprintf(stderr, "\rfits [%.*s%*s] %5.1f %%  %6.1f slices/s  ETA %4.0f s", filled, "##############################",
+                       30 - filled, "", 100.0 * frac, s->fits_per_second, eta);
+          std::fflush(stderr);
+        } else if (static_cast<int>(frac * 10) != last_tenth) {
+          last_tenth = static_cast<int>(frac * 10);
+          std::fprintf(stderr, "fits %5.1f %%  %6.1f slices/s  ETA %4.0f s\n", 100.0 * frac, s->fits_per_second, eta);
+        }
+      } else if (s->poses_done > 0 || s->state == strain::JobState::ready) {
         strain::MapBuildProgress p;
         p.done = s->state == strain::JobState::ready ? s->poses_total : s->poses_done;
         p.total = s->poses_total;

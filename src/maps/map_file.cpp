@@ -8,6 +8,7 @@
 #include <sodium.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <atomic>
 #include <bit>
 #include <cerrno>
@@ -85,12 +86,12 @@ json fit_options_json(const GaussianFitOptions& o) {
           {"initial_sigma", o.initial_sigma}};
 }
 
-json fit_header_json(const MapFit& f) {
+json fit_header_json(const MapFit& f, const ScalarMap& map) {
   json columns = json::array();
   for (int k = 1; k <= f.K; ++k)
     for (const char* c : {"A", "x0", "y0", "sx", "sy"}) columns.push_back(std::string(c) + "_" + std::to_string(k));
   for (const char* c : {"offset", "rmse", "max_abs", "iterations", "converged"}) columns.push_back(c);
-  return {{"format", "cuffwatch.gaussian_fit"},
+  json h = {{"format", "cuffwatch.gaussian_fit"},
           {"K", f.K},
           {"normalisation", {{"pe_scale_deg", f.pe_scale_deg}, {"se_scale_deg", f.se_scale_deg}}},
           {"slice_order", json::array({"ar", "activation"})},
@@ -98,6 +99,9 @@ json fit_header_json(const MapFit& f) {
           {"columns", columns},
           {"value_count", f.slices.size() * static_cast<std::size_t>(fit_columns(f.K))},
           {"options", fit_options_json(f.options)}};
+  // Only a fit of some of the map's levels says which (a fit of all of them has the bytes it always had).
+  if (f.activation_levels != map.activation_levels) h["activation_levels"] = f.activation_levels;
+  return h;
 }
 
 std::vector<double> fit_block(const MapFit& f) {
@@ -113,7 +117,13 @@ std::vector<double> fit_block(const MapFit& f) {
 void check_fit_belongs(const MapFit& f, const ScalarMap& map, const std::string& where) {
   f.validate(where + ": fit");
   if (!(f.ar == map.grid.ar)) throw MapError(where + ": fit: its AR axis is not the map's", "fit");
-  if (f.activation_levels != map.activation_levels) throw MapError(where + ": fit: its activation levels are not the map's", "fit");
+  // Its levels are the map's, or some of them (validate(): increasing) — a fit of an active map may cover a subset.
+  const auto& ml = map.activation_levels;
+  const bool subset = !f.activation_levels.empty() && !ml.empty() &&
+                      std::all_of(f.activation_levels.begin(), f.activation_levels.end(),
+                                  [&](double a) { return std::find(ml.begin(), ml.end(), a) != ml.end(); });
+  if (f.activation_levels != ml && !subset)
+    throw MapError(where + ": fit: its activation levels are not the map's (nor some of them)", "fit");
 }
 
 // Field readers for the header: each failure names the file and the JSON path.
@@ -227,7 +237,7 @@ std::string encode_map(const ScalarMap& map, const MapFit* fit) {
   std::vector<double> block;
   if (fit) {
     check_fit_belongs(*fit, map, "map " + map.info.element);
-    h["fit"] = fit_header_json(*fit);
+    h["fit"] = fit_header_json(*fit, map);
     block = fit_block(*fit);
   }
   std::string header = h.dump();
@@ -332,7 +342,15 @@ MapFileContents decode_map_file(const std::string& bytes, const std::string& sou
     f.ar = map.grid.ar;
     f.ar_count = map.grid.ar.count;
     f.activation_levels = map.activation_levels;
-    f.level_count = static_cast<int>(map.level_count());
+    if (const auto fl = fh.find("activation_levels"); fl != fh.end()) {   // a fit of some of the levels
+      if (!fl->is_array() || fl->empty()) r.fail("'fit.activation_levels' must be a non-empty array of numbers");
+      f.activation_levels.clear();
+      for (const json& l : *fl) {
+        if (!l.is_number()) r.fail("'fit.activation_levels' must hold numbers only (got " + l.dump() + ")");
+        f.activation_levels.push_back(l.get<double>());
+      }
+    }
+    f.level_count = f.activation_levels.empty() ? 1 : static_cast<int>(f.activation_levels.size());
     const std::size_t slices = static_cast<std::size_t>(f.ar_count) * f.level_count;
     if (r.integer(fh, "slice_count", "fit") != static_cast<std::int64_t>(slices))
       r.fail("'fit.slice_count' must be " + std::to_string(slices) + " (AR × activation levels)");

@@ -29,10 +29,14 @@ nlohmann::json job_status_json(const JobStatus& s) {
           {"job", s.job},
           {"from_cache", s.from_cache},
           {"percent", s.percent},
+          {"phase", s.phase},
           {"poses_done", s.poses_done},
           {"poses_total", s.poses_total},
           {"passes", s.passes},
           {"poses_per_second", s.poses_per_second},
+          {"fits_done", s.fits_done},
+          {"fits_total", s.fits_total},
+          {"fits_per_second", s.fits_per_second},
           {"eta_seconds", s.eta_seconds < 0 ? nlohmann::json() : nlohmann::json(s.eta_seconds)},
           {"queued_at", time(s.queued_at)},
           {"started_at", time(s.started_at)},
@@ -52,6 +56,10 @@ struct MapBuildJobs::Job {
   JobState state = JobState::queued;
   std::size_t poses_done = 0, poses_total = 0, passes = 1;
   double poses_per_second = 0;
+  bool fitting = false;
+  std::size_t fits_done = 0, fits_total = 0;
+  double fits_per_second = 0;
+  double fraction = 0, eta_seconds = -1;   // the builder's (MapSetBuildProgress)
   std::optional<common::SystemTime> queued_at, started_at, finished_at;
   std::string error, error_code;
 };
@@ -67,6 +75,8 @@ JobStatus from_cache_status(const std::string& key, const MapSetManifest& m) {
   s.percent = 100;
   s.passes = 1;
   s.poses_done = s.poses_total = m.spec.grid.size();
+  s.phase = "fit";
+  s.fits_done = s.fits_total = map_set_work(m.spec, 0).fits_total;
   s.eta_seconds = 0;
   if (auto t = common::parse_utc(m.created_at)) s.finished_at = *t;
   return s;
@@ -108,12 +118,12 @@ JobStatus MapBuildJobs::snapshot(const Job& job) const {
   s.poses_total = job.poses_total;
   s.passes = job.passes;
   s.poses_per_second = job.poses_per_second;
-  s.percent = job.state == JobState::ready ? 100.0
-              : job.poses_total      ? 100.0 * static_cast<double>(job.poses_done) / static_cast<double>(job.poses_total)
-                                     : 0.0;
+  s.phase = job.fitting ? "fit" : "maps";
+  s.fits_done = job.fits_done, s.fits_total = job.fits_total;
+  s.fits_per_second = job.fits_per_second;
+  s.percent = job.state == JobState::ready ? 100.0 : 100.0 * job.fraction;
   if (is_final(job.state)) s.eta_seconds = 0;
-  else if (job.state == JobState::building && job.poses_per_second > 0)
-    s.eta_seconds = static_cast<double>(job.poses_total - job.poses_done) / job.poses_per_second;
+  else if (job.state == JobState::building) s.eta_seconds = job.eta_seconds;
   s.queued_at = job.queued_at, s.started_at = job.started_at, s.finished_at = job.finished_at;
   s.error = job.error, s.error_code = job.error_code;
   return s;
@@ -172,8 +182,10 @@ JobStatus MapBuildJobs::start(std::shared_ptr<const model::Model> model, MapSetS
   job->key = key;
   job->spec = spec;
   job->model = std::move(model);
-  job->passes = map_set_build_passes(spec, options_.memory_budget_bytes);
-  job->poses_total = spec.grid.size() * job->passes;
+  const MapSetWork work = map_set_work(spec, options_.memory_budget_bytes);
+  job->passes = work.build_passes;
+  job->poses_total = work.poses_total;
+  job->fits_total = work.fits_total;
   job->queued_at = now();
   jobs_[key] = job;
   queue_.push_back(job);
@@ -266,7 +278,7 @@ void MapBuildJobs::run() {
     job->state = r.state;
     job->error = r.error;
     job->error_code = r.error_code;
-    if (r.state == JobState::ready) job->poses_done = job->poses_total;
+    if (r.state == JobState::ready) job->poses_done = job->poses_total, job->fits_done = job->fits_total, job->fraction = 1;
     job->finished_at = now();
     job->model.reset();
     notify(lock, job);
@@ -285,10 +297,15 @@ MapBuildJobs::Outcome MapBuildJobs::build(const std::shared_ptr<Job>& job) {
     o.threads = options_.threads;
     o.memory_budget_bytes = options_.memory_budget_bytes;
     o.cancel = &job->cancel;
-    o.progress = [&](const MapBuildProgress& p) {
+    o.progress = [&](const MapSetBuildProgress& p) {
       std::lock_guard lock(mutex_);
-      job->poses_done = p.done, job->poses_total = p.total;
+      job->poses_done = p.poses_done, job->poses_total = p.poses_total;
       job->poses_per_second = p.poses_per_second;
+      job->fitting = p.fitting;
+      job->fits_done = p.fits_done, job->fits_total = p.fits_total;
+      job->fits_per_second = p.fits_per_second;
+      job->fraction = p.fraction;
+      job->eta_seconds = p.eta_seconds;
     };
     const MapSetBuildOutcome r = build_map_set(*job->model, job->spec, cache_, o);
     return finish(r.cancelled ? JobState::cancelled : JobState::ready);

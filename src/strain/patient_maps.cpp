@@ -101,6 +101,25 @@ void scale_for_patient(const maps::MapSlice& stored, std::string_view map_name, 
   for (std::size_t q = 0; q < n; ++q) out.values[q] = stored.values[q] * m;
 }
 
+maps::SliceFit scale_fit_for_patient(const maps::SliceFit& stored, std::string_view map_name, const PatientStrainSettings& s) {
+  check_settings(s);
+  const StrainTarget t = target_from_name(map_name, "element");   // unknown_element listing the names
+  double m = s.multiplier[index_of(tendon_of(t.elements[0]))];
+  if (t.kind == StrainTarget::Kind::cuff)
+    for (Tendon tn : all_tendons)
+      if (s.multiplier_of(tn) != m)
+        throw common::Error(common::ErrorKind::invalid_input, "cuff_needs_elements",
+                            "the cuff map mixes four tendons with their own multipliers, which differ for this patient: its "
+                            "fit is not the stored one scaled; use the tendons' or elements' fits",
+                            "element");
+  maps::SliceFit f = stored;
+  for (auto& c : f.g) c.A *= m;
+  f.offset *= m;
+  f.rmse_pp *= m;
+  f.max_abs_pp *= m;
+  return f;
+}
+
 void patient_slice(const ElementSlices& elements, const StrainTarget& target, Aggregate rule, const PatientStrainSettings& s,
                    maps::MapSlice& out) {
   check_settings(s);

@@ -23,6 +23,10 @@ namespace cuffwatch::maps {
 inline constexpr double fit_pe_scale_deg = 160.0;
 inline constexpr double fit_se_scale_deg = 144.0;
 
+// The K every map-set build fits with: the smallest K whose max RMSE per AR slice of the generic model's passive
+// `cuff` map is <= 0.3 pp (choose_k's rule; K = 1/2/3 give 0.518/0.439/0.255 pp, docs/maps.md "Gaussian fit").
+inline constexpr int kDefaultFitK = 3;
+
 // A·exp(−(x−x0)²/(2σx²) − (y−y0)²/(2σy²)); A in the map's units (percent for strain), x0, y0, sx, sy normalised.
 struct GaussianComponent {
   double A = 0, x0 = 0, y0 = 0, sx = 1, sy = 1;

@@ -1,5 +1,6 @@
 // Strain-map set builds as background jobs: one worker thread builds queued sets one at a time into the cache,
-// with progress (percent, poses/s, ETA), cancellation, one shared job per cache key, and a state-change callback.
+// with progress over both phases (the maps, then their Gaussian fits: percent, poses/s, fits/s, ETA),
+// cancellation, one shared job per cache key, and a state-change callback.
 #pragma once
 
 #include <chrono>
@@ -34,18 +35,24 @@ struct JobStatus {
   JobState state = JobState::queued;
   std::uint64_t job = 0;           // the job's number in this MapBuildJobs (0: found in the cache, no job ran)
   bool from_cache = false;         // ready because the set was already on disk
-  double percent = 0;              // 100 · poses_done / poses_total; 100 when ready
+  // 100 · MapSetBuildProgress::fraction: the maps phase and the fit phase weighted by their estimated costs
+  // (map_set_work), so it never goes back; 100 when ready.
+  double percent = 0;
+  std::string phase = "maps";      // "maps" (building the maps), then "fit" (fitting them)
   std::size_t poses_done = 0, poses_total = 0;   // counted per build pass (grid size × passes)
   std::size_t passes = 0;          // 1, or the element count when built element by element (memory bound)
-  double poses_per_second = 0;     // since the build started (0 until the first AR slice is done)
-  double eta_seconds = -1;         // remaining, at the current rate; -1 when unknown (queued, no rate yet), 0 final
+  double poses_per_second = 0;     // over the maps phase (0 until the first AR slice is done)
+  std::size_t fits_done = 0, fits_total = 0;     // slice fits (MapSetBuildProgress)
+  double fits_per_second = 0;      // over the fit phase (0 before it)
+  double eta_seconds = -1;         // remaining, at the current phase's rate; -1 when unknown (queued, no rate yet), 0 final
   std::optional<common::SystemTime> queued_at, started_at, finished_at;   // from the injected common::Clock
   std::string error;               // failed: the message (e.g. the model lacks an element, a disk write failed)
   std::string error_code;          // failed: common::Error code, or "internal"
 };
 
-// The status as the API shows it: {"key", "state", "job", "from_cache", "percent", "poses_done", "poses_total",
-// "passes", "poses_per_second", "eta_seconds" (null when unknown), "queued_at"/"started_at"/"finished_at" (ISO-8601
+// The status as the API shows it: {"key", "state", "job", "from_cache", "percent", "phase", "poses_done",
+// "poses_total", "passes", "poses_per_second", "fits_done", "fits_total", "fits_per_second", "eta_seconds" (null
+// when unknown), "queued_at"/"started_at"/"finished_at" (ISO-8601
 // UTC or null), "error"/"error_code" (null unless failed), "spec" (map_set_spec_json)}.
 nlohmann::json job_status_json(const JobStatus& s);
 

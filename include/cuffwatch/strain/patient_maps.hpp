@@ -5,6 +5,7 @@
 #include <array>
 #include <string_view>
 
+#include "cuffwatch/maps/gaussian_fit.hpp"
 #include "cuffwatch/maps/map_slice.hpp"
 #include "cuffwatch/maps/scalar_map.hpp"
 #include "cuffwatch/maps/zones.hpp"
@@ -26,6 +27,13 @@ using ElementMaps = std::array<const maps::ScalarMap*, element_count>;
 // use patient_slice. `out` takes the input's axes; its values are reused when the size matches (no allocation).
 void scale_for_patient(const maps::MapSlice& stored, std::string_view map_name, const PatientStrainSettings& s,
                        maps::MapSlice& out);
+
+// A stored slice's Gaussian fit as the patient sees that map: the patient's values are the stored ones × the
+// tendon's multiplier m > 0 (for a tendon also under max and sum: m·max = max of m·values), so the fit of them is
+// the stored fit with A, offset, RMSE and max error × m (centres and widths unchanged) — exactly, not refitted.
+// `cuff` mixes tendons: scaled only when all four multipliers are equal; otherwise common::Error (invalid_input,
+// code "cuff_needs_elements"). Other names and bad settings: as scale_for_patient.
+maps::SliceFit scale_fit_for_patient(const maps::SliceFit& stored, std::string_view map_name, const PatientStrainSettings& s);
 
 // The patient's slice of `target` (an element, a tendon or cuff): per node, each covered element's value × its
 // tendon's multiplier, and for a tendon or cuff their aggregate under `rule` (the set's: max or sum), combined in
