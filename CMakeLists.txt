@@ -65,8 +65,10 @@ find_package(ZLIB REQUIRED)
 target_link_libraries(cuffwatch_core PUBLIC ZLIB::ZLIB)
 target_compile_definitions(cuffwatch_core PRIVATE CUFFWATCH_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
 # The ellipsoid wrap's fan (298 Newton solves per wrap) gains 10-15 % from -O3; the numbers are bit-identical
-# (no fast-math; no FMA without -march, so nothing to contract). No -march: the binary must run on any x86-64.
-set_source_files_properties(src/model/wrap_ellipsoid.cpp PROPERTIES COMPILE_OPTIONS "-O3")
+# (no fast-math; no FMA without -march, so nothing to contract). -fno-math-errno lets its square roots be SIMD
+# instructions (errno is never read). No -march: the binary must run on any x86-64 (the fan's loops carry
+# target_clones for AVX2, chosen at load time).
+set_source_files_properties(src/model/wrap_ellipsoid.cpp PROPERTIES COMPILE_OPTIONS "-O3;-fno-math-errno")
 
 # ---- the server ---------------------------------------------------------------------------------
 file(GLOB_RECURSE CW_SERVER_SOURCES CONFIGURE_DEPENDS server/*.cpp)

@@ -5,6 +5,7 @@
 // OpenSim's iterations are reproduced step by step (its tolerances are loose, so an exact solver would differ).
 #include <array>
 #include <cmath>
+#include <cstring>
 #include <limits>
 #include <numbers>
 #include <type_traits>
@@ -253,7 +254,7 @@ void damped_tangent_point(Eigen::Vector4d& x, const Vec3& p, const Vec3& a2, con
 
 // The fan: the sum of the unit vectors from 298 points along the segment r1 → r1 + d to their closest points on
 // the surface (a point whose Newton does not converge contributes from the origin, as in OpenSim).
-// Neighbouring samples are close, so each Newton starts from the previous samples' roots (fan_closest_point); the
+// Neighbouring samples are close, so each Newton starts from the previous samples' roots (solve_fan_roots); the
 // root on (−min a², ∞) is unique, so it is the one OpenSim's cold start finds (see ellipsoid_parameter).
 template <typename S>
 WrapVec3<S> fan_sum(const WrapVec3<S>& s, const WrapVec3<S>& r1, const WrapVec3<S>& d);
@@ -263,149 +264,265 @@ WrapVec3<S> fan_sum(const WrapVec3<S>& s, const WrapVec3<S>& r1, const WrapVec3<
 // decreasing on (−min a², ∞), with no near-double root near the interior's medial surface, so the step size bounds
 // the error (below). t(τ) is smooth along the segment, so each Newton starts from a cubic extrapolation of the four
 // samples before it (error O(h⁴), h = 1/300) and usually needs one or two steps. A sample's Newton depends on the
-// one before, so the 298 samples are cut into kLanes runs solved side by side: independent chains the processor
-// overlaps instead of waiting on each division in turn.
-
-// What for_each_fan_sample reports for one sample.
-// (Plain members, set where they mean something: this is built 298 times per fan.)
-struct FanSample {
-  double tau;
-  Vec3 q, c;
-  Eigen::Array3d inv;   // 1/(t + aᵢ²), when solved
-  Eigen::Array3d dt;    // ∂t/∂q (implicit function theorem: −G_q/G_t), when solved and asked for
-  bool special;         // on a coordinate plane: the caller takes closest_point's special case
-  bool solved;          // false (and not special): OpenSim's Newton did not converge, c stays at the origin
+// one before, so the 298 samples are cut into four runs solved side by side, one per SIMD lane: independent
+// chains the processor overlaps instead of waiting on each division in turn.
+// The roots go to a table first; the unit vectors (and, for moment arms, their Jacobians) are then summed over
+// the table four samples at a time, without branches.
+constexpr int kFanCount = kFanSamples - 2;   // samples k = 1 … 298 at τ = k/300, stored at index k − 1
+constexpr int kFanPadded = (kFanCount + 3) / 4 * 4;   // whole groups of four
+enum FanStatus : unsigned char {
+  kFanNone = 0,       // padding past the last sample
+  kFanSolved = 1,     // t is the root
+  kFanUnsolved = 2,   // OpenSim's Newton did not converge: c stays at the origin
+  kFanSpecial = 3,    // on a coordinate plane: closest_point's special case, summed apart
+};
+constexpr std::array<double, kFanPadded> kFanTau = [] {
+  std::array<double, kFanPadded> tau{};
+  for (int i = 0; i < kFanPadded; ++i) tau[static_cast<std::size_t>(i)] = static_cast<double>(i + 1) / kFanSamples;
+  return tau;
+}();
+struct FanRoots {
+  std::array<double, kFanPadded> t;          // the root where solved, else 0 (harmless in the sums' loops)
+  std::array<double, kFanPadded> solved;     // 1 where t is the root, else 0
+  std::array<double, kFanPadded> counts;     // 1 where the sample is summed here (solved or unsolved), else 0
+  std::array<unsigned char, kFanPadded> status;
 };
 
-template <int kLanes, bool kDerivatives, class Visit>
-void for_each_fan_sample(const Vec3& sv, const Vec3& r1, const Vec3& d, Visit&& visit) {
-  const Vec3 a2 = sv.cwiseProduct(sv);
-  const double pole = -a2.minCoeff();
-  constexpr int first = 1, count = kFanSamples - 2, run = (count + kLanes - 1) / kLanes;
-  std::array<std::array<double, 4>, kLanes> history{};   // per lane: the last roots, newest first
-  std::array<int, kLanes> known{};
-  // The lanes' Newton in structure-of-arrays form, without branches per lane (all lanes step until every lane's
-  // step is small: one more step at the root changes nothing), so that the compiler can pair lanes in SIMD
-  // registers and the processor never guesses which lane is done.
-  std::array<double, kLanes> t{}, lo{}, q0{}, q1{}, q2{}, i0{}, i1{}, i2{}, last_step{};
-  std::array<bool, kLanes> newton{}, done{};
-  std::array<FanSample, kLanes> out;
+// Four samples at a time in GCC vector types (SSE2 pairs in the default clone, AVX2 registers where the processor
+// has them; the same operations either way). The helpers taking and returning them are always inlined, so no
+// call passes a vector and the ABI note GCC gives for them does not apply.
+#pragma GCC diagnostic ignored "-Wpsabi"
+using D4 = double __attribute__((vector_size(32)));
+using M4 = long __attribute__((vector_size(32)));   // lane masks of D4 comparisons (−1 true, 0 false)
+inline D4 splat(double x) { return D4{x, x, x, x}; }
+[[gnu::always_inline]] inline D4 load4(const double* p) {
+  D4 v;
+  std::memcpy(&v, p, sizeof v);
+  return v;
+}
+[[gnu::always_inline]] inline D4 abs4(D4 x) { return x < 0 ? -x : x; }
+[[gnu::always_inline]] inline D4 max4(D4 a, D4 b) { return a < b ? b : a; }   // std::max, lane by lane
+[[gnu::always_inline]] inline D4 sqrt4(D4 x) {
+  for (int i = 0; i < 4; ++i) x[i] = __builtin_sqrt(x[i]);
+  return x;
+}
+
+// The roots of the table: four runs of the fan side by side, one per lane.
+[[gnu::target_clones("avx2", "default")]] void solve_fan_roots(const Vec3& sv, const Vec3& r1, const Vec3& d, FanRoots& roots) {
+  constexpr int kLanes = 4, run = (kFanCount + kLanes - 1) / kLanes;
+  const double a2[3] = {sv[0] * sv[0], sv[1] * sv[1], sv[2] * sv[2]};
+  const double pole = -std::min({a2[0], a2[1], a2[2]});
+  roots.t.fill(0.0);
+  roots.solved.fill(0.0);
+  roots.counts.fill(0.0);
+  roots.status.fill(kFanNone);
+  D4 h0 = splat(0.0), h1 = h0, h2 = h0, h3 = h0, known = h0;   // per lane: the last roots, newest first; how many
+  const D4 zero = splat(0.0);
   for (int step = 0; step < run; ++step) {
+    D4 tau;
+    M4 in_run;
     for (int l = 0; l < kLanes; ++l) {
-      const int k = first + l * run + step;
-      FanSample& f = out[static_cast<std::size_t>(l)];
-      f.tau = static_cast<double>(k) / kFanSamples;
-      f.q = r1 + f.tau * d;
-      f.c = Vec3::Zero();
-      f.special = f.solved = false;
-      newton[l] = l * run + step < count && !(f.q.array().abs() <= kRoundoff).any();
-      // A lane past its run's end or on a coordinate plane steps along on a harmless point (half-way to the
-      // surface along the axes) and is not read.
-      const Vec3 q = newton[l] ? f.q : Vec3(0.5 * sv);
-      q0[l] = q[0], q1[l] = q[1], q2[l] = q[2];
-      if (!newton[l]) known[l] = 0;
-      // At the root every term of G is at most 1, so t ≥ aᵢ|qᵢ| − aᵢ² for each i: a bound > −min a² (q is off the
-      // coordinate planes) where G ≥ 0, from which Newton climbs monotonically to the root.
-      lo[l] = (sv.cwiseProduct(q.cwiseAbs()) - a2).maxCoeff();
-      const auto& h = history[static_cast<std::size_t>(l)];
-      const double guess = known[l] >= 4 ? 4 * h[0] - 6 * h[1] + 4 * h[2] - h[3]
-                           : known[l] == 3 ? 3 * h[0] - 3 * h[1] + h[2]
-                           : known[l] == 2 ? 2 * h[0] - h[1]
-                           : known[l] == 1 ? h[0]
-                                           : lo[l];
-      t[l] = guess > lo[l] ? guess : lo[l];   // (also when the guess is NaN)
+      const int i = l * run + step;
+      in_run[l] = i < kFanCount ? -1 : 0;
+      tau[l] = kFanTau[static_cast<std::size_t>(i < kFanCount ? i : 0)];
     }
-    bool converged = false;
-    for (int i = 0; i < 60 && !converged; ++i) {
-      converged = true;
-      for (int l = 0; l < kLanes; ++l) {
-        const double s0 = t[l] + a2[0], s1 = t[l] + a2[1], s2 = t[l] + a2[2];
-        const double r = 1 / (s0 * s1 * s2);   // one division for the three reciprocals
-        i0[l] = s1 * s2 * r, i1[l] = s0 * s2 * r, i2[l] = s0 * s1 * r;
-        const double g0 = sv[0] * q0[l] * i0[l], g1 = sv[1] * q1[l] * i1[l], g2 = sv[2] * q2[l] * i2[l];
-        const double G = g0 * g0 + g1 * g1 + g2 * g2 - 1;
-        const double half_slope = g0 * g0 * i0[l] + g1 * g1 * i1[l] + g2 * g2 * i2[l];   // G' = −2·half_slope
-        const double dt = -G / (2 * half_slope);
-        last_step[l] = dt;
-        // An overshoot from the right is held at the midpoint between the bound and t (G is convex, so from
-        // there on Newton climbs monotonically).
-        const double next = t[l] - dt, mid = 0.5 * (t[l] + lo[l]);
-        // Quadratic convergence with |G''/2G'| ≤ 1.5/(t − pole): after a step below 1e-8·(t − pole) the error is
-        // below 1.5e-16·(t − pole), i.e. every t + aᵢ² to machine precision.
-        done[l] = std::abs(dt) <= 1e-8 * (t[l] - pole) && next >= mid;
-        converged &= done[l] || !newton[l];
-        t[l] = std::max(next, mid);
-      }
+    D4 q[3];
+    M4 on_plane = M4{0, 0, 0, 0};
+    for (int i = 0; i < 3; ++i) {
+      q[i] = r1[i] + tau * d[i];
+      on_plane |= abs4(q[i]) <= kRoundoff;
+    }
+    const M4 newton = in_run & ~on_plane;
+    // A lane past its run's end or on a coordinate plane steps along on a harmless point (half-way to the
+    // surface along the axes) and is not read.
+    D4 qn[3];
+    for (int i = 0; i < 3; ++i) qn[i] = newton ? q[i] : splat(0.5 * sv[i]);
+    known = newton ? known : zero;
+    // At the root every term of G is at most 1, so t ≥ aᵢ|qᵢ| − aᵢ² for each i: a bound > −min a² (q is off the
+    // coordinate planes) where G ≥ 0, from which Newton climbs monotonically to the root.
+    const D4 lo = max4(max4(sv[0] * abs4(qn[0]) - a2[0], sv[1] * abs4(qn[1]) - a2[1]), sv[2] * abs4(qn[2]) - a2[2]);
+    const D4 guess = known >= 4 ? 4 * h0 - 6 * h1 + 4 * h2 - h3
+                     : known == 3 ? 3 * h0 - 3 * h1 + h2
+                     : known == 2 ? 2 * h0 - h1
+                     : known == 1 ? h0
+                                  : lo;
+    D4 t = guess > lo ? guess : lo;   // (also when the guess is NaN)
+    M4 done = M4{0, 0, 0, 0};
+    // All lanes step until every lane's step is small (one more step at the root changes nothing).
+    for (int it = 0; it < 60; ++it) {
+      const D4 s0 = t + a2[0], s1 = t + a2[1], s2 = t + a2[2];
+      // G and G' times powers of P = s0·s1·s2, so that the step takes one division: with pᵢ = P/sᵢ and
+      // Aᵢ = aᵢqᵢpᵢ (= gᵢ·P), G·P² = ΣAᵢ² − P² and (−G'/2)·P³ = ΣAᵢ²pᵢ.
+      const D4 p0 = s1 * s2, p1 = s0 * s2, p2 = s0 * s1, P = s0 * p0;
+      const D4 A0 = sv[0] * qn[0] * p0, A1 = sv[1] * qn[1] * p1, A2 = sv[2] * qn[2] * p2;
+      const D4 GP2 = A0 * A0 + A1 * A1 + A2 * A2 - P * P;
+      const D4 HP3 = A0 * A0 * p0 + A1 * A1 * p1 + A2 * A2 * p2;
+      const D4 dt = -(GP2 * P) / (2 * HP3);
+      // An overshoot from the right is held at the midpoint between the bound and t (G is convex, so from
+      // there on Newton climbs monotonically).
+      const D4 next = t - dt, mid = 0.5 * (t + lo);
+      // Quadratic convergence with |G''/2G'| ≤ 1.5/(t − pole): after a step below 1e-8·(t − pole) the error is
+      // below 1.5e-16·(t − pole), i.e. every t + aᵢ² to machine precision.
+      done = (abs4(dt) <= 1e-8 * (t - pole)) & (next >= mid);
+      t = max4(next, mid);
+      const M4 finished = done | ~newton;
+      if ((finished[0] & finished[1] & finished[2] & finished[3]) != 0) break;
     }
     for (int l = 0; l < kLanes; ++l) {
-      FanSample& f = out[static_cast<std::size_t>(l)];
-      if (l * run + step >= count) continue;
+      const int i = l * run + step;
+      if (i >= kFanCount) continue;
+      const std::size_t ii = static_cast<std::size_t>(i);
       if (!newton[l]) {
-        f.special = true;
-        visit(f);
+        roots.status[ii] = kFanSpecial;
         continue;
       }
-      auto& h = history[static_cast<std::size_t>(l)];
-      double root = t[l];
       if (done[l]) {
-        h = {root, h[0], h[1], h[2]};
-        known[l] = std::min(known[l] + 1, 4);
-        f.solved = true;
-        // 1/(s − δ) = (1/s)(1 + x + x²) to O(x³), x = δ/s ≤ 1e-8: the last step's reciprocals, updated.
-        const Eigen::Array3d inv_s(i0[l], i1[l], i2[l]);
-        const Eigen::Array3d x = last_step[l] * inv_s;
-        f.inv = inv_s * (1 + x * (1 + x));
-      } else {   // OpenSim's own (cold, Eberly) iteration decides
-        known[l] = 0;
-        f.solved = ellipsoid_parameter(sv[0], sv[1], sv[2], f.q[0], f.q[1], f.q[2], root);
-        if (f.solved) {
-          double dF;
-          root -= eberly_polynomial<double>(root, sv[0], sv[1], sv[2], f.q[0], f.q[1], f.q[2], dF) / dF;
-          f.inv = (root + a2.array()).inverse();
-        }
+        h3[l] = h2[l], h2[l] = h1[l], h1[l] = h0[l], h0[l] = t[l];
+        known[l] = std::min(known[l] + 1, 4.0);
+        roots.t[ii] = t[l];
+        roots.status[ii] = kFanSolved;
+        roots.solved[ii] = roots.counts[ii] = 1;
+        continue;
       }
-      if (f.solved) {
-        f.c = (a2.array() * f.q.array() * f.inv).matrix();
-        if constexpr (kDerivatives) {
-          const Eigen::Array3d g = sv.array() * f.q.array() * f.inv;
-          f.dt = a2.array() * f.q.array() * f.inv.square() * (1 / (g.square() * f.inv).sum());
-        }
+      // OpenSim's own (cold, Eberly) iteration decides.
+      known[l] = 0;
+      const double x = q[0][l], y = q[1][l], z = q[2][l];
+      double root = 0;
+      if (ellipsoid_parameter(sv[0], sv[1], sv[2], x, y, z, root)) {
+        double dF;
+        root -= eberly_polynomial<double>(root, sv[0], sv[1], sv[2], x, y, z, dF) / dF;
+        roots.t[ii] = root;
+        roots.status[ii] = kFanSolved;
+        roots.solved[ii] = roots.counts[ii] = 1;
+      } else {
+        roots.status[ii] = kFanUnsolved;
+        roots.counts[ii] = 1;
       }
-      visit(f);
     }
   }
 }
 
+// The sums over the table, four samples at a time. Where a sample does not count its weights are zero: `solved`
+// (1 or 0) zeroes its reciprocals (c at the origin), and 1/n is zeroed for padding, special cases and c at q.
+
+// One group of four samples: q, the reciprocals 1/(t + aᵢ²) (0 unless solved), u = c − q and 1/|u| (0 where
+// the sample does not count).
+struct FanGroup {
+  D4 q[3], inv[3], u[3], inv_n;
+};
+[[gnu::always_inline]] inline FanGroup fan_group(const double* a2, const Vec3& r1, const Vec3& d, const FanRoots& roots, int k) {
+  FanGroup g;
+  const D4 tau = load4(&kFanTau[static_cast<std::size_t>(k)]), t = load4(&roots.t[static_cast<std::size_t>(k)]);
+  const D4 solved = load4(&roots.solved[static_cast<std::size_t>(k)]), counts = load4(&roots.counts[static_cast<std::size_t>(k)]);
+  const D4 s0 = t + a2[0], s1 = t + a2[1], s2 = t + a2[2];
+  const D4 r = solved / (s0 * s1 * s2);   // t is the root or 0: every s > 0
+  g.inv[0] = s1 * s2 * r, g.inv[1] = s0 * s2 * r, g.inv[2] = s0 * s1 * r;
+  D4 nn = splat(0.0);
+  for (int i = 0; i < 3; ++i) {
+    g.q[i] = r1[i] + tau * d[i];
+    g.u[i] = a2[i] * g.q[i] * g.inv[i] - g.q[i];
+    nn += g.u[i] * g.u[i];
+  }
+  const D4 n = sqrt4(nn), one = splat(1.0), zero = splat(0.0);
+  const auto big = n >= splat(std::numeric_limits<double>::epsilon());
+  g.inv_n = (big ? counts : zero) / (big ? n : one);
+  return g;
+}
+
+// Σ unit(c − q) over the table's solved and unsolved samples (special cases are added by the caller).
+[[gnu::target_clones("avx2", "default")]] Vec3 fan_unit_sum(const Vec3& sv, const Vec3& r1, const Vec3& d, const FanRoots& roots) {
+  const double a2[3] = {sv[0] * sv[0], sv[1] * sv[1], sv[2] * sv[2]};
+  D4 acc[3] = {splat(0.0), splat(0.0), splat(0.0)};
+  for (int k = 0; k < kFanPadded; k += 4) {
+    const FanGroup g = fan_group(a2, r1, d, roots, k);
+    for (int i = 0; i < 3; ++i) acc[i] += g.u[i] * g.inv_n;
+  }
+  Vec3 sum;
+  for (int i = 0; i < 3; ++i) sum[i] = (acc[i][0] + acc[i][1]) + (acc[i][2] + acc[i][3]);
+  return sum;
+}
+
+// The same sum, with Σ ∂unit/∂q in `all` and Σ τ·∂unit/∂q in `toward_r2`. Per sample, with e = u/n,
+// P = (I − eeᵀ)/n and ∂c/∂q = diag(α) − v·∂tᵀ (α = a²/(t+a²), v = a²q/(t+a²)², ∂t/∂q = −G_q/G_t = v/Σgᵢ²/(t+aᵢ²)
+// by the implicit function theorem, g = aq/(t+a²)): ∂e/∂q = P·(∂c/∂q − I) = P·diag(α − 1) − (P·v)·∂tᵀ; a sample
+// whose Newton failed (c at the origin) has ∂c/∂q = 0 (its reciprocals are 0, so α = 0 and v = 0).
+[[gnu::target_clones("avx2", "default")]] Vec3 fan_unit_sum_with_jacobians(const Vec3& sv, const Vec3& r1, const Vec3& d,
+                                                                          const FanRoots& roots, Mat3& all, Mat3& toward_r2) {
+  const double a2[3] = {sv[0] * sv[0], sv[1] * sv[1], sv[2] * sv[2]};
+  D4 acc[3], acc_all[3][3], acc_tau[3][3];
+  for (int i = 0; i < 3; ++i) {
+    acc[i] = splat(0.0);
+    for (int j = 0; j < 3; ++j) acc_all[i][j] = acc_tau[i][j] = splat(0.0);
+  }
+  for (int k = 0; k < kFanPadded; k += 4) {
+    const FanGroup g = fan_group(a2, r1, d, roots, k);
+    const D4 tau = load4(&kFanTau[static_cast<std::size_t>(k)]), solved = load4(&roots.solved[static_cast<std::size_t>(k)]);
+    D4 e[3], alpha_1[3], v[3], g2inv = splat(0.0), ev = splat(0.0);
+    for (int i = 0; i < 3; ++i) {
+      e[i] = g.u[i] * g.inv_n;
+      alpha_1[i] = a2[i] * g.inv[i] - 1;
+      v[i] = a2[i] * g.q[i] * g.inv[i] * g.inv[i];
+      const D4 gi = sv[i] * g.q[i] * g.inv[i];
+      g2inv += gi * gi * g.inv[i];
+      acc[i] += e[i];
+    }
+    for (int i = 0; i < 3; ++i) ev += e[i] * v[i];
+    const D4 inv_g2inv = 1 / (g2inv + (1 - solved));   // (unsolved: g2inv = 0 and v = 0)
+    D4 pv[3], dt[3];
+    for (int i = 0; i < 3; ++i) pv[i] = (v[i] - e[i] * ev) * g.inv_n, dt[i] = v[i] * inv_g2inv;
+    for (int j = 0; j < 3; ++j) {
+      const D4 scale = g.inv_n * alpha_1[j];
+      for (int i = 0; i < 3; ++i) {
+        const D4 de = ((i == j ? 1.0 : 0.0) - e[i] * e[j]) * scale - pv[i] * dt[j];
+        acc_all[i][j] += de;
+        acc_tau[i][j] += tau * de;
+      }
+    }
+  }
+  Vec3 sum;
+  auto total = [](const D4& x) { return (x[0] + x[1]) + (x[2] + x[3]); };
+  for (int i = 0; i < 3; ++i) {
+    sum[i] = total(acc[i]);
+    for (int j = 0; j < 3; ++j) all(i, j) = total(acc_all[i][j]), toward_r2(i, j) = total(acc_tau[i][j]);
+  }
+  return sum;
+}
+
 template <>
 WrapVec3<double> fan_sum<double>(const WrapVec3<double>& s, const WrapVec3<double>& r1, const WrapVec3<double>& d) {
-  Vec3 sum = Vec3::Zero();
-  for_each_fan_sample<4, false>(s, r1, d, [&](FanSample& f) {
-    if (f.special) closest_point<double>(s, f.q, -1, f.c);
-    const Vec3 u = f.c - f.q;   // unit(), written out: it is not inlined here
-    const double n = u.norm();
-    if (!(n < std::numeric_limits<double>::epsilon())) sum += u * (1 / n);
-  });
+  FanRoots roots;
+  solve_fan_roots(s, r1, d, roots);
+  Vec3 sum = fan_unit_sum(s, r1, d, roots);
+  for (int k = 0; k < kFanCount; ++k)
+    if (roots.status[static_cast<std::size_t>(k)] == kFanSpecial) {
+      const Vec3 q = r1 + kFanTau[static_cast<std::size_t>(k)] * d;
+      Vec3 c = Vec3::Zero();
+      closest_point<double>(s, q, -1, c);
+      const Vec3 u = c - q;
+      const double n = u.norm();
+      if (!(n < std::numeric_limits<double>::epsilon())) sum += u * (1 / n);
+    }
   return sum;
 }
 
 // A fan sample on a coordinate plane, with dual numbers (closest_point's special cases): adds its unit vector to
 // `sum`, its ∂unit/∂q to `all` and τ times that to `toward_r2`. Rare, so kept out of the main loop.
-[[gnu::noinline]] void special_fan_sample(const WrapVec3<WrapDual>& s, const FanSample& f, Vec3& sum, Mat3& all, Mat3& toward_r2) {
+[[gnu::noinline]] void special_fan_sample(const WrapVec3<WrapDual>& s, const Vec3& q, double tau, Vec3& sum, Mat3& all, Mat3& toward_r2) {
   WrapVec3<WrapDual> qd;
-  for (int i = 0; i < 3; ++i) qd[i] = WrapDual(f.q[i], 6, i);
+  for (int i = 0; i < 3; ++i) qd[i] = WrapDual(q[i], 6, i);
   WrapVec3<WrapDual> cd = WrapVec3<WrapDual>::Zero();
   closest_point<WrapDual>(s, qd, -1, cd);
   Vec3 c;
   Mat3 dc;
   for (int i = 0; i < 3; ++i) c[i] = cd[i].value(), dc.row(i) = cd[i].derivatives().head<3>().transpose();
-  const Vec3 w = c - f.q;
+  const Vec3 w = c - q;
   const double n = w.norm();
   if (n < std::numeric_limits<double>::epsilon()) return;
   const Vec3 e = w / n;
   sum += e;
   const Mat3 de = (Mat3::Identity() - e * e.transpose()) / n * (dc - Mat3::Identity());
   all += de;
-  toward_r2 += f.tau * de;
+  toward_r2 += tau * de;
 }
 
 // With dual numbers the fan would cost 298 dual closest-point solves; instead each sample's 3×3 Jacobian comes in
@@ -415,35 +532,15 @@ template <>
 WrapVec3<WrapDual> fan_sum<WrapDual>(const WrapVec3<WrapDual>& s, const WrapVec3<WrapDual>& r1, const WrapVec3<WrapDual>& d) {
   const Vec3 sv(s[0].value(), s[1].value(), s[2].value()), r1v(r1[0].value(), r1[1].value(), r1[2].value()),
       dv(d[0].value(), d[1].value(), d[2].value());
-  const Vec3 a2 = sv.cwiseProduct(sv);
-  Vec3 sum = Vec3::Zero();
-  Mat3 all = Mat3::Zero(), toward_r2 = Mat3::Zero();   // Σ ∂unit/∂q and Σ τ·∂unit/∂q
-  for_each_fan_sample<4, true>(sv, r1v, dv, [&](const FanSample& f) {
-    if (f.special) {   // a coordinate-plane special case: let the duals do it
-      special_fan_sample(s, f, sum, all, toward_r2);
-      return;
+  FanRoots roots;
+  solve_fan_roots(sv, r1v, dv, roots);
+  Mat3 all, toward_r2;   // Σ ∂unit/∂q and Σ τ·∂unit/∂q
+  Vec3 sum = fan_unit_sum_with_jacobians(sv, r1v, dv, roots, all, toward_r2);
+  for (int k = 0; k < kFanCount; ++k)
+    if (roots.status[static_cast<std::size_t>(k)] == kFanSpecial) {
+      const double tau = kFanTau[static_cast<std::size_t>(k)];
+      special_fan_sample(s, Vec3(r1v + tau * dv), tau, sum, all, toward_r2);   // let the duals do it
     }
-    const Vec3 u = f.c - f.q;
-    const double n = u.norm();
-    if (n < std::numeric_limits<double>::epsilon()) return;
-    const double inv_n = 1 / n;
-    const Vec3 e = u * inv_n;
-    sum += e;
-    // ∂e/∂q = P·(∂c/∂q − I) with P = (I − eeᵀ)/n and ∂c/∂q = diag(α) − v·∂tᵀ (α = a²/(t+a²), v = a²q/(t+a²)²), so
-    // ∂e/∂q = P·diag(α − 1) − (P·v)·∂tᵀ; a sample whose Newton failed (c at the origin) has ∂c/∂q = 0.
-    Eigen::Array3d alpha_1 = -Eigen::Array3d::Ones();
-    Vec3 pv = Vec3::Zero();
-    if (f.solved) {
-      alpha_1 = a2.array() * f.inv - 1;
-      const Vec3 v = (a2.array() * f.q.array() * f.inv.square()).matrix();
-      pv = (v - e * e.dot(v)) * inv_n;
-    }
-    Mat3 de;
-    for (int j = 0; j < 3; ++j)
-      for (int i = 0; i < 3; ++i) de(i, j) = ((i == j ? 1.0 : 0.0) - e[i] * e[j]) * inv_n * alpha_1[j] - pv[i] * f.dt[j];
-    all += de;
-    toward_r2 += f.tau * de;
-  });
   // q = (1−τ)·r1 + τ·(r1 + d): chain to the derivatives of r1 and r1 + d.
   Eigen::Matrix<double, 3, 6> dr1, dr2;
   for (int i = 0; i < 3; ++i) {
@@ -639,20 +736,18 @@ BasicWrapResult<S> wrap_ellipsoid(const WrapObject& o, const PathWrap& wrap, con
   V r1 = p2 + l1 * p1p2, r2 = p2 + l2 * p1p2;
   const V d = r2 - r1;
 
-  // Axis-plane ("Frans") candidates: where the segment between the crossings meets each coordinate plane.
+  // The axis-plane ("Frans") candidate: where the segment between the crossings meets the coordinate plane of
+  // the axis the path is most aligned with (OpenSim computes all three planes' points; only this one is used).
   const V mu = unit<S>(p1p2).cwiseAbs();
-  std::array<V, 3> sv_axis, c1_axis;
-  std::array<S, 3> t_axis{};
-  for (int i = 0; i < 3; ++i) {
-    t_axis[i] = -r1[i] / d[i];
-    sv_axis[i] = r1 + t_axis[i] * d;
-    c1_axis[i] = V::Zero();
-    closest_point<S>(s, sv_axis[i], i, c1_axis[i]);
-  }
   int best = 0;
   for (int i = 1; i < 3; ++i)
     if (mu[i] > mu[best]) best = i;
   S mu_best = mu[best];
+  std::array<V, 3> c1_axis;
+  std::array<S, 3> t_axis{};
+  t_axis[best] = -r1[best] / d[best];
+  c1_axis[best] = V::Zero();
+  closest_point<S>(s, V(r1 + t_axis[best] * d), best, c1_axis[best]);
 
   V c1 = V::Zero();
   S fan_weight = S(-std::numeric_limits<double>::infinity());
