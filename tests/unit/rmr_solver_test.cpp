@@ -374,7 +374,7 @@ SweepResult sweep(bool cone, std::vector<std::pair<rmr::FrameProblem, rmr::Frame
               ++out.failed;
               if (ipopt_converges(frame, cone)) ++out.failed_ipopt_solves;
               previous.resize(0);
-              if (out.failed <= 3)
+              if (out.failed <= 10)
                 std::printf("[rmr] sweep (cone %s): %.0f kg, q (%.0f°, %.0f°, %.0f°) frame %d: %s: %s\n", cone ? "on" : "off", kg, q[0] / kDeg,
                           q[1] / kDeg, q[2] / kDeg, step, std::string(rmr::to_string(sol.outcome)).c_str(), sol.message.c_str());
               continue;
