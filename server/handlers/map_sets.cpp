@@ -1,5 +1,6 @@
 // Strain-map sets: list, request a build (or join the one running, or find it built), watch its progress, cancel
-// it, and read a ready set's maps one PE × SE slice at a time (JSON, PNG, float32) with the zones of a slice.
+// it, and read a ready set's maps one PE × SE slice at a time (JSON, PNG, float32) with the zones of a slice and
+// the Gaussian fit of a slice.
 #include <nlohmann/json.hpp>
 
 #include "api/cursor.hpp"
@@ -142,6 +143,17 @@ Response map_slice(App& app, RequestContext& ctx, bool zones) {
   return slice_response(slice, q, labels, thresholds);
 }
 
+Response map_fit(App& app, RequestContext& ctx) {
+  require(ctx, auth::kMapsRead);
+  const auto set = find_set(app, ctx.param(0));
+  const auto spec = strain::map_set_spec_from_json(nlohmann::json::parse(set.spec));
+  strain::target_from_name(ctx.name(0), "map");   // 400 naming every accepted name for one outside the vocabulary
+  auto q = read_slice_query(ctx, spec, false);
+  const auto fit = app.map_sets().fit(set, ctx.name(0));
+  const int level = nearest_fit_level(*fit, q);
+  return fit_response(*fit, fit->at(q.i_ar, level), q, SliceLabelsExtra{ctx.name(0), set.id, std::nullopt});
+}
+
 }  // namespace
 
 void register_map_set_routes(Router& r, App& app) {
@@ -152,6 +164,7 @@ void register_map_set_routes(Router& r, App& app) {
   // Reading a map from disk the first time (a 4-D map is tens of MB) runs off the I/O threads.
   r.add(http::verb::get, "/api/v1/map-sets/{id}/maps/{name}", [&app](RequestContext& c) { return map_slice(app, c, false); }).blocking = true;
   r.add(http::verb::get, "/api/v1/map-sets/{id}/maps/{name}/zones", [&app](RequestContext& c) { return map_slice(app, c, true); }).blocking = true;
+  r.add(http::verb::get, "/api/v1/map-sets/{id}/maps/{name}/fit", [&app](RequestContext& c) { return map_fit(app, c); }).blocking = true;
 }
 
 }  // namespace cuffwatch::server

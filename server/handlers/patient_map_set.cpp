@@ -134,6 +134,22 @@ Response patient_slice(App& app, RequestContext& ctx, bool zones) {
   return slice_response(values, q, labels, is_cuff ? maps::ZoneThresholds{} : tendon_thresholds);
 }
 
+// The fit of the patient's slice: the stored fit scaled by the tendon's multiplier (strain::scale_fit_for_patient).
+Response patient_fit(App& app, RequestContext& ctx) {
+  require(ctx, auth::kMapsRead);
+  const auto target = strain::target_from_name(ctx.name(0), "map");
+  const auto pm = patient_maps(app, ctx);
+  auto q = read_slice_query(ctx, pm.spec, false);
+  if (!pm.set)
+    throw common::Error(common::ErrorKind::conflict, "map_set_not_ready",
+                        "this patient's strain maps have not been built yet: POST /api/v1/patients/" +
+                            std::to_string(pm.patient.id) + "/map-set builds them");
+  const auto fit = app.map_sets().fit(*pm.set, target.name);
+  const int level = nearest_fit_level(*fit, q);   // a patient's set is passive: 0
+  const maps::SliceFit scaled = strain::scale_fit_for_patient(fit->at(q.i_ar, level), target.name, pm.settings);
+  return fit_response(*fit, scaled, q, SliceLabelsExtra{target.name, pm.set->id, pm.patient.id});
+}
+
 }  // namespace
 
 void register_patient_map_set_routes(Router& r, App& app) {
@@ -141,6 +157,7 @@ void register_patient_map_set_routes(Router& r, App& app) {
   r.add(http::verb::post, "/api/v1/patients/{id}/map-set", [&app](RequestContext& c) { return build_patient_map_set(app, c); }).blocking = true;
   r.add(http::verb::get, "/api/v1/patients/{id}/map-set/maps/{name}", [&app](RequestContext& c) { return patient_slice(app, c, false); }).blocking = true;
   r.add(http::verb::get, "/api/v1/patients/{id}/map-set/maps/{name}/zones", [&app](RequestContext& c) { return patient_slice(app, c, true); }).blocking = true;
+  r.add(http::verb::get, "/api/v1/patients/{id}/map-set/maps/{name}/fit", [&app](RequestContext& c) { return patient_fit(app, c); }).blocking = true;
 }
 
 }  // namespace cuffwatch::server

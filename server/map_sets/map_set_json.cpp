@@ -37,8 +37,9 @@ nlohmann::json map_set_json(App& app, const store::MapSetRecord& s, const store:
       {"started_at", opt(s.started_at)},
       {"finished_at", opt(s.finished_at)},
   };
-  nlohmann::json progress = {{"percent", s.status == "ready" ? 100.0 : 0.0}, {"poses_done", nullptr},
-                             {"poses_total", nullptr}, {"poses_per_second", nullptr}, {"eta_seconds", nullptr}};
+  nlohmann::json progress = {{"percent", s.status == "ready" ? 100.0 : 0.0}, {"phase", nullptr}, {"poses_done", nullptr},
+                             {"poses_total", nullptr}, {"poses_per_second", nullptr}, {"fits_done", nullptr},
+                             {"fits_total", nullptr}, {"fits_per_second", nullptr}, {"eta_seconds", nullptr}};
   // While it runs the job is the truth (the row follows it a moment later); once final, the row is.
   if (auto job = app.map_sets().job_status(s.cache_key); job && job->spec == spec) {
     if (!is_final(s.status)) {
@@ -48,19 +49,27 @@ nlohmann::json map_set_json(App& app, const store::MapSetRecord& s, const store:
     if (!is_final(s.status) || s.status == "ready") {
       const auto live = strain::job_status_json(*job);   // the jobs' own JSON form; the API shows its progress part
       progress = nlohmann::json::object();
-      for (const char* k : {"percent", "poses_done", "poses_total", "passes", "poses_per_second", "eta_seconds"}) progress[k] = live[k];
+      for (const char* k : {"percent", "phase", "poses_done", "poses_total", "passes", "poses_per_second", "fits_done", "fits_total",
+                            "fits_per_second", "eta_seconds"})
+        progress[k] = live[k];
       if (j["status"] == "ready") progress["percent"] = 100.0;
     }
   }
   j["progress"] = std::move(progress);
   // Each map's value range over the whole set, so that a viewer can colour every slice on one scale.
-  nlohmann::json ranges = nullptr;
+  // And each map's Gaussian fit: K and its error over the slices (the fit itself: .../maps/{name}/fit).
+  nlohmann::json ranges = nullptr, fits = nullptr;
   if (j["status"] == "ready")
     if (const auto m = app.map_sets().manifest(s.cache_key)) {
       ranges = nlohmann::json::object();
-      for (const auto& e : m->maps) ranges[e.name] = {{"min", e.min}, {"max", e.max}};
+      fits = nlohmann::json::object();
+      for (const auto& e : m->maps) {
+        ranges[e.name] = {{"min", e.min}, {"max", e.max}};
+        fits[e.name] = {{"K", e.fit.K}, {"max_rmse_pp", e.fit.max_rmse}, {"mean_rmse_pp", e.fit.mean_rmse}, {"max_abs_error_pp", e.fit.max_abs}};
+      }
     }
   j["ranges"] = std::move(ranges);
+  j["fits"] = std::move(fits);
   return j;
 }
 

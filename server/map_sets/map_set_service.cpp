@@ -19,6 +19,19 @@ std::string status_name(strain::JobState s) { return std::string(strain::name(s)
 
 bool is_running(const std::string& status) { return status == "queued" || status == "building"; }
 
+// Fits kept loaded (a passive map's is 8 KB, an active one's ≈ 0.8 MB).
+constexpr std::size_t kMaxFits = 256;
+
+// A row whose cache key is not its spec's key under this builder: built by an older one (before sets stored their
+// maps' Gaussian fits, kMapSetBuilderVersion 1). Its files are not found under the key any more.
+bool is_stale(const store::MapSetRecord& row) {
+  try {
+    return strain::map_set_key(strain::map_set_spec_from_json(nlohmann::json::parse(row.spec))) != row.cache_key;
+  } catch (const std::exception&) {
+    return true;
+  }
+}
+
 }  // namespace
 
 MapSetService::MapSetService(store::ConnectionPool& pool, const common::Clock& clock, MapSetServiceOptions options)
@@ -150,6 +163,19 @@ int MapSetService::resume() {
     for (;;) {
       auto page = repo.list(q);
       for (auto& s : page.items) {
+        if (is_stale(s)) {
+          // Rebuilding it under its new key would leave this row behind (no job reports to its key): it ends
+          // failed, saying why; a request of the same spec makes a new row and builds the set with fits.
+          if (s.status != "failed" && s.status != "cancelled") {
+            store::MapSetStatusUpdate u;
+            u.status = "failed";
+            u.expected_status = s.status;
+            u.error = "built by an older map-set builder, without Gaussian fits; request the set again to rebuild it";
+            u.at = common::format_utc(clock_.now());
+            repo.update_status(s.id, u);
+          }
+          continue;
+        }
         const bool files_gone = s.status == "ready" && !cache_.contains(s.cache_key);
         if (is_running(s.status) || s.status == "interrupted" || files_gone) todo.push_back(s);
       }
@@ -207,16 +233,40 @@ bool MapSetService::cancel(const store::MapSetRecord& set) {
   return store::MapSetRepository(*conn).update_status(set.id, u);
 }
 
-std::shared_ptr<const maps::ScalarMap> MapSetService::map(const store::MapSetRecord& set, std::string_view name) {
+namespace {
+
+void require_ready(const store::MapSetRecord& set, const strain::MapBuildJobs& jobs) {
   bool ready = set.status == "ready";
   if (!ready && is_running(set.status)) {
     // The job may have finished a moment before its row was updated (the callback runs after the state change).
-    const auto job = jobs_->status(set.cache_key);
+    const auto job = jobs.status(set.cache_key);
     ready = job && job->state == strain::JobState::ready;
   }
   if (!ready)
     throw Error(ErrorKind::conflict, "map_set_not_ready", "map set " + std::to_string(set.id) + " is " + set.status +
                                                               ", not ready: its maps cannot be read yet");
+}
+
+}  // namespace
+
+std::shared_ptr<const maps::MapFit> MapSetService::fit(const store::MapSetRecord& set, std::string_view name) {
+  if (is_stale(set))
+    throw Error(ErrorKind::conflict, "no_fit", "map set " + std::to_string(set.id) +
+                                                   " was built before map sets stored Gaussian fits; request it again to build it with them");
+  require_ready(set, *jobs_);
+  const std::string key = set.cache_key + "/" + std::string(name);
+  {
+    std::lock_guard lock(maps_mutex_);
+    if (auto it = fits_.find(key); it != fits_.end()) return it->second;
+  }
+  auto loaded = cache_.load(set.cache_key).fit(name);   // outside the lock: reads the whole map file once
+  std::lock_guard lock(maps_mutex_);
+  if (fits_.size() >= kMaxFits) fits_.clear();
+  return fits_.emplace(key, loaded).first->second;
+}
+
+std::shared_ptr<const maps::ScalarMap> MapSetService::map(const store::MapSetRecord& set, std::string_view name) {
+  require_ready(set, *jobs_);
   const std::string lru_key = set.cache_key + "/" + std::string(name);
   {
     std::lock_guard lock(maps_mutex_);

@@ -61,6 +61,9 @@ class MapSetService {
   // One map of a ready set, from memory or disk. common::Error not_found when the set holds no such map;
   // conflict when the set is not ready.
   std::shared_ptr<const maps::ScalarMap> map(const store::MapSetRecord& set, std::string_view name);
+  // The Gaussian fit stored with that map (kept in memory once read; fits are small). Errors as map(), and
+  // conflict "no_fit" for a row built before sets held fits (its cache key is not its spec's key now).
+  std::shared_ptr<const maps::MapFit> fit(const store::MapSetRecord& set, std::string_view name);
 
   // The loaded model of a row (loaded once per file hash).
   std::shared_ptr<const model::Model> model(const store::ModelRecord& row);
@@ -90,6 +93,7 @@ class MapSetService {
   std::mutex maps_mutex_;
   std::list<Loaded> lru_;
   std::size_t lru_bytes_ = 0;
+  std::map<std::string, std::shared_ptr<const maps::MapFit>> fits_;   // same keys; ≤ 1 MB each, cleared past kMaxFits
 
   std::atomic<bool> stopping_{false};
   mutable std::atomic<int> waiters_{0};

@@ -119,6 +119,39 @@ Response slice_response(const maps::MapSlice& slice, const SliceQuery& q, const 
   return r;
 }
 
+int nearest_fit_level(const maps::MapFit& fit, SliceQuery& q) {
+  if (!q.activation || fit.activation_levels.empty()) return 0;
+  const auto& lv = fit.activation_levels;
+  int best = 0;
+  for (int l = 1; l < static_cast<int>(lv.size()); ++l)
+    if (std::abs(lv[l] - *q.activation) < std::abs(lv[best] - *q.activation)) best = l;
+  q.activation = lv[best];
+  return best;
+}
+
+Response fit_response(const maps::MapFit& fit, const maps::SliceFit& f, const SliceQuery& q, const SliceLabelsExtra& labels) {
+  nlohmann::json components = nlohmann::json::array();
+  for (const auto& c : f.g) components.push_back({{"A", c.A}, {"x0", c.x0}, {"y0", c.y0}, {"sigma_x", c.sx}, {"sigma_y", c.sy}});
+  nlohmann::json body = {
+      {"map", labels.map_name},
+      {"ar_deg", q.ar_deg},
+      {"activation", q.activation ? nlohmann::json(*q.activation) : nlohmann::json(nullptr)},
+      {"units", "percent"},
+      {"form", "offset + sum_k A_k exp(-(x - x0_k)^2 / (2 sigma_x_k^2) - (y - y0_k)^2 / (2 sigma_y_k^2)), "
+               "x = pe_deg / axes.x.scale_deg, y = se_deg / axes.y.scale_deg"},
+      {"axes", {{"x", {{"of", "pe_deg"}, {"scale_deg", fit.pe_scale_deg}}}, {"y", {{"of", "se_deg"}, {"scale_deg", fit.se_scale_deg}}}}},
+      {"K", fit.K},
+      {"components", std::move(components)},
+      {"offset", f.offset},
+      {"rmse_pp", f.rmse_pp},
+      {"max_abs_error_pp", f.max_abs_pp},
+      {"converged", f.converged},
+  };
+  if (labels.map_set_id) body["map_set_id"] = *labels.map_set_id;
+  if (labels.patient_id) body["patient_id"] = *labels.patient_id;
+  return json_response(http::status::ok, body);
+}
+
 Response zones_response(const maps::ZoneSet& zs, const SliceQuery& q, const SliceLabelsExtra& labels,
                         const nlohmann::json& thresholds) {
   nlohmann::json zones = nlohmann::json::array();

@@ -7,6 +7,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "cuffwatch/maps/gaussian_fit.hpp"
 #include "cuffwatch/maps/map_slice.hpp"
 #include "cuffwatch/maps/zones.hpp"
 #include "cuffwatch/strain/map_set.hpp"
@@ -39,6 +40,13 @@ struct SliceLabelsExtra {
 // `zones` (optional) are outlined on a PNG instead of the zones of `thresholds` (a patient's cuff zones).
 Response slice_response(const maps::MapSlice& slice, const SliceQuery& q, const SliceLabelsExtra& labels,
                         const maps::ZoneThresholds& thresholds, const maps::ZoneSet* zones = nullptr);
+// The Gaussian fit of one slice (`slice`: the stored one, or a patient's scaled copy, of `fit`'s slice at q): its
+// K components on the normalised axes with the axes' scales, the offset, and its RMSE and max error (docs/api.md).
+Response fit_response(const maps::MapFit& fit, const maps::SliceFit& slice, const SliceQuery& q, const SliceLabelsExtra& labels);
+// An active set's fits cover some of its levels (strain::map_set_fit_levels): the fitted level nearest the slice
+// query's (ties to the lower), which `q` then names. Returns fit.at's level index (0 on a passive set).
+int nearest_fit_level(const maps::MapFit& fit, SliceQuery& q);
+
 // `thresholds`: what the zones were computed against, as the response states it ({"unsafe", "damped"} in strain %,
 // or a patient's per-tendon thresholds for their cuff zones); null: zones.thresholds.
 Response zones_response(const maps::ZoneSet& zones, const SliceQuery& q, const SliceLabelsExtra& labels,

@@ -11,13 +11,15 @@ namespace cuffwatch::strain {
 
 namespace {
 
-// Single-core seconds, measured on the development machine (docs/performance.md; docs/strain.md, "Fits of a set"):
-// one pose of one element passive (8 elements × 77,760 poses in ≈ 3.5 s on 2 cores), each further activation level
-// of it (one element, 100 levels: ≈ 9 s on 2 cores), and one slice node per Gaussian component per fit pass (a
-// greedy K = 3 fit of a 45 × 36 slice: 8.8 ms; a warm pass costs about as much as the greedy one).
-constexpr double kSecondsPerPoseElement = 11e-6;
+// Single-core seconds, measured on the development machine (docs/strain.md, "Fits of a set"): one pose of one
+// element passive (the default set's maps: ≈ 6 CPU-s for 8 elements × 77,760 poses), each further activation level
+// of it (one element, 100 levels: ≈ 9 s on 2 cores), and one slice fit of a pass: a fixed part (the solver's
+// iterations) and a part per slice node and Gaussian component (the default set's 1,248 fits of 45 × 36 slices at
+// K = 3: ≈ 78 CPU-s; coarse 12 × 9 slices ≈ 15 ms each).
+constexpr double kSecondsPerPoseElement = 10e-6;
 constexpr double kSecondsPerPoseElementLevel = 2.3e-6;
-constexpr double kSecondsPerFitNodeComponent = 1.8e-6;
+constexpr double kSecondsPerFit = 12e-3;
+constexpr double kSecondsPerFitNodeComponent = 10e-6;
 
 }  // namespace
 
@@ -46,7 +48,8 @@ MapSetWork map_set_work(const MapSetSpec& spec_in, std::size_t memory_budget_byt
   w.fits_total = map_set_map_names(spec).size() * slices * passes;
   w.build_cost = static_cast<double>(spec.grid.size()) * static_cast<double>(spec.elements.size()) *
                  (kSecondsPerPoseElement + kSecondsPerPoseElementLevel * levels);
-  w.fit_cost = static_cast<double>(w.fits_total) * spec.grid.pe.count * spec.grid.se.count * spec.fit_k * kSecondsPerFitNodeComponent;
+  w.fit_cost = static_cast<double>(w.fits_total) *
+               (kSecondsPerFit + static_cast<double>(spec.grid.pe.count) * spec.grid.se.count * spec.fit_k * kSecondsPerFitNodeComponent);
   return w;
 }
 

@@ -2,7 +2,9 @@
 // one job; a ready set serves PE × SE slices as JSON, float32 and PNG and the zones of a slice; the slices are the
 // model core's maps (the supraspinatus slice matches OpenSim's published SS_0 map); a cancelled build leaves
 // nothing; a server killed mid-build finishes the build after restart, and a finished set is found again without
-// rebuilding. Bad requests get clear 4xx answers and change nothing.
+// rebuilding. Every map of a set is stored with its Gaussian fit, served per slice (the fit's value at the nodes is
+// the slice's within the fit's stated max error; a patient's fit is the stored one × the tendon's multiplier).
+// Bad requests get clear 4xx answers and change nothing.
 import { test, describe, before, after } from 'node:test';
 import assert from 'node:assert/strict';
 import path from 'node:path';
@@ -31,6 +33,30 @@ async function waitFinal(id, { timeoutMs = 120_000 } = {}) {
     if (Date.now() - t0 > timeoutMs) throw new Error(`map set ${id} still ${r.body.status} after ${timeoutMs} ms`);
     await sleep(100);
   }
+}
+
+// The served fit's closed form (docs/api.md, "Fit of a slice"): offset + Σ A·exp(−(x−x0)²/(2σx²) − (y−y0)²/(2σy²)),
+// x = PE / axes.x.scale_deg, y = SE / axes.y.scale_deg.
+function fitValue(fit, pe, se) {
+  const x = pe / fit.axes.x.scale_deg, y = se / fit.axes.y.scale_deg;
+  let v = fit.offset;
+  for (const c of fit.components) v += c.A * Math.exp(-((x - c.x0) ** 2) / (2 * c.sigma_x ** 2) - ((y - c.y0) ** 2) / (2 * c.sigma_y ** 2));
+  return v;
+}
+
+// Every `step`-th node of a slice response: |fit − value| within the fit's max error (1e-9 for the rounding of the
+// JSON numbers and of the evaluation order).
+function assertFitMatchesSlice(fit, slice, step = 3) {
+  let checked = 0;
+  for (let j = 0; j < slice.pe.count; j += step) {
+    for (let k = 0; k < slice.se.count; k += step) {
+      const pe = slice.pe.start_deg + j * slice.pe.step_deg, se = slice.se.start_deg + k * slice.se.step_deg;
+      const d = Math.abs(fitValue(fit, pe, se) - slice.values[j][k]);
+      assert.ok(d <= fit.max_abs_error_pp + 1e-9, `${fit.map} AR ${fit.ar_deg}: PE ${pe} SE ${se}: fit ${fitValue(fit, pe, se)}, slice ${slice.values[j][k]} (max error ${fit.max_abs_error_pp})`);
+      checked++;
+    }
+  }
+  assert.ok(checked > 10);
 }
 
 function parseF32(buf) {
@@ -76,11 +102,19 @@ describe('a passive map set of the generic model', () => {
     assert.equal(again.body.id, first.body.id, 'the same spec (cuff = all 8 elements) is the same set');
     assert.equal(again.body.cache_key, first.body.cache_key);
 
-    const { set: done, seen } = await waitFinal(first.body.id);
+    // The maps (≈ 5 s on 2 cores) and then their Gaussian fits (docs/strain.md, "Fits of a set").
+    const { set: done, seen } = await waitFinal(first.body.id, { timeoutMs: 600_000 });
     assert.equal(done.status, 'ready', JSON.stringify(done));
     assert.equal(done.progress.percent, 100);
     const percents = seen.map((s) => s.progress.percent);
     for (let i = 1; i < percents.length; i++) assert.ok(percents[i] >= percents[i - 1], `progress never goes back: ${percents}`);
+    const fitting = seen.find((s) => s.status === 'building' && s.progress.phase === 'fit' && s.progress.fits_done > 0);
+    if (fitting) {
+      assert.equal(fitting.progress.poses_done, fitting.progress.poses_total, 'the fit comes after the maps');
+      assert.equal(fitting.progress.fits_total, 13 * 48 * 2, '13 maps × 48 AR slices × (greedy + 1 warm pass), docs/strain.md');
+      assert.ok(fitting.progress.percent < 100);
+      assert.ok(fitting.progress.eta_seconds === null || fitting.progress.eta_seconds >= 0);
+    }
     const building = seen.find((s) => s.status === 'building' && s.progress.poses_per_second > 0);
     if (building) {
       assert.ok(building.progress.poses_total === 48 * 45 * 36 * 1 || building.progress.poses_total % (48 * 45 * 36) === 0);
@@ -171,6 +205,55 @@ describe('a passive map set of the generic model', () => {
     assert.equal(zones.body.unsafe_cells, unsafe);
   });
 
+  test('every map holds its Gaussian fit: the fit of a slice equals the slice at its nodes within its max error', async () => {
+    const t = { token: ctx.adminToken };
+    const r = await call(ctx.base, 'GET', `/api/v1/map-sets/${set.id}`, t);
+    assert.equal(r.body.spec.fit_k, 3, 'the default K (docs/maps.md: the smallest with max RMSE ≤ 0.3 pp on the passive cuff map)');
+    assert.deepEqual(Object.keys(r.body.fits).sort(), [...r.body.maps].sort());
+    for (const [ar, name] of [[-2, 'cuff'], [-90, 'cuff'], [42, 'supraspinatus'], [86, 'Infraspinatus_I']]) {
+      const [fit, slice] = await Promise.all([
+        call(ctx.base, 'GET', `/api/v1/map-sets/${set.id}/maps/${name}/fit?ar=${ar}`, t),
+        call(ctx.base, 'GET', `/api/v1/map-sets/${set.id}/maps/${name}?ar=${ar}`, t),
+      ]);
+      assert.equal(fit.status, 200, fit.text);
+      assert.equal(fit.body.map, name);
+      assert.equal(fit.body.ar_deg, ar);
+      assert.equal(fit.body.activation, null);
+      assert.equal(fit.body.K, 3);
+      assert.equal(fit.body.components.length, 3);
+      assert.deepEqual(fit.body.axes, { x: { of: 'pe_deg', scale_deg: 160 }, y: { of: 'se_deg', scale_deg: 144 } });
+      assert.ok(fit.body.rmse_pp > 0 && fit.body.rmse_pp <= fit.body.max_abs_error_pp, fit.text);
+      assert.ok(fit.body.rmse_pp <= r.body.fits[name].max_rmse_pp);
+      assertFitMatchesSlice(fit.body, slice.body, 2);
+    }
+    // Issue 5, must-show 5: at K = 3 no AR slice of the passive cuff map has an RMSE above 0.3 pp (docs/maps.md:
+    // 0.257 pp with the set's one warm pass, docs/strain.md); the set's summary is the max over the 48 slices served.
+    let worst = 0;
+    for (let i = 0; i < 48; i++) {
+      const f = await call(ctx.base, 'GET', `/api/v1/map-sets/${set.id}/maps/cuff/fit?ar=${-90 + 4 * i}`, t);
+      worst = Math.max(worst, f.body.rmse_pp);
+    }
+    assert.equal(r.body.fits.cuff.max_rmse_pp, worst);
+    assert.ok(worst <= 0.3, `max RMSE per slice of the cuff fit: ${worst} pp`);
+  });
+
+  test('bad fit requests are refused clearly', async () => {
+    const base = `/api/v1/map-sets/${set.id}/maps`;
+    const t = { token: ctx.adminToken };
+    assertError(await call(ctx.base, 'GET', `${base}/Deltoid/fit?ar=-2`, t), 400, 'unknown_element', 'map');
+    assertError(await call(ctx.base, 'GET', `${base}/cuff/fit?ar=120`, t), 400, 'invalid_query', 'ar');
+    assertError(await call(ctx.base, 'GET', `${base}/cuff/fit?ar=abc`, t), 400, 'invalid_query', 'ar');
+    assertError(await call(ctx.base, 'GET', `${base}/cuff/fit?ar=-2&activation=0.1`, t), 400, 'invalid_query', 'activation');
+    assertError(await call(ctx.base, 'GET', `${base}/cuff/fit?ar=-2&format=png`, t), 400, 'invalid_query');
+    assertError(await call(ctx.base, 'GET', `/api/v1/map-sets/999999/maps/cuff/fit`, t), 404, 'not_found');
+    // A row of a set built before sets held fits (its key is not its spec's key under this builder).
+    sql(ctx.dbFile, `INSERT INTO map_sets (model_id, cache_key, kind, spec, status, created_at, directory)
+      SELECT model_id, '${'ab'.repeat(32)}', kind, spec, 'ready', created_at, directory FROM map_sets WHERE id = ${set.id}`);
+    const old = Number(sql(ctx.dbFile, `SELECT id FROM map_sets WHERE cache_key = '${'ab'.repeat(32)}'`));
+    assertError(await call(ctx.base, 'GET', `/api/v1/map-sets/${old}/maps/cuff/fit?ar=-2`, t), 409, 'no_fit');
+    sql(ctx.dbFile, `DELETE FROM map_sets WHERE id = ${old}`);
+  });
+
   test('bad slice requests are refused clearly', async () => {
     const base = `/api/v1/map-sets/${set.id}/maps`;
     const t = { token: ctx.adminToken };
@@ -212,6 +295,13 @@ describe('a patient\'s maps', () => {
     ]);
     assert.deepEqual(mine.body.values, plain.body.values);
     assert.equal(mine.body.patient_id, patient.id);
+    const [myFit, setFit] = await Promise.all([
+      call(ctx.base, 'GET', `/api/v1/patients/${patient.id}/map-set/maps/cuff/fit?ar=-2`, { token: ctx.adminToken }),
+      call(ctx.base, 'GET', `/api/v1/map-sets/${modelSet.id}/maps/cuff/fit?ar=-2`, { token: ctx.adminToken }),
+    ]);
+    assert.equal(myFit.status, 200, myFit.text);
+    assert.equal(myFit.body.patient_id, patient.id);
+    assert.deepEqual(myFit.body.components, setFit.body.components, 'every multiplier 1: the set\'s own fit');
   });
 
   test('a tendon multiplier scales that tendon; cuff is the max of the scaled elements; zones use the patient\'s thresholds', async () => {
@@ -249,6 +339,22 @@ describe('a patient\'s maps', () => {
     assert.equal(cuffZones.body.unsafe_cells, unsafe);
     const png = await getBinary(`/api/v1/patients/${patient.id}/map-set/maps/cuff?ar=-2&format=png`);
     assert.equal(png.type, 'image/png');
+    // The fit of the patient's supraspinatus map is the stored fit with amplitudes, offset and errors × 2, and it
+    // matches the patient's (scaled) slice; the cuff mixes multipliers 2 and 1, so it has no scaled fit.
+    const [mine, stored] = await Promise.all([
+      call(ctx.base, 'GET', `/api/v1/patients/${patient.id}/map-set/maps/supraspinatus/fit?ar=-2`, t),
+      call(ctx.base, 'GET', `/api/v1/map-sets/${modelSet.id}/maps/supraspinatus/fit?ar=-2`, t),
+    ]);
+    assert.equal(mine.status, 200, mine.text);
+    mine.body.components.forEach((c, q) => {
+      const s = stored.body.components[q];
+      assert.equal(c.A, 2 * s.A);
+      assert.deepEqual([c.x0, c.y0, c.sigma_x, c.sigma_y], [s.x0, s.y0, s.sigma_x, s.sigma_y]);
+    });
+    assert.equal(mine.body.offset, 2 * stored.body.offset);
+    assert.equal(mine.body.max_abs_error_pp, 2 * stored.body.max_abs_error_pp);
+    assertFitMatchesSlice(mine.body, ss.body);
+    assertError(await call(ctx.base, 'GET', `/api/v1/patients/${patient.id}/map-set/maps/cuff/fit?ar=-2`, t), 400, 'cuff_needs_elements');
   });
 
   test('patient access rules hold for the maps too', async () => {
@@ -295,8 +401,9 @@ describe('build jobs', () => {
   });
 
   test('one long poll waits at a time; a second is answered at once (the blocking pool stays free)', async () => {
-    // 20 activation levels of one element on the standard grid: a build of a few seconds.
-    const levels = Array.from({ length: 20 }, (_, i) => 0.3 + i / 100);
+    // 6 activation levels of one element on the standard grid: maps in a few seconds, then their fits (6 levels ×
+    // 48 AR slices, greedy: docs/strain.md, "Fits of a set") in about 20 s — well within the long poll's 60 s.
+    const levels = Array.from({ length: 6 }, (_, i) => 0.3 + i / 100);
     const r = await call(ctx.base, 'POST', '/api/v1/map-sets', { token: ctx.adminToken, body: { elements: ['Infraspinatus_S'], activation_levels: levels } });
     assert.equal(r.status, 202, r.text);
     const first = call(ctx.base, 'GET', `/api/v1/map-sets/${r.body.id}?wait=60`, { token: ctx.adminToken });
@@ -324,13 +431,24 @@ describe('build jobs', () => {
     assert.equal(dflt.body.activation, 0.1, 'no activation: the first level');
     assertError(await call(ctx.base, 'GET', `/api/v1/map-sets/${set.id}/maps/Supraspinatus_A?activation=0.5`, t), 400, 'invalid_query', 'activation');
     assertError(await call(ctx.base, 'GET', `/api/v1/map-sets/${set.id}/maps/cuff`, t), 404, 'not_found');
+    // Each level of an active set has its own fit (the nearest level, as for slices).
+    const fitHi = await call(ctx.base, 'GET', `/api/v1/map-sets/${set.id}/maps/Supraspinatus_A/fit?ar=-2&activation=0.28`, t);
+    assert.equal(fitHi.status, 200, fitHi.text);
+    assert.equal(fitHi.body.activation, 0.3);
+    assertFitMatchesSlice(fitHi.body, hi.body, 1);
+    const fitLo = await call(ctx.base, 'GET', `/api/v1/map-sets/${set.id}/maps/Supraspinatus_A/fit?ar=-2`, t);
+    assert.equal(fitLo.body.activation, 0.1);
+    assertFitMatchesSlice(fitLo.body, lo.body, 1);
+    assertError(await call(ctx.base, 'GET', `/api/v1/map-sets/${set.id}/maps/Supraspinatus_A/fit?activation=0.5`, t), 400, 'invalid_query', 'activation');
+    assertError(await call(ctx.base, 'GET', `/api/v1/map-sets/${set.id}/maps/cuff/fit`, t), 404, 'not_found');
   });
 });
 
 describe('restarts', () => {
   test('a server killed mid-build finishes the build after restart; a finished set is found again, not rebuilt', async () => {
-    // 20 activation levels on the standard grid: a build of a few seconds, so the kill lands in the middle of it.
-    const levels = Array.from({ length: 20 }, (_, i) => i / 40);
+    // 8 activation levels on the standard grid: maps in a few seconds and then their fits (tens of seconds), so
+    // the kill lands in the middle of the build.
+    const levels = Array.from({ length: 8 }, (_, i) => i / 40);
     const body = { model_id: generic.id, elements: ['TeresMinor'], activation_levels: levels };
     const r = await call(ctx.base, 'POST', '/api/v1/map-sets', { token: ctx.adminToken, body });
     assert.equal(r.status, 202, r.text);
@@ -339,13 +457,13 @@ describe('restarts', () => {
     await ctx.server.kill();
     const dataDir = ctx.server.dataDir;
     ctx = await bootServer({ dataDir });
-    const { set } = await waitFinal(r.body.id);
+    const { set } = await waitFinal(r.body.id, { timeoutMs: 600_000 });
     assert.equal(set.status, 'ready', JSON.stringify(set));
     const readyAfter = sql(ctx.dbFile, `SELECT id, finished_at FROM map_sets WHERE status = 'ready' AND id != ${r.body.id} ORDER BY id`);
     assert.equal(readyAfter, readyBefore, 'finished sets were not rebuilt (same rows, same finished_at)');
-    const slice = await call(ctx.base, 'GET', `/api/v1/map-sets/${set.id}/maps/TeresMinor?ar=-2&activation=0.25`, { token: ctx.adminToken });
+    const slice = await call(ctx.base, 'GET', `/api/v1/map-sets/${set.id}/maps/TeresMinor?ar=-2&activation=0.15`, { token: ctx.adminToken });
     assert.equal(slice.status, 200);
-    assert.equal(slice.body.activation, 0.25);
+    assert.equal(slice.body.activation, 0.15);
     leftovers.push(dataDir);
   });
 });
