@@ -44,10 +44,12 @@ export const CONTRACT_ENDPOINTS = [
   ['POST', '/api/v1/map-sets/{id}/cancel'],
   ['GET', '/api/v1/map-sets/{id}/maps/{name}'],
   ['GET', '/api/v1/map-sets/{id}/maps/{name}/zones'],
+  ['GET', '/api/v1/map-sets/{id}/maps/{name}/fit'],
   ['GET', '/api/v1/patients/{id}/map-set'],
   ['POST', '/api/v1/patients/{id}/map-set'],
   ['GET', '/api/v1/patients/{id}/map-set/maps/{name}'],
   ['GET', '/api/v1/patients/{id}/map-set/maps/{name}/zones'],
+  ['GET', '/api/v1/patients/{id}/map-set/maps/{name}/fit'],
   ['GET', '/api/v1/audit'],
   ['GET', '/api/v1/models'],
   ['POST', '/api/v1/models'],
@@ -398,7 +400,7 @@ function parseHeaders(text) {
  * The runner's own curl function adds the flags that capture the status, headers and body.
  * Returns { status, bodyText, headers, stderr, exitCode }.
  */
-export function execExample(ex, vars, { timeoutMs = 60000, docVariables = new Set() } = {}) {
+export function execExample(ex, vars, { timeoutMs = 75000, docVariables = new Set() } = {}) {
   const dir = mkdtempSync(path.join(tmpdir(), 'cw-doc-example-'));
   try {
     const bodyFile = path.join(dir, 'body');
@@ -406,7 +408,8 @@ export function execExample(ex, vars, { timeoutMs = 60000, docVariables = new Se
     const script = [
       'set -u',
       // -q must come first: ignore any ~/.curlrc. Our flags come last so that they win.
-      'curl() { command curl -q "$@" --max-time 30 --silent --show-error '
+      // 65 s: a long poll of a map set (?wait= up to 60 s) is answered within it.
+      'curl() { command curl -q "$@" --max-time 65 --silent --show-error '
         + '--output "$CW_DOC_BODY" --dump-header "$CW_DOC_HEADERS" --write-out "%{http_code}"; }',
       ex.command,
     ].join('\n');
