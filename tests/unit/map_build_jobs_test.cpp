@@ -746,3 +746,24 @@ TEST(MapSetCache, NoSetIsCommittedWithoutItsFits) {
   // The fit is read with the map, and the map is the one stored.
   expect_same_bits(*set.map("teres_minor"), direct.map("teres_minor"));
 }
+
+TEST(MapSetBuild, AFitOfSomeLevelsIsStoredAndReadBackButNotOneOfOtherLevels) {
+  std::vector<double> thirteen;
+  for (int l = 0; l < 13; ++l) thirteen.push_back(0.03 * l);
+  const MapSetSpec spec = spec_of({Element::teres_minor}, coarse_grid(), thirteen);
+  const MapBuildResult direct = direct_build(spec);
+  const maps::ScalarMap& m = direct.maps[0];
+  const maps::MapFit fit = expected_fit(m, spec);   // levels 0, 0.06, …, 0.36 (map_set_fit_levels)
+  ASSERT_EQ(fit.activation_levels.size(), 7u);
+  TempDir dir;
+  const std::string path = dir.path() + "/tm.cwmap";
+  maps::write_map_file(path, m, &fit);
+  const maps::MapFileContents back = maps::read_map_file_with_fit(path);
+  ASSERT_TRUE(back.fit.has_value());
+  EXPECT_TRUE(*back.fit == fit);
+  expect_same_bits(back.map, m);
+  // A level the map does not have is refused.
+  maps::MapFit other = fit;
+  other.activation_levels[3] += 0.001;
+  EXPECT_THROW(maps::write_map_file(path, m, &other), maps::MapError);
+}
