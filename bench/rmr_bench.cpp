@@ -3,6 +3,8 @@
 // frame after the first call, which must be 0 (the benchmark fails otherwise: RMR runs in the live session).
 // For scale, the authors' construction — forward dynamics with every actuator off and then with each of the 25 at
 // a unit value — is timed on the same frames (BM_RmrProbingConstruction).
+// The solve (issue 6, must-show 5): FrameSolver on the same frames, warm-started along the motion, and the whole
+// live path (RmrStream::push: build + solve) — median and p99 per frame, solver iterations, outcomes, allocations.
 // Run: build/bench/rmr_bench
 #include <benchmark/benchmark.h>
 
@@ -16,6 +18,8 @@
 #include "cuffwatch/model/osim_reader.hpp"
 #include "cuffwatch/model/static_optimization.hpp"
 #include "cuffwatch/rmr/frame_problem.hpp"
+#include "cuffwatch/rmr/frame_solver.hpp"
+#include "cuffwatch/rmr/rmr_stream.hpp"
 
 #include "allocation_counter.hpp"
 
@@ -83,6 +87,88 @@ void BM_RmrBuildFrame(benchmark::State& state) {
   if (failed != 0) state.SkipWithError("a frame of the abduction was refused");
 }
 BENCHMARK(BM_RmrBuildFrame)->Unit(benchmark::kMicrosecond);
+
+// Per-frame time of one motion pass, frame after frame as a live session runs them. Each benchmark iteration is one
+// frame; at the end of the 1,000 frames the stream starts over (first frame cold again), as a new session would.
+struct FrameTimes {
+  std::vector<double> us;
+  std::size_t frames = 0, solved = 0, retried = 0, kept = 0, iterations = 0;
+  FrameTimes() { us.reserve(1 << 20); }
+  void add(double seconds, const rmr::FrameSolution& s) {
+    if (us.size() < us.capacity()) us.push_back(seconds * 1e6);
+    ++frames, iterations += static_cast<std::size_t>(s.iterations);
+    solved += s.outcome == rmr::SolveOutcome::solved, retried += s.outcome == rmr::SolveOutcome::solved_retry;
+    kept += s.outcome == rmr::SolveOutcome::kept_previous || s.outcome == rmr::SolveOutcome::refused;
+  }
+  void report(benchmark::State& state, long allocations) const {
+    state.counters["median_us"] = percentile(us, 0.5);
+    state.counters["p99_us"] = percentile(us, 0.99);
+    state.counters["max_us"] = *std::max_element(us.begin(), us.end());
+    state.counters["iterations_per_frame"] = static_cast<double>(iterations) / static_cast<double>(std::max<std::size_t>(frames, 1));
+    state.counters["retried_frames"] = static_cast<double>(retried);
+    state.counters["failed_frames"] = static_cast<double>(kept);
+    state.counters["allocations_per_frame"] = static_cast<double>(allocations) / static_cast<double>(std::max<std::size_t>(frames, 1));
+    state.counters["frames"] = static_cast<double>(frames);
+  }
+};
+
+// The solve alone (the frame built outside the timed part): dense SOCP with the cone, warm-started frame to frame.
+void BM_RmrSolveWarm(benchmark::State& state) {
+  const bool cone = state.range(0) != 0;
+  const rmr::RmrModel rmr(scaled());
+  rmr::RmrData data(rmr);
+  rmr::FrameProblem fp(rmr);
+  rmr::FrameSolverOptions so;
+  so.cone = cone;
+  rmr::FrameSolver solver(rmr, so);
+  rmr::FrameSolution sol(rmr);
+  const std::vector<Frame> motion = abduction();
+  const std::vector<model::ExternalForce> brace = load();
+  Eigen::VectorXd previous(rmr.num_muscles()), none;
+  FrameTimes times;
+  std::size_t k = 0;
+  long allocations = 0;
+  for (auto _ : state) {
+    const std::size_t i = k++ % motion.size();
+    if (i == 0) solver.reset();
+    const Frame& f = motion[i];
+    rmr::build_frame(rmr, data, f.q, f.qdot, f.qddot, brace, i == 0 ? none : previous, 0.01, {}, fp);
+    const long before = g_allocations.load();
+    const auto t0 = std::chrono::steady_clock::now();
+    solver.solve(fp, sol);
+    const auto t1 = std::chrono::steady_clock::now();
+    if (k > motion.size()) allocations += g_allocations.load() - before;   // the first pass may size what grows
+    previous = sol.activations;
+    times.add(std::chrono::duration<double>(t1 - t0).count(), sol);
+    benchmark::DoNotOptimize(sol.x.data());
+  }
+  times.report(state, allocations);
+}
+BENCHMARK(BM_RmrSolveWarm)->Arg(1)->Arg(0)->ArgName("cone")->Unit(benchmark::kMicrosecond)->Iterations(3000);
+
+// End to end, what a live session pays per tick: RmrStream::push (build the frame from the model, then solve).
+void BM_RmrStreamEndToEnd(benchmark::State& state) {
+  const rmr::RmrModel rmr(scaled());
+  rmr::RmrStream stream(rmr);
+  const std::vector<Frame> motion = abduction();
+  const std::vector<model::ExternalForce> brace = load();
+  FrameTimes times;
+  std::size_t k = 0;
+  long allocations = 0;
+  for (auto _ : state) {
+    const std::size_t i = k++ % motion.size();
+    if (i == 0) stream.reset();
+    const Frame& f = motion[i];
+    const long before = g_allocations.load();
+    const rmr::StreamFrame& out = stream.push(0.01 * static_cast<double>(i), f.q, f.qdot, f.qddot, brace);
+    if (k > motion.size()) allocations += g_allocations.load() - before;
+    times.add(out.compute_seconds, out.solution);
+    benchmark::DoNotOptimize(out.solution.x.data());
+  }
+  times.report(state, allocations);
+  if (allocations != 0) state.SkipWithError("RmrStream::push allocated on the heap after the first pass");
+}
+BENCHMARK(BM_RmrStreamEndToEnd)->Unit(benchmark::kMicrosecond)->Iterations(3000);
 
 // The authors' way to the same matrices: 26 forward dynamics and joint reactions (x = 0, then each unit column), the
 // muscles' tensions as generalised forces r·T (moment arms and rigid-tendon coefficients computed once per frame, as

@@ -114,6 +114,32 @@ std::vector<double> butterworth3_pass(std::span<const double> x, double dt, doub
   return y;
 }
 
+CausalLowpass3::CausalLowpass3(double dt, double cutoff_hz) : dt_(dt), cutoff_(cutoff_hz) { set_step(dt); }
+
+void CausalLowpass3::set_step(double dt) {
+  const double zeros[4] = {0, 0, 0, 0};
+  check_filter_input(std::span<const double>(zeros, 4), dt, cutoff_, "causal low-pass filter");
+  const Iir3 f = butterworth3(dt, cutoff_);
+  for (int k = 0; k < 4; ++k) a_[k] = f.a[static_cast<std::size_t>(k)], b_[k] = f.b[static_cast<std::size_t>(k)];
+  dt_ = dt;
+}
+
+// A third-order Butterworth's delay at DC is the sum of its normalised poles' 1/|Re|-weighted terms: 2/ωc for
+// 1/((s+1)(s²+s+1)) (1 from the real pole, 1 from the pair).
+double CausalLowpass3::group_delay_seconds() const { return 2.0 / (2.0 * std::numbers::pi * cutoff_); }
+
+double CausalLowpass3::step(double x) {
+  if (!started_) {
+    for (int k = 0; k < 3; ++k) x_[k] = x, y_[k] = x;   // unit DC gain: the steady state of a constant x
+    started_ = true;
+    return x;
+  }
+  const double y = a_[0] * x + a_[1] * x_[0] + a_[2] * x_[1] + a_[3] * x_[2] - b_[1] * y_[0] - b_[2] * y_[1] - b_[3] * y_[2];
+  x_[2] = x_[1], x_[1] = x_[0], x_[0] = x;
+  y_[2] = y_[1], y_[1] = y_[0], y_[0] = y;
+  return y;
+}
+
 std::vector<double> lowpass_iir(std::span<const double> x, double dt, double cutoff_hz) {
   std::vector<double> forward = butterworth3_pass(x, dt, cutoff_hz);
   std::reverse(forward.begin(), forward.end());

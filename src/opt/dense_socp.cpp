@@ -606,9 +606,10 @@ struct DenseSocpSolverAccess {
       // Residuals of the homogeneous embedding.
       H_mul(x, w.hx_);
       const double xhx = x.dot(w.hx_);
-      w.rx_ = w.hx_ + tau * P.g;
-      if (p > 0) w.rx_.noalias() += P.A_eq.transpose() * w.y_;
-      Gt_mul_add(z, w.rx_);
+      w.tmp_n2_.setZero();   // A_eqᵀy + Gᵀz: the constraints' part of stationarity, also its scale below
+      if (p > 0) w.tmp_n2_.noalias() += P.A_eq.transpose() * w.y_;
+      Gt_mul_add(z, w.tmp_n2_);
+      w.rx_ = w.hx_ + tau * P.g + w.tmp_n2_;
       if (p > 0) {
         w.ry_.noalias() = P.A_eq * x;
         w.ry_ -= tau * P.b_eq;
@@ -622,7 +623,11 @@ struct DenseSocpSolverAccess {
       // Convergence, on the unscaled point x/τ, s/τ, y/τ, z/τ.
       const double pres = std::max(p > 0 ? w.ry_.cwiseAbs().maxCoeff() / tau / (1 + b_norm) : 0.0,
                                    m > 0 ? w.rz_.head(m).cwiseAbs().maxCoeff() / tau / (1 + h_norm) : 0.0);
-      const double dres = w.rx_.cwiseAbs().maxCoeff() / tau / (1 + g_norm);
+      // Relative to the largest of its terms (Clarabel's measure): with an active cone whose multiplier is large,
+      // stationarity is a difference of large terms and cannot get below their rounding; relative to 1 + ‖g‖ alone
+      // it stalled near 1e-6 on real RMR frames whose gap and primal residual were at 1e-15.
+      const double dscale = std::max({1.0, g_norm, w.hx_.cwiseAbs().maxCoeff() / tau, w.tmp_n2_.cwiseAbs().maxCoeff() / tau});
+      const double dres = w.rx_.cwiseAbs().maxCoeff() / tau / dscale;
       const double gap = s.head(m).dot(z.head(m)) / (tau * tau);
       const double pobj = (0.5 * xhx / tau + gtx) / tau, dobj = -0.5 * xhx / (tau * tau) - bty_htz / tau;
       const double gap_measure = std::max(gap, std::abs(pobj - dobj));

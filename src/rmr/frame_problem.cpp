@@ -27,8 +27,10 @@ void check_size(const char* what, Index got, Index want) {
     throw RmrError(std::string("build_frame: ") + what + " has " + std::to_string(got) + " entries; expected " + std::to_string(want));
 }
 
-// The authors' addTolerance: b(1 ∓ band) with the sides swapped for negative b, [−band, band] near zero.
-void acceleration_band(const Eigen::VectorXd& b, double band, Eigen::VectorXd& lo, Eigen::VectorXd& hi) {
+}  // namespace
+
+void acceleration_band(const Eigen::Ref<const Eigen::VectorXd>& b, double band, Eigen::Ref<Eigen::VectorXd> lo,
+                       Eigen::Ref<Eigen::VectorXd> hi) {
   for (Index j = 0; j < b.size(); ++j) {
     if (band > 0 && std::abs(b[j]) < band) {
       lo[j] = -band, hi[j] = band;
@@ -38,8 +40,6 @@ void acceleration_band(const Eigen::VectorXd& b, double band, Eigen::VectorXd& l
     }
   }
 }
-
-}  // namespace
 
 std::string_view to_string(FrameStatus s) {
   switch (s) {

@@ -100,6 +100,39 @@ TEST(CoordinateFilter, ZeroPhaseASymmetricPulseStaysSymmetricAndInPlace) {
   EXPECT_GT(lag, mid);
 }
 
+// The live filter is OpenSim's causal pass one sample at a time: identical outputs once both have the same history
+// (a signal whose first three samples are equal, where the batch pass's copied start-up is the steady state).
+TEST(CoordinateFilter, CausalStreamEqualsTheBatchPassAndStartsInItsSteadyState) {
+  const double dt = 0.01;
+  std::vector<double> x(400);
+  for (std::size_t i = 0; i < x.size(); ++i) {
+    const double t = dt * static_cast<double>(i < 3 ? 0 : i);
+    x[i] = 0.4 + 0.3 * std::sin(2 * std::numbers::pi * 1.3 * t) + 0.05 * std::sin(2 * std::numbers::pi * 11 * t);
+  }
+  const std::vector<double> batch = butterworth3_pass(x, dt, 3.0);
+  CausalLowpass3 live(dt, 3.0);
+  for (std::size_t i = 0; i < x.size(); ++i) EXPECT_NEAR(live.step(x[i]), batch[i], 1e-12) << "sample " << i;
+
+  // A constant stream passes unchanged from its first sample (no start-up transient).
+  CausalLowpass3 still(dt, 3.0);
+  for (int i = 0; i < 50; ++i) EXPECT_NEAR(still.step(0.7), 0.7, 1e-12);
+
+  // Its lag at low frequencies is the group delay at DC, 2/(2π·3 Hz) ≈ 106 ms: a slow ramp comes out that late.
+  CausalLowpass3 ramp(dt, 3.0);
+  EXPECT_NEAR(ramp.group_delay_seconds(), 2.0 / (2 * std::numbers::pi * 3.0), 1e-15);
+  double y = 0;
+  for (int i = 0; i <= 300; ++i) y = ramp.step(0.5 * dt * i);
+  EXPECT_NEAR((0.5 * dt * 300 - y) / 0.5, ramp.group_delay_seconds(), 2e-3);   // bilinear warping: within 2 ms
+
+  // Re-designing for another step keeps the history; bad steps and cutoffs are refused.
+  live.set_step(0.02);
+  EXPECT_NEAR(live.dt(), 0.02, 0);
+  EXPECT_TRUE(std::isfinite(live.step(0.4)));
+  EXPECT_THROW(CausalLowpass3(0.2, 3.0), ModelError);    // 3 Hz is above the 2.5 Hz Nyquist frequency of 0.2 s steps
+  EXPECT_THROW(CausalLowpass3(0.0, 3.0), ModelError);
+  EXPECT_THROW(CausalLowpass3(0.01, 0.0), ModelError);
+}
+
 TEST(CoordinateFilter, PaddingReflectsThroughTheEndsKeepingValueAndSlope) {
   const std::vector<double> x{1.0, 2.0, 4.0, 7.0, 11.0};
   const std::vector<double> p = pad_reflected(x, 2);

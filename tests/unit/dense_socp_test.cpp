@@ -17,6 +17,15 @@ using Eigen::MatrixXd;
 
 namespace {
 
+// The solver's default time limit is one 200 Hz tick of wall time (5 ms): right for a live frame, wrong for a test
+// on a loaded CI machine, where a solve may be descheduled for longer. Tests check results, not speed (bench/), so
+// they run without that limit, except where the limit itself is tested.
+DenseSocpOptions untimed() {
+  DenseSocpOptions o;
+  o.max_time = 60.0;
+  return o;
+}
+
 // The same problem as an Nlp: g = [A_eq x; A_in x; per cone ‖Cx + d‖² − (eᵀx + f)², eᵀx + f].
 class SocpNlp : public Nlp {
  public:
@@ -220,7 +229,7 @@ TEST(DenseSocp, RandomQpsMatchIpopt) {
     const DenseSocpProblem p = random_qp(rng, n, ne, ni);
     DenseSocpWorkspace ws(DenseSocpSizes::of(p));
     DenseSocpResult r(ws.sizes());
-    ASSERT_EQ(solve_dense_socp(p, ws, r), DenseSocpStatus::solved) << "trial " << trial << ": " << r.message;
+    ASSERT_EQ(solve_dense_socp(p, ws, r, untimed()), DenseSocpStatus::solved) << "trial " << trial << ": " << r.message;
     expect_matches_ipopt(p, r, ipopt_reference(p), &max_dx, &max_df);
     EXPECT_LT(stationarity(p, r), 1e-7) << "trial " << trial;
     EXPECT_GE(r.z_lower.minCoeff(), 0);
@@ -243,7 +252,7 @@ TEST(DenseSocp, ActiveConeMatchesIpopt) {
     DenseSocpProblem p = random_qp(rng, n, trial % 3, trial % 2, &xf);
     DenseSocpWorkspace free_ws(DenseSocpSizes::of(p));
     DenseSocpResult free_r(free_ws.sizes());
-    ASSERT_EQ(solve_dense_socp(p, free_ws, free_r), DenseSocpStatus::solved) << free_r.message;
+    ASSERT_EQ(solve_dense_socp(p, free_ws, free_r, untimed()), DenseSocpStatus::solved) << free_r.message;
     SecondOrderCone c;
     c.C = MatrixXd::NullaryExpr(2, n, [&] { return u(rng); });
     c.d = -c.C * xf;   // ‖C xf + d‖ = 0
@@ -255,7 +264,7 @@ TEST(DenseSocp, ActiveConeMatchesIpopt) {
     p.cones.push_back(c);
     DenseSocpWorkspace ws(DenseSocpSizes::of(p));
     DenseSocpResult r(ws.sizes());
-    solve_dense_socp(p, ws, r);
+    solve_dense_socp(p, ws, r, untimed());
     ASSERT_TRUE(r.converged()) << "trial " << trial << ": " << r.message;
     acceptable += r.status == DenseSocpStatus::acceptable;
     EXPECT_NEAR(cone_slack(p.cones[0], r.x), 0, 1e-7) << "trial " << trial;   // active
@@ -276,8 +285,8 @@ TEST(DenseSocp, RmrShapedFrameMatchesIpoptWithTheConeActive) {
     shape.frame(0.3, shape.a_true, p);
     DenseSocpWorkspace free_ws(DenseSocpSizes::of(free_p)), ws(DenseSocpSizes::of(p));
     DenseSocpResult free_r(free_ws.sizes()), r(ws.sizes());
-    ASSERT_EQ(solve_dense_socp(free_p, free_ws, free_r), DenseSocpStatus::solved) << free_r.message;
-    solve_dense_socp(p, ws, r);
+    ASSERT_EQ(solve_dense_socp(free_p, free_ws, free_r, untimed()), DenseSocpStatus::solved) << free_r.message;
+    solve_dense_socp(p, ws, r, untimed());
     ASSERT_TRUE(r.converged()) << r.message;
     EXPECT_LT(cone_slack(p.cones[0], free_r.x), 0) << "seed " << seed << ": the cone should bind";
     EXPECT_NEAR(cone_slack(p.cones[0], r.x), 0, 1e-6) << "seed " << seed;
@@ -298,7 +307,7 @@ TEST(DenseSocp, FixedVariableMatchesIpopt) {
   p.lb[3] = p.ub[3] = xf[3];
   DenseSocpWorkspace ws(DenseSocpSizes::of(p));
   DenseSocpResult r(ws.sizes());
-  solve_dense_socp(p, ws, r);
+  solve_dense_socp(p, ws, r, untimed());
   ASSERT_TRUE(r.converged()) << to_string(r.status) << ": " << r.message;
   EXPECT_NEAR(r.x[3], xf[3], 1e-8);
   double max_dx = 0, max_df = 0;
@@ -316,7 +325,7 @@ TEST(DenseSocp, ContradictoryEqualitiesAreInfeasible) {
   p.lb = Vector::Constant(3, -10), p.ub = Vector::Constant(3, 10);
   DenseSocpWorkspace ws(DenseSocpSizes::of(p));
   DenseSocpResult r(ws.sizes());
-  EXPECT_EQ(solve_dense_socp(p, ws, r), DenseSocpStatus::infeasible) << to_string(r.status) << ": " << r.message;
+  EXPECT_EQ(solve_dense_socp(p, ws, r, untimed()), DenseSocpStatus::infeasible) << to_string(r.status) << ": " << r.message;
   EXPECT_TRUE(r.x.allFinite());
   // The Farkas certificate, normalised: A_eqᵀy − z_lower + z_upper = 0 with b_eqᵀy − lbᵀz_lower + ubᵀz_upper = −1.
   EXPECT_NEAR(p.b_eq.dot(r.y_eq) - p.lb.dot(r.z_lower) + p.ub.dot(r.z_upper), -1, 1e-6);
@@ -333,7 +342,7 @@ TEST(DenseSocpInfeasible, ConeOutOfReachOfTheBoundsIsInfeasible) {
   p.cones.push_back({MatrixXd::Identity(2, 2), Eigen::Vector2d(-5, -5), Vector::Zero(2), 1.0});
   DenseSocpWorkspace ws(DenseSocpSizes::of(p));
   DenseSocpResult r(ws.sizes());
-  EXPECT_EQ(solve_dense_socp(p, ws, r), DenseSocpStatus::infeasible) << to_string(r.status) << ": " << r.message;
+  EXPECT_EQ(solve_dense_socp(p, ws, r, untimed()), DenseSocpStatus::infeasible) << to_string(r.status) << ": " << r.message;
   EXPECT_TRUE(r.x.allFinite() && r.u_cones.allFinite() && r.z_lower.allFinite() && r.z_upper.allFinite());
   EXPECT_LT(r.iterations, 50);
   // An RMR frame whose cone cannot be met: every muscle pulls 60° off the axis to the same side, so their
@@ -344,7 +353,7 @@ TEST(DenseSocpInfeasible, ConeOutOfReachOfTheBoundsIsInfeasible) {
   shape.frame(0.3, shape.a_true, q);
   DenseSocpWorkspace wq(DenseSocpSizes::of(q));
   DenseSocpResult rq(wq.sizes());
-  EXPECT_EQ(solve_dense_socp(q, wq, rq), DenseSocpStatus::infeasible) << to_string(rq.status) << ": " << rq.message;
+  EXPECT_EQ(solve_dense_socp(q, wq, rq, untimed()), DenseSocpStatus::infeasible) << to_string(rq.status) << ": " << rq.message;
   EXPECT_TRUE(rq.x.allFinite());
 }
 
@@ -356,7 +365,7 @@ TEST(DenseSocp, UnboundedObjectiveIsDualInfeasible) {
   p.lb = Eigen::Vector2d(-infinity, 0), p.ub = Vector::Constant(2, infinity);
   DenseSocpWorkspace ws(DenseSocpSizes::of(p));
   DenseSocpResult r(ws.sizes());
-  EXPECT_EQ(solve_dense_socp(p, ws, r), DenseSocpStatus::dual_infeasible) << to_string(r.status) << ": " << r.message;
+  EXPECT_EQ(solve_dense_socp(p, ws, r, untimed()), DenseSocpStatus::dual_infeasible) << to_string(r.status) << ": " << r.message;
   EXPECT_GT(r.x[1], 0);   // the ray
 }
 
@@ -368,15 +377,15 @@ TEST(DenseSocp, WarmStartFromThePreviousFrameTakesFewerIterations) {
   shape.frame(0.0, shape.a_true, p);
   DenseSocpWorkspace ws(DenseSocpSizes::of(p));
   DenseSocpResult prev(ws.sizes()), cold(ws.sizes()), warm(ws.sizes());
-  solve_dense_socp(p, ws, prev);
+  solve_dense_socp(p, ws, prev, untimed());
   ASSERT_TRUE(prev.converged()) << prev.message;
   int cold_total = 0, warm_total = 0;
   Vector a_prev = prev.x.head(RmrShape::muscles);
   for (int k = 1; k <= 20; ++k) {
     shape.frame(0.01 * k, a_prev, p);
-    solve_dense_socp(p, ws, cold);
+    solve_dense_socp(p, ws, cold, untimed());
     ASSERT_TRUE(cold.converged()) << cold.message;
-    solve_dense_socp(p, ws, warm, {}, {&prev});
+    solve_dense_socp(p, ws, warm, untimed(), {&prev});
     ASSERT_TRUE(warm.converged()) << warm.message;
     EXPECT_LT((warm.x - cold.x).cwiseAbs().maxCoeff(), 1e-6) << "frame " << k;
     cold_total += cold.iterations, warm_total += warm.iterations;
@@ -424,10 +433,10 @@ TEST(DenseSocp, BadInputIsInvalidProblemNamingTheField) {
   expect_invalid(good, "options.tolerance_feasibility", o);
   DenseSocpResult bad_prev(ws.sizes());
   bad_prev.x[7] = NAN;
-  EXPECT_EQ(solve_dense_socp(good, ws, r, {}, {&bad_prev}), DenseSocpStatus::invalid_problem);
+  EXPECT_EQ(solve_dense_socp(good, ws, r, untimed(), {&bad_prev}), DenseSocpStatus::invalid_problem);
   EXPECT_NE(r.message.find("warm_start.previous->x[7]"), std::string::npos) << r.message;
   // And the good problem still solves in the same workspace.
-  EXPECT_EQ(solve_dense_socp(good, ws, r), DenseSocpStatus::solved) << r.message;
+  EXPECT_EQ(solve_dense_socp(good, ws, r, untimed()), DenseSocpStatus::solved) << r.message;
 }
 
 TEST(DenseSocp, IterationAndTimeLimitsStopTheSolve) {
@@ -436,7 +445,7 @@ TEST(DenseSocp, IterationAndTimeLimitsStopTheSolve) {
   shape.frame(0.1, shape.a_true, p);
   DenseSocpWorkspace ws(DenseSocpSizes::of(p));
   DenseSocpResult r(ws.sizes());
-  DenseSocpOptions o;
+  DenseSocpOptions o = untimed();
   o.max_iterations = 2;
   EXPECT_EQ(solve_dense_socp(p, ws, r, o), DenseSocpStatus::max_iterations);
   EXPECT_EQ(r.iterations, 2);

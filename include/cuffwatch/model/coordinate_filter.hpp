@@ -21,6 +21,29 @@ std::vector<double> pad_reflected(std::span<const double> x, std::size_t pad);
 // recursion starts at the fourth sample.
 std::vector<double> butterworth3_pass(std::span<const double> x, double dt, double cutoff_hz);
 
+// That filter one sample at a time, for live streams (no look-ahead): the same coefficients as butterworth3_pass
+// for the step dt. Its lag at low frequencies (the group delay at DC) is 2/(2π·cutoff): 106 ms at 3 Hz. Unlike
+// OpenSim's batch pass it starts in the steady state of its first input (a constant stream passes unchanged), so
+// the first outputs carry no transient. ModelError for dt ≤ 0, a cutoff ≤ 0 or at/above Nyquist.
+class CausalLowpass3 {
+ public:
+  CausalLowpass3(double dt, double cutoff_hz);
+  double dt() const { return dt_; }
+  double cutoff_hz() const { return cutoff_; }
+  double group_delay_seconds() const;   // at DC
+  // The next output for input x (finite). The first call sets the steady state.
+  double step(double x);
+  // Re-designs the filter for a new time step, keeping its history (a stream whose rate drifts). ModelError as above.
+  void set_step(double dt);
+  void reset() { started_ = false; }
+
+ private:
+  double dt_, cutoff_;
+  double a_[4]{}, b_[4]{};
+  double x_[3]{}, y_[3]{};   // the last three inputs and outputs, newest first
+  bool started_ = false;
+};
+
 // Signal::LowpassIIR: that pass forward, then again over the reversed result — zero phase, magnitude |H|^2, so
 // 1/2 (-6 dB) at the cutoff. dt > 0, 0 < cutoff < Nyquist (1/(2 dt)), at least 4 finite samples; otherwise
 // ModelError (OpenSim instead moves a cutoff at or above Nyquist to 0.49 fs with a warning).

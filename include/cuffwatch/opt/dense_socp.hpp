@@ -107,7 +107,7 @@ struct DenseSocpResult {
 
   double objective = 0;       // ½ xᵀHx + gᵀx at x
   double primal_residual = 0; // max over groups of ‖violation‖∞ / (1 + ‖rhs‖∞), at x (cones: by their slack)
-  double dual_residual = 0;   // ‖stationarity‖∞ / (1 + ‖g‖∞), with the multipliers below
+  double dual_residual = 0;   // ‖stationarity‖∞ / max(1, ‖g‖∞, ‖Hx‖∞, ‖A_eqᵀy + Gᵀz‖∞), with the multipliers below
   double gap = 0;             // sᵀz: complementarity left at the final iterate
 
   Vector x;                   // n

@@ -104,6 +104,11 @@ struct RmrData {
   Eigen::Matrix<double, 3, Eigen::Dynamic> reaction_rate;   // nf: ∂(force on the child)/∂q̈_free
 };
 
+// The authors' addTolerance (utilsRMRsolver.py): [b(1 − band), b(1 + band)] per row, sides swapped for b < 0, and
+// [−band, band] (absolute) where |b| < band; band 0 gives lo = hi = b. Writes lo and hi (sized like b).
+void acceleration_band(const Eigen::Ref<const Eigen::VectorXd>& b, double band, Eigen::Ref<Eigen::VectorXd> lo,
+                       Eigen::Ref<Eigen::VectorXd> hi);
+
 // Builds the frame at free coordinates q, speeds qdot, accelerations qddot (nf each, RmrModel::free_coordinates
 // order; radians), external forces (e.g. the robot's brace; may be empty), the previous frame's activations (nm,
 // or empty for a first frame: bounds [minimum_activation, 1]) and the time step dt (s; used only with previous
