@@ -169,6 +169,8 @@ def main():
         "agreement": args.agreement,
         "beyond_agreement": beyond,
         "time_ratio_scipy_to_ours": (total / ours_total) if ours_total > 0 else None,
+        "median_time_ratio_scipy_to_ours": (statistics.median(seconds) / statistics.median(ours_seconds))
+        if seconds and ours_seconds and statistics.median(ours_seconds) > 0 else None,
         "settings": {"method": "SLSQP", "ftol": args.ftol, "maxiter": args.maxiter, "eps": args.eps},
     }
     text = json.dumps(summary, indent=2)
