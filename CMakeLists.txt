@@ -69,6 +69,13 @@ target_compile_definitions(cuffwatch_core PRIVATE CUFFWATCH_SOURCE_DIR="${CMAKE_
 # instructions (errno is never read). No -march: the binary must run on any x86-64 (the fan's loops carry
 # target_clones for AVX2, chosen at load time).
 set_source_files_properties(src/model/wrap_ellipsoid.cpp PROPERTIES COMPILE_OPTIONS "-O3;-fno-math-errno")
+# The wraps' dual numbers (Eigen's AutoDiff, 6 derivatives) are small inline functions that GCC's default growth
+# limits leave as calls in these large functions (a quarter of the moment-arm time); larger limits inline them.
+# Same operations, same numbers.
+set(CW_WRAP_INLINING "--param=inline-unit-growth=400;--param=large-function-growth=400;--param=max-inline-insns-single=2000;--param=max-inline-insns-auto=200")
+set_property(SOURCE src/model/wrap_ellipsoid.cpp APPEND PROPERTY COMPILE_OPTIONS ${CW_WRAP_INLINING})
+set_property(SOURCE src/model/wrap_cylinder.cpp src/model/wrap_sphere.cpp src/model/geometry_path.cpp PROPERTY COMPILE_OPTIONS
+             ${CW_WRAP_INLINING})
 
 # ---- the server ---------------------------------------------------------------------------------
 file(GLOB_RECURSE CW_SERVER_SOURCES CONFIGURE_DEPENDS server/*.cpp)

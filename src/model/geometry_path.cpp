@@ -60,33 +60,41 @@ WrapResult values_of(const BasicWrapResult<WrapDual>& w) {
   return v;
 }
 
+// In ground coordinates the wrap's derivatives are four 3×3 blocks per tangent point, ∂t/∂(p1, p2) = R·∂r/∂x·Rᵀ,
+// and two gradients of the surface length, R·∂L/∂x; dp/dq enters as the end nodes' Jacobians less the wrap body's
+// own motion of those points. Columns where neither end moves relative to the wrap body add nothing.
 void differentiate_wrap(const Model& model, Data& d, const WrapObject& wo, const BasicWrapResult<WrapDual>& wr,
                         const Transform& ground_wrap, const PathNode& n1, const PathNode& n2, const Eigen::VectorXd& q, PathNode& t1,
                         PathNode& t2, int wrap_index) {
   const Mat3 R = ground_wrap.linear();
   const auto nq = static_cast<Eigen::Index>(q.size());
-  // Column by column with fixed-size temporaries, so that nothing here touches the heap (live ticks call this).
-  Jacobian& fixed1 = d.point_jacobian_a;
-  Jacobian& fixed2 = d.point_jacobian_b;
-  body_point_jacobian(model, d, wo.body, n1.ground, q, fixed1);
-  body_point_jacobian(model, d, wo.body, n2.ground, q, fixed2);
-  const Jacobian& node1 = d.node_jacobians[static_cast<std::size_t>(n1.slot)];
-  const Jacobian& node2 = d.node_jacobians[static_cast<std::size_t>(n2.slot)];
   Eigen::Matrix<double, 3, 6> dr1, dr2;
   for (int i = 0; i < 3; ++i) dr1.row(i) = wr.r1[i].derivatives().transpose(), dr2.row(i) = wr.r2[i].derivatives().transpose();
   const Eigen::Matrix<double, 6, 1> dlen = wr.length.derivatives();
+  const Mat3 a1 = R * dr1.leftCols<3>() * R.transpose(), b1 = R * dr1.rightCols<3>() * R.transpose();
+  const Mat3 a2 = R * dr2.leftCols<3>() * R.transpose(), b2 = R * dr2.rightCols<3>() * R.transpose();
+  const Vec3 ga = R * dlen.head<3>(), gb = R * dlen.tail<3>();
+  // Column by column with fixed-size temporaries, so that nothing here touches the heap (live ticks call this).
+  Jacobian& rel1 = d.point_jacobian_a;
+  Jacobian& rel2 = d.point_jacobian_b;
+  body_point_jacobian(model, d, wo.body, n1.ground, q, rel1);
+  body_point_jacobian(model, d, wo.body, n2.ground, q, rel2);
+  const Jacobian& node1 = d.node_jacobians[static_cast<std::size_t>(n1.slot)];
+  const Jacobian& node2 = d.node_jacobians[static_cast<std::size_t>(n2.slot)];
   Jacobian& j1 = d.node_jacobians[static_cast<std::size_t>(t1.slot)];
   body_point_jacobian(model, d, wo.body, t1.ground, q, j1);
   Jacobian& j2 = d.node_jacobians[static_cast<std::size_t>(t2.slot)];
   body_point_jacobian(model, d, wo.body, t2.ground, q, j2);
   Eigen::RowVectorXd& arc = d.arc_gradients[static_cast<std::size_t>(wrap_index)];
   for (Eigen::Index c = 0; c < nq; ++c) {
-    Eigen::Matrix<double, 6, 1> in;   // d(segment ends in the wrap frame)/dq_c
-    in.head<3>() = R.transpose() * Vec3(node1.col(c) - fixed1.col(c));
-    in.tail<3>() = R.transpose() * Vec3(node2.col(c) - fixed2.col(c));
-    j1.col(c) += R * Vec3(dr1 * in);
-    j2.col(c) += R * Vec3(dr2 * in);
-    arc[c] = dlen.dot(in);
+    const Vec3 in1 = node1.col(c) - rel1.col(c), in2 = node2.col(c) - rel2.col(c);   // d(segment ends)/dq_c, relative
+    if (in1.isZero(0.0) && in2.isZero(0.0)) {
+      arc[c] = 0.0;
+      continue;
+    }
+    j1.col(c) += a1 * in1 + b1 * in2;
+    j2.col(c) += a2 * in1 + b2 * in2;
+    arc[c] = ga.dot(in1) + gb.dot(in2);
   }
 }
 
@@ -143,32 +151,37 @@ int build_path(const Model& model, const Data& data, const GeometryPath& path, c
       const Transform wrap_ground = ground_wrap.inverse();
       WrapResult best;
       BasicWrapResult<WrapDual> best_with_derivatives;
+      Vec3 best_x1, best_x2;
       int best_after = -1;
       double least_increase = std::numeric_limits<double>::infinity();
+      // In derivative mode an ellipsoid or cylinder candidate is evaluated once, with dual numbers (their values are
+      // the same numbers; most are taken, and the ellipsoid's fan makes a second evaluation dear). Sphere
+      // candidates mostly miss: they run in plain numbers, and only the one chosen once more with duals.
+      const bool dual_candidates = derivatives && wo.shape != WrapShape::sphere;
       for (int a = start; a < end; ++a) {
         const PathNode &n1 = nodes[static_cast<std::size_t>(a)], &n2 = nodes[static_cast<std::size_t>(a + 1)];
         if (n1.wrap_object >= 0 && n1.wrap_object == n2.wrap_object) continue;
         const Vec3 x1 = wrap_ground * n1.ground, x2 = wrap_ground * n2.ground;
-        // In derivative mode every candidate is evaluated once, with dual numbers (their values are the same numbers).
         BasicWrapResult<WrapDual> wd;
-        if (derivatives) wd = wrap_segment_with_derivatives(wo, pw, x1, x2, wraps == 1);
-        const WrapResult wr = derivatives ? values_of(wd) : wrap_segment<double>(wo, pw, x1, x2, wraps == 1);
+        if (dual_candidates) wd = wrap_segment_with_derivatives(wo, pw, x1, x2, wraps == 1);
+        const WrapResult wr = dual_candidates ? values_of(wd) : wrap_segment<double>(wo, pw, x1, x2, wraps == 1);
         if (i < 2) result[static_cast<std::size_t>(i)] = wr.code;
         if (wr.code == WrapCode::mandatory && wr.valid) {
-          best = wr, best_after = a;
-          if (derivatives) best_with_derivatives = wd;
+          best = wr, best_after = a, best_x1 = x1, best_x2 = x2;
+          if (dual_candidates) best_with_derivatives = wd;
           break;
         }
         if (wr.code == WrapCode::wrapped && wr.valid) {
           const double increase = (n1.ground - ground_wrap * wr.r1).norm() + wr.length + (ground_wrap * wr.r2 - n2.ground).norm() -
                                   (n1.ground - n2.ground).norm();
           if (increase < least_increase) {
-            best = wr, best_after = a, least_increase = increase;
-            if (derivatives) best_with_derivatives = wd;
+            best = wr, best_after = a, least_increase = increase, best_x1 = x1, best_x2 = x2;
+            if (dual_candidates) best_with_derivatives = wd;
           }
         }
       }
       if (best_after < 0) continue;
+      if (derivatives && !dual_candidates) best_with_derivatives = wrap_segment_with_derivatives(wo, pw, best_x1, best_x2, wraps == 1);
       PathNode t1, t2;
       t1.body = t2.body = wo.body;
       t1.local = wo.pose * best.r1;
