@@ -184,10 +184,29 @@ bool closest_point(const WrapVec3<S>& s, const WrapVec3<S>& p, int axis, WrapVec
   double tv = 0;
   if (!ellipsoid_parameter(scalar_value(a), scalar_value(b), scalar_value(c), scalar_value(u), scalar_value(v), scalar_value(w), tv))
     return false;
-  S t(tv), dF;
-  const S F = eberly_polynomial<S>(t, a, b, c, u, v, w, dF);
-  t -= F / dF;
-  out = V(a * a * u / (t + a * a), b * b * v / (t + b * b), c * c * w / (t + c * c));
+  if constexpr (std::is_same_v<S, WrapDual>) {
+    // The step's derivative in closed form (the semi-axes are constants): with F_u = −2a²u·Q²R² and
+    // F'_u = −4a²u·QR(Q+R) (likewise for v, w), d(F/F') = (F_p·F' − F·F'_p)/F'²·dp.
+    const double av = a.value(), bv = b.value(), cv = c.value(), uv = u.value(), vv = v.value(), wv = w.value();
+    double dF;
+    const double F = eberly_polynomial<double>(tv, av, bv, cv, uv, vv, wv, dF);
+    const double t = tv - F / dF;
+    const double P = tv + av * av, Q = tv + bv * bv, R = tv + cv * cv;
+    const double Fp[3] = {-2 * av * av * uv * Q * Q * R * R, -2 * bv * bv * vv * P * P * R * R, -2 * cv * cv * wv * P * P * Q * Q};
+    const double dFp[3] = {-4 * av * av * uv * Q * R * (Q + R), -4 * bv * bv * vv * P * R * (P + R), -4 * cv * cv * wv * P * Q * (P + Q)};
+    Eigen::Matrix<double, 6, 1> dt = Eigen::Matrix<double, 6, 1>::Zero();
+    for (int i = 0; i < 3; ++i) dt -= ((Fp[i] * dF - F * dFp[i]) / (dF * dF)) * p[i].derivatives();
+    const double a2[3] = {av * av, bv * bv, cv * cv}, q[3] = {uv, vv, wv};
+    for (int i = 0; i < 3; ++i) {
+      const double inv = 1 / (t + a2[i]);
+      out[i] = WrapDual(a2[i] * q[i] / (t + a2[i]), (a2[i] * inv) * p[i].derivatives() - (a2[i] * q[i] * inv * inv) * dt);
+    }
+  } else {
+    S t(tv), dF;
+    const S F = eberly_polynomial<S>(t, a, b, c, u, v, w, dF);
+    t -= F / dF;
+    out = V(a * a * u / (t + a * a), b * b * v / (t + b * b), c * c * w / (t + c * c));
+  }
   return true;
 }
 
@@ -319,14 +338,13 @@ inline D4 splat(double x) { return D4{x, x, x, x}; }
   roots.status.fill(kFanNone);
   D4 h0 = splat(0.0), h1 = h0, h2 = h0, h3 = h0, known = h0;   // per lane: the last roots, newest first; how many
   const D4 zero = splat(0.0);
+  // Lane state stays in registers: the lanes are built and updated with vector operations (writing one lane of a
+  // vector and then reading it whole would stall on the store).
+  const D4 lane_first = D4{0.0, 1.0 * run, 2.0 * run, 3.0 * run};
   for (int step = 0; step < run; ++step) {
-    D4 tau;
-    M4 in_run;
-    for (int l = 0; l < kLanes; ++l) {
-      const int i = l * run + step;
-      in_run[l] = i < kFanCount ? -1 : 0;
-      tau[l] = kFanTau[static_cast<std::size_t>(i < kFanCount ? i : 0)];
-    }
+    const D4 index = lane_first + static_cast<double>(step);   // the samples' table indices (exact in doubles)
+    const M4 in_run = index < static_cast<double>(kFanCount);
+    const D4 tau = (index + 1.0) / static_cast<double>(kFanSamples);   // = kFanTau (the same division)
     D4 q[3];
     M4 on_plane = M4{0, 0, 0, 0};
     for (int i = 0; i < 3; ++i) {
@@ -369,6 +387,10 @@ inline D4 splat(double x) { return D4{x, x, x, x}; }
       const M4 finished = done | ~newton;
       if ((finished[0] & finished[1] & finished[2] & finished[3]) != 0) break;
     }
+    const M4 solved = newton & done;
+    h3 = solved ? h2 : h3, h2 = solved ? h1 : h2, h1 = solved ? h0 : h1, h0 = solved ? t : h0;
+    const D4 more = known + 1.0;
+    known = solved ? (more < 4.0 ? more : splat(4.0)) : newton ? zero : known;
     for (int l = 0; l < kLanes; ++l) {
       const int i = l * run + step;
       if (i >= kFanCount) continue;
@@ -378,15 +400,12 @@ inline D4 splat(double x) { return D4{x, x, x, x}; }
         continue;
       }
       if (done[l]) {
-        h3[l] = h2[l], h2[l] = h1[l], h1[l] = h0[l], h0[l] = t[l];
-        known[l] = std::min(known[l] + 1, 4.0);
         roots.t[ii] = t[l];
         roots.status[ii] = kFanSolved;
         roots.solved[ii] = roots.counts[ii] = 1;
         continue;
       }
       // OpenSim's own (cold, Eberly) iteration decides.
-      known[l] = 0;
       const double x = q[0][l], y = q[1][l], z = q[2][l];
       double root = 0;
       if (ellipsoid_parameter(sv[0], sv[1], sv[2], x, y, z, root)) {
@@ -579,19 +598,24 @@ void tangent_point(const S& pe, WrapVec3<S>& r, const WrapVec3<S>& p, const Wrap
     if (!(tangent_residuals<double>(trial, pv, a2, vsv, vs4v).squaredNorm() < e.squaredNorm())) break;
     x = trial;
   }
-  V4 xs;
-  for (int i = 0; i < 4; ++i) xs[i] = S(x[i]);
-  const WrapVec3<S> a2s = s.cwiseProduct(s);
-  const V4 e = tangent_residuals<S>(xs, p, a2s, vs, vs4);
   if constexpr (std::is_same_v<S, WrapDual>) {
     // The same step with the Jacobian in plain numbers: at the root the step's derivative is −J⁻¹·∂e/∂(inputs)
     // (the implicit function theorem; J's own derivative multiplies the residual, which is at rounding level).
+    // With x held, only e₀ = vs·r + vs₄ and e₃ = n·p + x₃ depend on the inputs (s is a constant).
     const Eigen::PartialPivLU<Eigen::Matrix4d> lu(tangent_jacobian<double>(x, pv, a2, vsv).transpose());
-    Eigen::Matrix<double, 4, 7> rhs;   // value and six derivatives of e
-    for (int i = 0; i < 4; ++i) rhs(i, 0) = e[i].value(), rhs.row(i).tail<6>() = e[i].derivatives().transpose();
+    Eigen::Matrix<double, 4, 7> rhs = Eigen::Matrix<double, 4, 7>::Zero();   // value and six derivatives of e
+    rhs.col(0) = tangent_residuals<double>(x, pv, a2, vsv, vs4v);
+    Eigen::Matrix<double, 6, 1> de0 = vs4.derivatives(), de3 = Eigen::Matrix<double, 6, 1>::Zero();
+    for (int i = 0; i < 3; ++i) de0 += x[i] * vs[i].derivatives(), de3 += (2.0 * x[i] / a2[i]) * p[i].derivatives();
+    rhs.row(0).tail<6>() = de0.transpose();
+    rhs.row(3).tail<6>() = de3.transpose();
     const Eigen::Matrix<double, 4, 7> step = lu.solve(rhs);
     for (int i = 0; i < 3; ++i) r[i] = WrapDual(x[i] - step(i, 0), -step.row(i).tail<6>().transpose());
   } else {
+    V4 xs;
+    for (int i = 0; i < 4; ++i) xs[i] = S(x[i]);
+    const WrapVec3<S> a2s = s.cwiseProduct(s);
+    const V4 e = tangent_residuals<S>(xs, p, a2s, vs, vs4);
     const Eigen::Matrix<S, 4, 4> Jt = tangent_jacobian<S>(xs, p, a2s, vs).transpose();
     xs -= Jt.inverse() * e;
     r = xs.template head<3>();
