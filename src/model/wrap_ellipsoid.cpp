@@ -240,7 +240,13 @@ void damped_tangent_point(Eigen::Vector4d& x, const Vec3& p, const Vec3& a2, con
   for (int outer = 0; ssq > 1e-8 && outer < 50; ++outer) {
     const Vec3 rr = x.head<3>();
     const double pc = unit<double>(Vec3(p - rr)).dot(unit<double>(p));
-    const double dd = pc > 0.1 ? 1 - std::pow(pc, 100) : 1.0;
+    double pc100 = pc * pc;   // pc¹⁰⁰ = pc⁶⁴·pc³²·pc⁴ by squaring (std::pow is a library call; the iteration only
+    pc100 *= pc100;           // needs the damping roughly: the Newton polish below makes the result independent of it)
+    const double pc4 = pc100;
+    for (int k = 0; k < 3; ++k) pc100 *= pc100;   // pc³²
+    const double pc32 = pc100;
+    pc100 = pc32 * pc32 * pc32 * pc4;
+    const double dd = pc > 0.1 ? 1 - pc100 : 1.0;
     const Eigen::Matrix4d J = tangent_jacobian<double>(x, p, a2, vs);
     const Eigen::Vector4d g = -J * e;
     Eigen::Matrix4d H = J * J.transpose();
@@ -490,10 +496,12 @@ struct FanGroup {
     const D4 inv_g2inv = 1 / (g2inv + (1 - solved));   // (unsolved: g2inv = 0 and v = 0)
     D4 pv[3], dt[3];
     for (int i = 0; i < 3; ++i) pv[i] = (v[i] - e[i] * ev) * g.inv_n, dt[i] = v[i] * inv_g2inv;
+    // ∂e/∂q = diag(scale) − e·(e∘scale)ᵀ − pv·dtᵀ (scale = α − 1 over n): the identity's part only on the diagonal.
     for (int j = 0; j < 3; ++j) {
-      const D4 scale = g.inv_n * alpha_1[j];
+      const D4 scale = g.inv_n * alpha_1[j], es = e[j] * scale;
       for (int i = 0; i < 3; ++i) {
-        const D4 de = ((i == j ? 1.0 : 0.0) - e[i] * e[j]) * scale - pv[i] * dt[j];
+        D4 de = -(e[i] * es) - pv[i] * dt[j];
+        if (i == j) de += scale;
         acc_all[i][j] += de;
         acc_tau[i][j] += tau * de;
       }
@@ -593,7 +601,7 @@ void tangent_point(const S& pe, WrapVec3<S>& r, const WrapVec3<S>& p, const Wrap
   for (int k = 0; k < 8; ++k) {
     const Eigen::Vector4d e = tangent_residuals<double>(x, pv, a2, vsv, vs4v);
     if (e.squaredNorm() < 1e-28) break;
-    const Eigen::Vector4d step = tangent_jacobian<double>(x, pv, a2, vsv).transpose().partialPivLu().solve(e);
+    const Eigen::Vector4d step = tangent_jacobian<double>(x, pv, a2, vsv).transpose().inverse() * e;   // (4×4: closed form)
     const Eigen::Vector4d trial = x - step;
     if (!(tangent_residuals<double>(trial, pv, a2, vsv, vs4v).squaredNorm() < e.squaredNorm())) break;
     x = trial;
@@ -602,14 +610,14 @@ void tangent_point(const S& pe, WrapVec3<S>& r, const WrapVec3<S>& p, const Wrap
     // The same step with the Jacobian in plain numbers: at the root the step's derivative is −J⁻¹·∂e/∂(inputs)
     // (the implicit function theorem; J's own derivative multiplies the residual, which is at rounding level).
     // With x held, only e₀ = vs·r + vs₄ and e₃ = n·p + x₃ depend on the inputs (s is a constant).
-    const Eigen::PartialPivLU<Eigen::Matrix4d> lu(tangent_jacobian<double>(x, pv, a2, vsv).transpose());
+    const Eigen::Matrix4d inverse = tangent_jacobian<double>(x, pv, a2, vsv).transpose().inverse();
     Eigen::Matrix<double, 4, 7> rhs = Eigen::Matrix<double, 4, 7>::Zero();   // value and six derivatives of e
     rhs.col(0) = tangent_residuals<double>(x, pv, a2, vsv, vs4v);
     Eigen::Matrix<double, 6, 1> de0 = vs4.derivatives(), de3 = Eigen::Matrix<double, 6, 1>::Zero();
     for (int i = 0; i < 3; ++i) de0 += x[i] * vs[i].derivatives(), de3 += (2.0 * x[i] / a2[i]) * p[i].derivatives();
     rhs.row(0).tail<6>() = de0.transpose();
     rhs.row(3).tail<6>() = de3.transpose();
-    const Eigen::Matrix<double, 4, 7> step = lu.solve(rhs);
+    const Eigen::Matrix<double, 4, 7> step = inverse * rhs;
     for (int i = 0; i < 3; ++i) r[i] = WrapDual(x[i] - step(i, 0), -step.row(i).tail<6>().transpose());
   } else {
     V4 xs;
