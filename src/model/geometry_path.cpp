@@ -71,20 +71,23 @@ void differentiate_wrap(const Model& model, Data& d, const WrapObject& wo, const
   Eigen::Matrix<double, 3, 6> dr1, dr2;
   for (int i = 0; i < 3; ++i) dr1.row(i) = wr.r1[i].derivatives().transpose(), dr2.row(i) = wr.r2[i].derivatives().transpose();
   const Eigen::Matrix<double, 6, 1> dlen = wr.length.derivatives();
-  const Mat3 a1 = R * dr1.leftCols<3>() * R.transpose(), b1 = R * dr1.rightCols<3>() * R.transpose();
-  const Mat3 a2 = R * dr2.leftCols<3>() * R.transpose(), b2 = R * dr2.rightCols<3>() * R.transpose();
+  // (Coefficient-wise products: small enough to inline, where Eigen's general product would be a call.)
+  const Mat3 Rt = R.transpose();
+  const Eigen::Matrix<double, 3, 6> m1 = R.lazyProduct(dr1), m2 = R.lazyProduct(dr2);
+  const Mat3 a1 = m1.leftCols<3>().lazyProduct(Rt), b1 = m1.rightCols<3>().lazyProduct(Rt);
+  const Mat3 a2 = m2.leftCols<3>().lazyProduct(Rt), b2 = m2.rightCols<3>().lazyProduct(Rt);
   const Vec3 ga = R * dlen.head<3>(), gb = R * dlen.tail<3>();
   // Column by column with fixed-size temporaries, so that nothing here touches the heap (live ticks call this).
   Jacobian& rel1 = d.point_jacobian_a;
   Jacobian& rel2 = d.point_jacobian_b;
-  body_point_jacobian(model, d, wo.body, n1.ground, q, rel1);
-  body_point_jacobian(model, d, wo.body, n2.ground, q, rel2);
   const Jacobian& node1 = d.node_jacobians[static_cast<std::size_t>(n1.slot)];
   const Jacobian& node2 = d.node_jacobians[static_cast<std::size_t>(n2.slot)];
   Jacobian& j1 = d.node_jacobians[static_cast<std::size_t>(t1.slot)];
-  body_point_jacobian(model, d, wo.body, t1.ground, q, j1);
   Jacobian& j2 = d.node_jacobians[static_cast<std::size_t>(t2.slot)];
-  body_point_jacobian(model, d, wo.body, t2.ground, q, j2);
+  // The four points' motion with the wrap body (end nodes held in it, then the tangent points), in one walk.
+  const std::array<Vec3, 4> fixed_points{n1.ground, n2.ground, t1.ground, t2.ground};
+  const std::array<Jacobian*, 4> fixed_out{&rel1, &rel2, &j1, &j2};
+  body_point_jacobians(model, d, wo.body, fixed_points.data(), 4, q, fixed_out.data());
   Eigen::RowVectorXd& arc = d.arc_gradients[static_cast<std::size_t>(wrap_index)];
   for (Eigen::Index c = 0; c < nq; ++c) {
     const Vec3 in1 = node1.col(c) - rel1.col(c), in2 = node2.col(c) - rel2.col(c);   // d(segment ends)/dq_c, relative

@@ -236,6 +236,23 @@ void body_point_jacobian(const Model& model, const Data& data, int body, const V
   }
 }
 
+void body_point_jacobians(const Model& model, const Data& data, int body, const Vec3* ground_points, int count,
+                          const Eigen::VectorXd& q, Eigen::Matrix<double, 3, Eigen::Dynamic>* const* out) {
+  if (!coordinate_motion_current(data, q)) {
+    for (int k = 0; k < count; ++k) body_point_jacobian(model, data, body, ground_points[k], q, *out[k]);
+    return;
+  }
+  for (int k = 0; k < count; ++k) out[k]->setZero();
+  for (int b = body; b != 0;) {
+    const Joint& j = model.joints[static_cast<std::size_t>(model.bodies[static_cast<std::size_t>(b)].parent_joint)];
+    for (int c : j.coordinates) {
+      const auto& m = data.coordinate_motion[static_cast<std::size_t>(c)];
+      for (int k = 0; k < count; ++k) out[k]->col(c).noalias() += m.leftCols<3>() * ground_points[k] + m.col(3);
+    }
+    b = j.parent_body;
+  }
+}
+
 void add_moving_point_jacobian(const Data& data, const PathPoint& p, const Eigen::VectorXd& q, Eigen::Matrix<double, 3, Eigen::Dynamic>& out) {
   if (p.kind != PathPointKind::moving) return;
   for (int k = 0; k < 3; ++k) {

@@ -51,6 +51,10 @@ double path_length_derivative(const Model& model, Data& data, const GeometryPath
 // otherwise it walks the joints' derivatives itself. Same numbers either way (to rounding).
 void body_point_jacobian(const Model& model, const Data& data, int body, const Vec3& ground_point, const Eigen::VectorXd& q,
                          Eigen::Matrix<double, 3, Eigen::Dynamic>& out);
+// body_point_jacobian of `count` points fixed in one body (ground positions `ground_points`, into *out[k]): one
+// walk of the body's joints for all of them.
+void body_point_jacobians(const Model& model, const Data& data, int body, const Vec3* ground_points, int count,
+                          const Eigen::VectorXd& q, Eigen::Matrix<double, 3, Eigen::Dynamic>* const* out);
 // Gathers every joint's point derivative at q into data.coordinate_motion (a no-op when already current);
 // `data` must hold forward_kinematics(q). compute_path_with_jacobians calls it.
 void update_coordinate_motion(const Model& model, Data& data, const Eigen::VectorXd& q);
