@@ -3,7 +3,7 @@
 //   cuffwatch-strain export-npy DIR --element NAME --out FILE.npy
 //   cuffwatch-strain render DIR --element NAME --ar DEG [--activation A] [--scale MIN,MAX] [--cividis] --out FILE.png
 //   cuffwatch-strain route DIR --ar DEG --waypoints "PE,SE;PE,SE;..." [--threshold PCT] [--element NAME]
-//   cuffwatch-strain fit MAPFILE [--k K] [--threads N] --out FILE   (the map with its Gaussian fit stored in it)
+//   cuffwatch-strain fit MAPFILE [--k K] [--along-ar] [--threads N] --out FILE   (the map with its Gaussian fit stored in it)
 //   build also takes --aggregate max|sum (how tendon and cuff maps combine their elements; default max)
 //   and --cache DIR (a map-set cache: reused when the set's key is there, else built into it, then copied to --out)
 // DIR holds one map file per element/tendon/cuff (DIR/<name>.cwmap, the vocabulary's spelling) and DIR/index.json.
@@ -12,6 +12,8 @@
 #include <algorithm>
 #include <atomic>
 #include <chrono>
+#include <ctime>
+#include <optional>
 #include <cmath>
 #include <csignal>
 #include <cstdio>
@@ -35,6 +37,7 @@
 #include "cuffwatch/model/model_file.hpp"
 #include "cuffwatch/strain/map_build_jobs.hpp"
 #include "cuffwatch/strain/map_builder.hpp"
+#include "cuffwatch/strain/map_set_fits.hpp"
 #include "cuffwatch/strain/vocabulary.hpp"
 
 using namespace cuffwatch;
@@ -47,9 +50,10 @@ constexpr const char* kUsage =
     "       cuffwatch-strain export-npy DIR --element NAME --out FILE.npy\n"
     "       cuffwatch-strain render DIR --element NAME --ar DEG [--activation A] [--scale MIN,MAX] [--cividis] --out FILE.png\n"
     "       cuffwatch-strain route DIR --ar DEG --waypoints \"PE,SE;PE,SE;...\" [--threshold PCT] [--element NAME]\n"
-    "       cuffwatch-strain fit MAPFILE [--k K] [--threads N] --out FILE\n"
+    "       cuffwatch-strain fit MAPFILE [--k K] [--along-ar] [--threads N] --out FILE\n"
     "build also takes --aggregate max|sum (tendon and cuff maps: maximum or sum over their elements; default max)\n"
-    "  and --cache DIR (reuse the map set cached there under its key, else build it into that cache first)\n"
+    "  and --cache DIR (reuse the map set cached there under its key, else build it into that cache first;\n"
+    "  --fit: then fit its maps in the cache too, waiting for the fits)\n"
     "NAME: an element (Supraspinatus_A, ...), a tendon (supraspinatus, infraspinatus, subscapularis, teres_minor) or cuff\n";
 
 // Set by SIGINT/SIGTERM; the builder checks it before each AR slice (lock-free atomic: safe in a handler).
@@ -147,8 +151,38 @@ void print_progress(const strain::MapBuildProgress& p) {
 }
 
 // --cache DIR: the set comes from the map-set cache when its key is there (said on stderr), else it is built
-// through MapBuildJobs into the cache (the same progress bar, then one for the maps' Gaussian fits, which the cache
-// stores with them; Ctrl-C cancels, nothing stored) and read back.
+// through MapBuildJobs into the cache (the same progress bar; Ctrl-C cancels, nothing stored) and read back.
+// --fit (with --cache): then the set's fit phase too (the fits missing from the cache), waited for with a progress
+// line; Ctrl-C stops the fit only (the maps and the fits stored so far stay).
+bool g_fit_too = false;
+
+void fit_in_cache(const model::Model& m, strain::MapSetCache& cache, const strain::MapSetSpec& spec, unsigned threads) {
+  const std::string key = strain::map_set_key(spec);
+  strain::MapBuildJobsOptions jo;
+  jo.threads = threads;
+  strain::MapBuildJobs jobs(cache, jo);
+  const auto t0 = std::chrono::steady_clock::now();
+  std::clock_t c0 = std::clock();
+  jobs.start(std::shared_ptr<const model::Model>(&m, [](const model::Model*) {}), spec);
+  std::optional<strain::JobStatus> s;
+  for (int tick = 0;; ++tick) {
+    s = jobs.wait_fits(key, std::chrono::milliseconds(200));
+    if (!s) throw common::Error(common::ErrorKind::internal, "internal", "map set " + key + ": the job vanished");
+    if (g_cancel.load()) jobs.cancel(key);
+    if (s->fits.status != "pending" && s->fits.status != "fitting") break;
+    if (tick % 25 == 0)
+      std::fprintf(stderr, "fits: %5.1f %%  %zu/%zu maps  %6.1f slices/s\n", s->fits.percent, s->fits.maps_done, s->fits.maps_total,
+                   s->fits.slices_per_second);
+  }
+  const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  const double cpu = static_cast<double>(std::clock() - c0) / CLOCKS_PER_SEC;
+  std::fprintf(stderr, "cuffwatch-strain: fits %s (%zu/%zu maps) in %.1f s wall, %.1f s CPU\n", s->fits.status.c_str(), s->fits.maps_done,
+               s->fits.maps_total, wall, cpu);
+  for (const auto& e : strain::read_map_set_fits(cache, key).maps)
+    std::fprintf(stderr, "  fit %-16s K = %d  RMSE per slice max %.3f, mean %.3f pp  (%.1f s)\n", e.name.c_str(), e.K, e.max_rmse, e.mean_rmse,
+                 e.seconds);
+}
+
 strain::MapBuildResult build_through_cache(const model::Model& m, const strain::MapBuildOptions& o, const std::string& cache_dir) {
   strain::MapSetSpec spec;
   spec.model_sha256 = o.model_sha256;
@@ -171,21 +205,7 @@ strain::MapBuildResult build_through_cache(const model::Model& m, const strain::
       const auto s = jobs.wait(key, std::chrono::milliseconds(200));
       if (!s) throw common::Error(common::ErrorKind::internal, "internal", "map set " + key + ": the build job vanished");
       if (g_cancel.load() && !strain::is_final(s->state)) jobs.cancel(key);
-      if (s->phase == "fit" && s->state == strain::JobState::building) {
-        // The job's second phase: every map's Gaussian fit (one line per tenth on a pipe, as the maps' bar).
-        static int last_tenth = -1;
-        const double frac = s->fits_total ? double(s->fits_done) / s->fits_total : 0.0;
-        const double eta = s->eta_seconds > 0 ? s->eta_seconds : 0.0;
-        if (::isatty(2)) {
-          const int filled = static_cast<int>(frac * 30 + 0.5);
-          std::fprintf(stderr, "\rfits [%.*s%*s] %5.1f %%  %6.1f slices/s  ETA %4.0f s", filled, "##############################",
-                       30 - filled, "", 100.0 * frac, s->fits_per_second, eta);
-          std::fflush(stderr);
-        } else if (static_cast<int>(frac * 10) != last_tenth) {
-          last_tenth = static_cast<int>(frac * 10);
-          std::fprintf(stderr, "fits %5.1f %%  %6.1f slices/s  ETA %4.0f s\n", 100.0 * frac, s->fits_per_second, eta);
-        }
-      } else if (s->poses_done > 0 || s->state == strain::JobState::ready) {
+      if (s->poses_done > 0 || s->state == strain::JobState::ready) {
         strain::MapBuildProgress p;
         p.done = s->state == strain::JobState::ready ? s->poses_total : s->poses_done;
         p.total = s->poses_total;
@@ -202,6 +222,7 @@ strain::MapBuildResult build_through_cache(const model::Model& m, const strain::
     }
     std::fprintf(stderr, "%scuffwatch-strain: map set %s built into the cache %s\n", ::isatty(2) ? "\n" : "", key.c_str(), cache_dir.c_str());
   }
+  if (g_fit_too) fit_in_cache(m, cache, spec, o.threads);
   const strain::MapSet set = cache.load(key);
   for (const std::string& n : set.names()) r.maps.push_back(*set.map(n));
   r.poses_done = r.poses_total;
@@ -322,7 +343,9 @@ void print_fit_progress(const maps::MapFitProgress& p) {
 }
 
 // Fits K Gaussians to every AR slice (and level) of a map file and writes the map with the fit stored in it.
-int fit_cmd(const std::string& map_path, int K, unsigned threads, const std::string& out) {
+// --along-ar: the map-set fit (strain::fit_map_along_ar: the middle slice greedily, then each slice outwards from
+// its neighbour's converged fit) instead of run_map_fit's greedy pass + warm passes.
+int fit_cmd(const std::string& map_path, int K, unsigned threads, const std::string& out, bool along_ar) {
   const maps::ScalarMap m = maps::read_map_file(map_path);
   maps::MapFitOptions o;
   o.threads = threads;
@@ -330,7 +353,8 @@ int fit_cmd(const std::string& map_path, int K, unsigned threads, const std::str
   o.cancel = &g_cancel;
   std::signal(SIGINT, on_signal);
   std::signal(SIGTERM, on_signal);
-  const maps::MapFitRun r = maps::run_map_fit(m, K, o);
+  if (along_ar) o.fit = strain::map_set_fit_options();
+  const maps::MapFitRun r = along_ar ? strain::fit_map_along_ar(m, K, o) : maps::run_map_fit(m, K, o);
   if (::isatty(2)) std::fputc('\n', stderr);
   if (r.cancelled) {
     std::fprintf(stderr, "cuffwatch-strain: fit cancelled; nothing written\n");
@@ -452,7 +476,7 @@ int main(int argc, char** argv) {
   std::string out, elements, element, waypoints, scale, cache_dir;
   strain::Aggregate aggregate = strain::Aggregate::max;
   double k_fit = 3;
-  bool active = false, cividis = false, have_ar = false, have_activation = false;
+  bool active = false, cividis = false, along_ar = false, have_ar = false, have_activation = false;
   double ar = 0, activation = 0, threshold = 2.0, threads_d = 0;
   auto need_number = [&](int& i, double& v) {
     const std::string flag = argv[i];
@@ -472,6 +496,8 @@ int main(int argc, char** argv) {
       else if (a == "--scale" && has_value) scale = argv[++i];
       else if (a == "--active") active = true;
       else if (a == "--cividis") cividis = true;
+      else if (a == "--along-ar") along_ar = true;
+      else if (a == "--fit") g_fit_too = true;
       else if (a == "--ar") need_number(i, ar), have_ar = true;
       else if (a == "--activation") need_number(i, activation), have_activation = true;
       else if (a == "--threshold") need_number(i, threshold);
@@ -488,11 +514,12 @@ int main(int argc, char** argv) {
     }
     if (command == "build") {
       if (out.empty()) throw Usage{"build needs --out DIR"};
+      if (g_fit_too && cache_dir.empty()) throw Usage{"--fit needs --cache DIR (the fits are stored in the map-set cache)"};
       return build_cmd(target, out, elements, active, static_cast<unsigned>(threads_d), aggregate, cache_dir);
     }
     if (command == "fit") {
       if (out.empty()) throw Usage{"fit needs --out FILE"};
-      return fit_cmd(target, static_cast<int>(k_fit), static_cast<unsigned>(threads_d), out);
+      return fit_cmd(target, static_cast<int>(k_fit), static_cast<unsigned>(threads_d), out, along_ar);
     }
     if (command == "export-npy") {
       if (out.empty() || element.empty()) throw Usage{"export-npy needs --element NAME and --out FILE.npy"};

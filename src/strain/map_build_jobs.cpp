@@ -7,6 +7,7 @@
 #include "cuffwatch/common/time_format.hpp"
 #include "cuffwatch/strain/live_strain.hpp"
 #include "cuffwatch/strain/map_set_build.hpp"
+#include "cuffwatch/strain/map_set_fits.hpp"
 
 namespace cuffwatch::strain {
 
@@ -29,21 +30,27 @@ nlohmann::json job_status_json(const JobStatus& s) {
           {"job", s.job},
           {"from_cache", s.from_cache},
           {"percent", s.percent},
-          {"phase", s.phase},
           {"poses_done", s.poses_done},
           {"poses_total", s.poses_total},
           {"passes", s.passes},
           {"poses_per_second", s.poses_per_second},
-          {"fits_done", s.fits_done},
-          {"fits_total", s.fits_total},
-          {"fits_per_second", s.fits_per_second},
           {"eta_seconds", s.eta_seconds < 0 ? nlohmann::json() : nlohmann::json(s.eta_seconds)},
           {"queued_at", time(s.queued_at)},
           {"started_at", time(s.started_at)},
           {"finished_at", time(s.finished_at)},
           {"error", text(s.error)},
           {"error_code", text(s.error_code)},
-          {"spec", map_set_spec_json(s.spec)}};
+          {"spec", map_set_spec_json(s.spec)},
+          {"fits",
+           {{"status", s.fits.status},
+            {"percent", s.fits.percent},
+            {"eta_s", s.fits.eta_seconds < 0 ? nlohmann::json() : nlohmann::json(s.fits.eta_seconds)},
+            {"maps_done", s.fits.maps_done},
+            {"maps_total", s.fits.maps_total},
+            {"slices_done", s.fits.slices_done},
+            {"slices_total", s.fits.slices_total},
+            {"slices_per_second", s.fits.slices_per_second},
+            {"error", text(s.fits.error)}}}};
 }
 
 struct MapBuildJobs::Job {
@@ -56,12 +63,11 @@ struct MapBuildJobs::Job {
   JobState state = JobState::queued;
   std::size_t poses_done = 0, poses_total = 0, passes = 1;
   double poses_per_second = 0;
-  bool fitting = false;
-  std::size_t fits_done = 0, fits_total = 0;
-  double fits_per_second = 0;
-  double fraction = 0, eta_seconds = -1;   // the builder's (MapSetBuildProgress)
   std::optional<common::SystemTime> queued_at, started_at, finished_at;
   std::string error, error_code;
+  bool from_cache = false;                     // a set found on disk whose fit phase this job runs
+  std::atomic<bool> fit_cancel{false};         // read by the fit before each slice
+  JobStatus::Fits fits;                        // guarded by mutex_ like the rest
 };
 
 namespace {
@@ -75,12 +81,12 @@ JobStatus from_cache_status(const std::string& key, const MapSetManifest& m) {
   s.percent = 100;
   s.passes = 1;
   s.poses_done = s.poses_total = m.spec.grid.size();
-  s.phase = "fit";
-  s.fits_done = s.fits_total = map_set_work(m.spec, 0).fits_total;
   s.eta_seconds = 0;
   if (auto t = common::parse_utc(m.created_at)) s.finished_at = *t;
   return s;
 }
+
+bool fits_final(const std::string& status) { return status != "pending" && status != "fitting"; }
 
 }  // namespace
 
@@ -95,6 +101,8 @@ MapBuildJobs::~MapBuildJobs() {
     std::deque<std::shared_ptr<Job>> queued;
     queued.swap(queue_);
     if (current_) current_->cancel.store(true);
+    if (fitting_) fitting_->fit_cancel.store(true);
+    fit_queue_.clear();
     changed_.notify_all();
     for (const auto& job : queued) {
       job->state = JobState::cancelled;
@@ -118,15 +126,36 @@ JobStatus MapBuildJobs::snapshot(const Job& job) const {
   s.poses_total = job.poses_total;
   s.passes = job.passes;
   s.poses_per_second = job.poses_per_second;
-  s.phase = job.fitting ? "fit" : "maps";
-  s.fits_done = job.fits_done, s.fits_total = job.fits_total;
-  s.fits_per_second = job.fits_per_second;
-  s.percent = job.state == JobState::ready ? 100.0 : 100.0 * job.fraction;
+  s.percent = job.state == JobState::ready ? 100.0
+              : job.poses_total      ? 100.0 * static_cast<double>(job.poses_done) / static_cast<double>(job.poses_total)
+                                     : 0.0;
   if (is_final(job.state)) s.eta_seconds = 0;
-  else if (job.state == JobState::building) s.eta_seconds = job.eta_seconds;
+  else if (job.state == JobState::building && job.poses_per_second > 0)
+    s.eta_seconds = static_cast<double>(job.poses_total - job.poses_done) / job.poses_per_second;
   s.queued_at = job.queued_at, s.started_at = job.started_at, s.finished_at = job.finished_at;
   s.error = job.error, s.error_code = job.error_code;
+  s.from_cache = job.from_cache;
+  s.fits = job.fits;
   return s;
+}
+
+JobStatus::Fits MapBuildJobs::disk_fits(const std::string& key, const MapSetManifest& m) const {
+  JobStatus::Fits f;
+  const MapSetFits stored = read_map_set_fits(cache_, key);
+  f.maps_total = m.maps.size();
+  for (const auto& e : m.maps) f.maps_done += stored.entry(e.name) ? 1 : 0;
+  f.percent = f.maps_total ? 100.0 * static_cast<double>(f.maps_done) / static_cast<double>(f.maps_total) : 100.0;
+  if (f.maps_done == f.maps_total) f.status = "ready", f.eta_seconds = 0;
+  return f;
+}
+
+void MapBuildJobs::queue_fit(const std::shared_ptr<Job>& job) {
+  job->fit_cancel.store(false);
+  job->fits.status = "pending";
+  job->fits.error.clear();
+  job->fits.eta_seconds = -1;
+  fit_queue_.push_back(job);
+  changed_.notify_all();
 }
 
 void MapBuildJobs::notify(std::unique_lock<std::mutex>& lock, const std::shared_ptr<Job>& job) {
@@ -173,19 +202,49 @@ JobStatus MapBuildJobs::start(std::shared_ptr<const model::Model> model, MapSetS
   if (stopping_) throw common::Error(common::ErrorKind::unavailable, "unavailable", "map build jobs are shutting down");
   if (auto j = active_job()) return snapshot(*j);
   if (cached) {
+    lock.unlock();
+    const JobStatus::Fits on_disk = disk_fits(key, *cached);
+    lock.lock();
+    if (stopping_) throw common::Error(common::ErrorKind::unavailable, "unavailable", "map build jobs are shutting down");
+    if (auto j = active_job()) return snapshot(*j);
     const auto it = jobs_.find(key);
-    if (it != jobs_.end() && it->second->state == JobState::ready) return snapshot(*it->second);
-    return from_cache_status(key, *cached);
+    std::shared_ptr<Job> job = it != jobs_.end() && it->second->state == JobState::ready ? it->second : nullptr;
+    if (job && !fits_final(job->fits.status)) return snapshot(*job);
+    if (on_disk.status == "ready") {
+      if (job) {
+        job->fits = on_disk;
+        return snapshot(*job);
+      }
+      JobStatus s = from_cache_status(key, *cached);
+      s.fits = on_disk;
+      return s;
+    }
+    // Maps ready, fits missing (a restart, a cancelled or failed fit): the fit phase is queued again.
+    if (!job) {
+      job = std::make_shared<Job>();
+      job->id = 0;   // no map build runs: only the fit phase
+      job->key = key;
+      job->spec = spec;
+      job->state = JobState::ready;
+      job->from_cache = true;
+      job->passes = 1;
+      job->poses_done = job->poses_total = spec.grid.size();
+      job->queued_at = job->started_at = job->finished_at = now();
+      if (auto t = common::parse_utc(cached->created_at)) job->finished_at = *t;
+      jobs_[key] = job;
+    }
+    job->fits = on_disk;
+    queue_fit(job);
+    return snapshot(*job);
   }
   auto job = std::make_shared<Job>();
   job->id = next_job_++;
   job->key = key;
   job->spec = spec;
   job->model = std::move(model);
-  const MapSetWork work = map_set_work(spec, options_.memory_budget_bytes);
-  job->passes = work.build_passes;
-  job->poses_total = work.poses_total;
-  job->fits_total = work.fits_total;
+  job->passes = map_set_build_passes(spec, options_.memory_budget_bytes);
+  job->poses_total = spec.grid.size() * job->passes;
+  job->fits.maps_total = map_set_map_names(spec).size();
   job->queued_at = now();
   jobs_[key] = job;
   queue_.push_back(job);
@@ -216,7 +275,11 @@ std::optional<JobStatus> MapBuildJobs::status(const std::string& key) const {
     if (it != jobs_.end() && it->second == job) jobs_.erase(it);
     return std::nullopt;
   }
-  if (cached) return from_cache_status(key, *cached);
+  if (cached) {
+    JobStatus s = from_cache_status(key, *cached);
+    s.fits = disk_fits(key, *cached);
+    return s;
+  }
   return std::nullopt;
 }
 
@@ -239,6 +302,20 @@ bool MapBuildJobs::cancel(const std::string& key) {
     job->cancel.store(true);   // the worker reports `cancelled` once the builder has stopped
     return true;
   }
+  if (job->state == JobState::ready) {
+    if (job->fits.status == "pending") {
+      fit_queue_.erase(std::remove(fit_queue_.begin(), fit_queue_.end(), job), fit_queue_.end());
+      job->fits.status = "cancelled";
+      job->fits.eta_seconds = -1;
+      changed_.notify_all();
+      return true;
+    }
+    if (job->fits.status == "fitting") {
+      job->fit_cancel.store(true);   // the worker sets "cancelled" once the fit has stopped
+      return true;
+    }
+    return false;
+  }
   if (job->state != JobState::queued) return false;
   queue_.erase(std::remove(queue_.begin(), queue_.end(), job), queue_.end());
   job->state = JobState::cancelled;
@@ -259,11 +336,75 @@ std::optional<JobStatus> MapBuildJobs::wait(const std::string& key, std::chrono:
   return status(key);
 }
 
+std::optional<JobStatus> MapBuildJobs::wait_fits(const std::string& key, std::chrono::milliseconds timeout) const {
+  {
+    std::unique_lock lock(mutex_);
+    changed_.wait_for(lock, timeout, [&] {
+      const auto it = jobs_.find(key);
+      if (it == jobs_.end()) return true;
+      const Job& j = *it->second;
+      return is_final(j.state) && (j.state != JobState::ready || fits_final(j.fits.status)) && events_.empty() && !delivering_;
+    });
+  }
+  return status(key);
+}
+
+void MapBuildJobs::fit(const std::shared_ptr<Job>& job, std::unique_lock<std::mutex>& lock) {
+  fitting_ = job;
+  job->fits.status = "fitting";
+  changed_.notify_all();
+  lock.unlock();
+  MapSetFitOptions o;
+  o.threads = options_.threads;
+  o.cancel = &job->fit_cancel;
+  o.yield = [&] {
+    std::lock_guard l(mutex_);
+    return !queue_.empty();   // a clinician's maps first
+  };
+  o.progress = [&](const MapSetFitProgress& p) {
+    std::lock_guard l(mutex_);
+    auto& f = job->fits;
+    f.maps_done = p.maps_done, f.maps_total = p.maps_total;
+    f.slices_done = p.slices_done, f.slices_total = p.slices_total;
+    f.slices_per_second = p.slices_per_second;
+    f.percent = 100.0 * p.fraction;
+    f.eta_seconds = p.eta_seconds;
+  };
+  std::string status, error;
+  try {
+    const MapSetFitOutcome r = fit_map_set(cache_, job->key, o);
+    status = r.cancelled ? "cancelled" : r.yielded ? "pending" : "ready";
+  } catch (const std::exception& e) {
+    status = "failed";
+    error = e.what();
+  }
+  JobStatus::Fits on_disk;
+  if (const auto m = cache_.find(job->key)) on_disk = disk_fits(job->key, *m);
+  lock.lock();
+  fitting_.reset();
+  auto& f = job->fits;
+  f.maps_done = on_disk.maps_done, f.maps_total = on_disk.maps_total;
+  if (status == "ready" && on_disk.status != "ready") status = "failed", error = "fits missing after the fit phase";
+  f.status = status;
+  f.error = error;
+  if (status == "ready") f.percent = 100, f.eta_seconds = 0, f.slices_done = f.slices_total;
+  else f.eta_seconds = -1;
+  if (status == "pending" && !stopping_) fit_queue_.push_front(job);   // after the waiting builds
+  if (stopping_ && status == "pending") f.status = "cancelled";
+  changed_.notify_all();
+}
+
 void MapBuildJobs::run() {
   std::unique_lock lock(mutex_);
   for (;;) {
-    changed_.wait(lock, [&] { return stopping_ || !queue_.empty(); });
+    changed_.wait(lock, [&] { return stopping_ || !queue_.empty() || !fit_queue_.empty(); });
     if (stopping_) return;
+    if (queue_.empty()) {   // no map build waits: the oldest ready set's fits
+      const std::shared_ptr<Job> job = fit_queue_.front();
+      fit_queue_.pop_front();
+      fit(job, lock);
+      continue;
+    }
     const std::shared_ptr<Job> job = queue_.front();
     queue_.pop_front();
     current_ = job;
@@ -278,7 +419,10 @@ void MapBuildJobs::run() {
     job->state = r.state;
     job->error = r.error;
     job->error_code = r.error_code;
-    if (r.state == JobState::ready) job->poses_done = job->poses_total, job->fits_done = job->fits_total, job->fraction = 1;
+    if (r.state == JobState::ready) {
+      job->poses_done = job->poses_total;
+      queue_fit(job);   // the second phase, behind any map build queued meanwhile
+    }
     job->finished_at = now();
     job->model.reset();
     notify(lock, job);
@@ -297,15 +441,10 @@ MapBuildJobs::Outcome MapBuildJobs::build(const std::shared_ptr<Job>& job) {
     o.threads = options_.threads;
     o.memory_budget_bytes = options_.memory_budget_bytes;
     o.cancel = &job->cancel;
-    o.progress = [&](const MapSetBuildProgress& p) {
+    o.progress = [&](const MapBuildProgress& p) {
       std::lock_guard lock(mutex_);
-      job->poses_done = p.poses_done, job->poses_total = p.poses_total;
+      job->poses_done = p.done, job->poses_total = p.total;
       job->poses_per_second = p.poses_per_second;
-      job->fitting = p.fitting;
-      job->fits_done = p.fits_done, job->fits_total = p.fits_total;
-      job->fits_per_second = p.fits_per_second;
-      job->fraction = p.fraction;
-      job->eta_seconds = p.eta_seconds;
     };
     const MapSetBuildOutcome r = build_map_set(*job->model, job->spec, cache_, o);
     return finish(r.cancelled ? JobState::cancelled : JobState::ready);

@@ -76,9 +76,6 @@ void MapSetSpec::validate() const {
                   kMaxMapSetMapValues);
     throw common::invalid_field("activation_levels", msg);
   }
-  if (fit_k < 1 || fit_k > kMaxMapSetFitK)
-    throw common::invalid_field("fit_k", "map set: 'fit_k' (Gaussian components per slice) must be a whole number 1 … " +
-                                             std::to_string(kMaxMapSetFitK) + " (got " + std::to_string(fit_k) + ")");
 }
 
 MapSetSpec MapSetSpec::canonical() const {
@@ -96,20 +93,7 @@ std::string map_set_key(const MapSetSpec& spec_in) {
   maps::CacheKeyEncoder k(kMapSetBuilderVersion);
   k.field(spec.model_sha256).count(spec.elements.size());
   for (Element e : spec.elements) k.field(name(e));
-  return k.field(name(spec.aggregate)).grid(spec.grid).numbers(spec.activation_levels).count(static_cast<std::size_t>(spec.fit_k)).hex();
-}
-
-std::vector<std::size_t> map_set_fit_levels(const MapSetSpec& spec) {
-  const std::size_t L = spec.activation_levels.size();
-  std::vector<std::size_t> out;
-  if (L <= kMaxFittedLevels) {
-    for (std::size_t l = 0; l < L; ++l) out.push_back(l);
-    return out;
-  }
-  const std::size_t step = (L - 1 + kMaxFittedLevels - 2) / (kMaxFittedLevels - 1);
-  for (std::size_t l = 0; l < L - 1; l += step) out.push_back(l);
-  out.push_back(L - 1);
-  return out;
+  return k.field(name(spec.aggregate)).grid(spec.grid).numbers(spec.activation_levels).hex();
 }
 
 std::vector<std::string> map_set_map_names(const MapSetSpec& spec_in) {
@@ -132,8 +116,7 @@ json map_set_spec_json(const MapSetSpec& spec) {
           {"elements", elements},
           {"aggregate", std::string(name(spec.aggregate))},
           {"grid", {{"ar", axis_json(spec.grid.ar)}, {"pe", axis_json(spec.grid.pe)}, {"se", axis_json(spec.grid.se)}}},
-          {"activation_levels", spec.activation_levels},
-          {"fit_k", spec.fit_k}};
+          {"activation_levels", spec.activation_levels}};
 }
 
 MapSetSpec map_set_spec_from_json(const json& j) {
@@ -168,14 +151,9 @@ MapSetSpec map_set_spec_from_json(const json& j) {
       s.activation_levels.push_back(a.get<double>());
     }
   }
-  if (const auto fk = j.find("fit_k"); fk != j.end()) {
-    if (!fk->is_number_integer() || fk->get<std::int64_t>() < 1 || fk->get<std::int64_t>() > kMaxMapSetFitK)
-      throw common::invalid_field("fit_k", "'fit_k' (Gaussian components per slice) must be a whole number 1 … " + std::to_string(kMaxMapSetFitK));
-    s.fit_k = static_cast<int>(fk->get<std::int64_t>());
-  }
   for (const auto& [k, v] : j.items())
-    if (k != "model_sha256" && k != "elements" && k != "aggregate" && k != "grid" && k != "activation_levels" && k != "fit_k")
-      throw common::invalid_field(k, "unknown map-set spec field '" + k + "' (accepted: model_sha256, elements, aggregate, grid, activation_levels, fit_k)");
+    if (k != "model_sha256" && k != "elements" && k != "aggregate" && k != "grid" && k != "activation_levels")
+      throw common::invalid_field(k, "unknown map-set spec field '" + k + "' (accepted: model_sha256, elements, aggregate, grid, activation_levels)");
   s = s.canonical();
   s.validate();
   return s;
@@ -194,7 +172,6 @@ struct MapSet::Shared {
   // of other maps do not wait) and the map while someone holds it.
   mutable std::vector<std::mutex> locks;
   mutable std::vector<std::weak_ptr<const maps::ScalarMap>> loaded;
-  mutable std::vector<std::weak_ptr<const maps::MapFit>> fits;   // read with their maps
 };
 
 MapSet::MapSet(std::string directory, MapSetManifest manifest) : shared_(std::make_shared<Shared>()) {
@@ -202,7 +179,6 @@ MapSet::MapSet(std::string directory, MapSetManifest manifest) : shared_(std::ma
   shared_->manifest = std::move(manifest);
   shared_->locks = std::vector<std::mutex>(shared_->manifest.maps.size());
   shared_->loaded.resize(shared_->manifest.maps.size());
-  shared_->fits.resize(shared_->manifest.maps.size());
 }
 
 const std::string& MapSet::key() const { return shared_->manifest.key; }
@@ -226,8 +202,7 @@ bool MapSet::is_loaded(std::string_view name) const {
   return !shared_->loaded[slot].expired();
 }
 
-// The map of `name` (or its fit) from memory, else both read from its file, under that map's lock.
-MapSet::Loaded MapSet::load(std::string_view name, bool want_fit) const {
+std::shared_ptr<const maps::ScalarMap> MapSet::map(std::string_view name) const {
   const StrainTarget t = target_from_name(name);   // a name outside the vocabulary: unknown_element, listing them
   const MapSetManifest& mf = shared_->manifest;
   const MapSetEntry* e = mf.entry(t.name);
@@ -238,37 +213,18 @@ MapSet::Loaded MapSet::load(std::string_view name, bool want_fit) const {
   }() + ")");
   const std::size_t slot = static_cast<std::size_t>(e - mf.maps.data());
   std::lock_guard lock(shared_->locks[slot]);
-  Loaded have{shared_->loaded[slot].lock(), shared_->fits[slot].lock()};
-  if (want_fit ? bool(have.fit) : bool(have.map)) return have;
+  if (auto have = shared_->loaded[slot].lock()) return have;
   const std::string path = (std::filesystem::path(shared_->directory) / e->file).string();
-  maps::MapFileContents c = maps::read_map_file_with_fit(path);   // MapError naming the file
+  auto m = std::make_shared<maps::ScalarMap>(maps::read_map_file(path));   // MapError naming the file
   // The file is the map the manifest says (a file swapped in from another set would pass its own checksum).
   const auto wrong = [&](const std::string& what) { throw maps::MapError(path + ": not the map the manifest of set " + mf.key + " lists: " + what); };
-  const maps::ScalarMap& m = c.map;
-  if (m.info.element != e->name) wrong("it holds '" + m.info.element + "'");
-  if (m.info.aggregate != e->aggregate) wrong("aggregate '" + m.info.aggregate + "', the manifest says '" + e->aggregate + "'");
-  if (!(m.grid == mf.spec.grid)) wrong("another grid");
-  if (m.activation_levels != mf.spec.activation_levels) wrong("other activation levels");
-  if (m.info.model_sha256 != mf.spec.model_sha256) wrong("built from model " + m.info.model_sha256);
-  if (!c.fit) wrong("it holds no Gaussian fit");
-  if (c.fit->K != mf.spec.fit_k) wrong("its fit has K = " + std::to_string(c.fit->K) + ", the spec's is " + std::to_string(mf.spec.fit_k));
-  std::vector<double> fitted;
-  for (std::size_t l : map_set_fit_levels(mf.spec)) fitted.push_back(mf.spec.activation_levels[l]);
-  if (c.fit->activation_levels != fitted) wrong("its fit covers other activation levels than the set's fits do");
-  // Keep what a caller already holds (the same bits), so the one they have stays the one served.
-  if (!have.map) {
-    have.map = std::make_shared<const maps::ScalarMap>(std::move(c.map));
-    shared_->loaded[slot] = have.map;
-  }
-  if (!have.fit) {
-    have.fit = std::make_shared<const maps::MapFit>(std::move(*c.fit));
-    shared_->fits[slot] = have.fit;
-  }
-  return have;
+  if (m->info.element != e->name) wrong("it holds '" + m->info.element + "'");
+  if (m->info.aggregate != e->aggregate) wrong("aggregate '" + m->info.aggregate + "', the manifest says '" + e->aggregate + "'");
+  if (!(m->grid == mf.spec.grid)) wrong("another grid");
+  if (m->activation_levels != mf.spec.activation_levels) wrong("other activation levels");
+  if (m->info.model_sha256 != mf.spec.model_sha256) wrong("built from model " + m->info.model_sha256);
+  shared_->loaded[slot] = m;
+  return m;
 }
-
-std::shared_ptr<const maps::ScalarMap> MapSet::map(std::string_view name) const { return load(name, false).map; }
-
-std::shared_ptr<const maps::MapFit> MapSet::fit(std::string_view name) const { return load(name, true).fit; }
 
 }  // namespace cuffwatch::strain

@@ -32,8 +32,7 @@ constexpr const char* kLock = ".lock";
 constexpr const char* kStagingPrefix = ".staging-";
 constexpr const char* kRemovingPrefix = ".removing-";
 constexpr const char* kManifestFormat = "cuffwatch.map_set";
-// 2: each map's Gaussian fit summary and the fit phase's time (version 1 had neither, and no fits in its maps).
-constexpr int kManifestVersion = 2;
+constexpr int kManifestVersion = 1;
 // A staging directory without its lock file is a writer that died between mkdir and flock, or one that is
 // about to take the lock: only one older than this is taken for dead.
 constexpr auto kUnlockedStagingAge = std::chrono::seconds(60);
@@ -85,14 +84,13 @@ json manifest_json(const MapSetManifest& m) {
   json maps = json::array();
   for (const auto& e : m.maps)
     maps.push_back({{"name", e.name}, {"file", e.file}, {"aggregate", e.aggregate}, {"bytes", e.bytes}, {"checksum", e.checksum},
-                    {"map_key", e.map_key}, {"min", e.min}, {"max", e.max},
-                    {"fit", {{"K", e.fit.K}, {"max_rmse", e.fit.max_rmse}, {"mean_rmse", e.fit.mean_rmse}, {"max_abs", e.fit.max_abs}}}});
+                    {"map_key", e.map_key}, {"min", e.min}, {"max", e.max}});
   return {{"format", kManifestFormat},
           {"version", kManifestVersion},
           {"key", m.key},
           {"spec", map_set_spec_json(m.spec)},
           {"created_at", m.created_at},
-          {"build", {{"seconds", m.build_seconds}, {"threads", m.build_threads}, {"unconverged", m.unconverged}, {"fit_seconds", m.fit_seconds}}},
+          {"build", {{"seconds", m.build_seconds}, {"threads", m.build_threads}, {"unconverged", m.unconverged}}},
           {"maps", maps}};
 }
 
@@ -114,7 +112,6 @@ std::optional<MapSetManifest> read_manifest(const fs::path& dir, const std::stri
     m.build_seconds = b.at("seconds").get<double>();
     m.build_threads = b.at("threads").get<unsigned>();
     m.unconverged = b.at("unconverged").get<int>();
-    m.fit_seconds = b.at("fit_seconds").get<double>();
     for (const json& e : j.at("maps")) {
       MapSetEntry x;
       x.name = e.at("name").get<std::string>();
@@ -125,11 +122,6 @@ std::optional<MapSetManifest> read_manifest(const fs::path& dir, const std::stri
       x.map_key = e.at("map_key").get<std::string>();
       x.min = e.at("min").get<double>();
       x.max = e.at("max").get<double>();
-      const json& f = e.at("fit");
-      x.fit.K = f.at("K").get<int>();
-      x.fit.max_rmse = f.at("max_rmse").get<double>();
-      x.fit.mean_rmse = f.at("mean_rmse").get<double>();
-      x.fit.max_abs = f.at("max_abs").get<double>();
       m.maps.push_back(std::move(x));
     }
   } catch (const std::exception& e) {
@@ -143,8 +135,6 @@ std::optional<MapSetManifest> read_manifest(const fs::path& dir, const std::stri
     const MapSetEntry& e = m.maps[n];
     if (e.name != names[n] || e.file != e.name + maps::kMapFileExtension)
       return problem = mp.string() + ": map " + std::to_string(n) + " is '" + e.name + "' (" + e.file + "), the spec makes '" + names[n] + "'", std::nullopt;
-    if (e.fit.K != m.spec.fit_k)
-      return problem = mp.string() + ": map '" + e.name + "' has a fit of K = " + std::to_string(e.fit.K) + ", the spec's is " + std::to_string(m.spec.fit_k), std::nullopt;
     const fs::path f = dir / e.file;
     const auto size = fs::file_size(f, ec);
     if (ec) return problem = f.string() + " is missing", std::nullopt;
@@ -255,12 +245,9 @@ MapSetCache::Writer MapSetCache::begin(const MapSetSpec& spec_in) const {
   return Writer(*this, std::move(spec), std::move(key));
 }
 
-MapSetManifest MapSetCache::store(const MapSetSpec& spec, const std::vector<maps::ScalarMap>& maps,
-                                  const std::vector<maps::MapFit>& fits, const BuildFigures& figures) {
-  if (fits.size() != maps.size())
-    throw maps::MapError("map set: store() with " + std::to_string(maps.size()) + " maps and " + std::to_string(fits.size()) + " fits");
+MapSetManifest MapSetCache::store(const MapSetSpec& spec, const std::vector<maps::ScalarMap>& maps, const BuildFigures& figures) {
   Writer w = begin(spec);
-  for (std::size_t n = 0; n < maps.size(); ++n) w.add(maps[n], &fits[n]);
+  for (const auto& m : maps) w.add(m);
   return w.commit(figures);
 }
 
@@ -301,38 +288,8 @@ std::string MapSetCache::Writer::staged_path(const std::string& name) const {
   throw common::not_found("staged map '" + name + "' of map set " + key_);
 }
 
-void MapSetCache::Writer::check_fit(const maps::ScalarMap& map, const maps::MapFit& fit) const {
-  if (fit.K != spec_.fit_k)
-    throw maps::MapError("map set " + key_ + ": map '" + map.info.element + "': a fit of K = " + std::to_string(fit.K) + ", the spec's is " +
-                         std::to_string(spec_.fit_k));
-}
-
-void MapSetCache::Writer::write_entry(const maps::ScalarMap& map, const maps::MapFit* fit, MapSetEntry& e) const {
-  const fs::path path = fs::path(staging_) / e.file;
-  maps::write_map_file(path.string(), map, fit);   // validates (finite values; a fit that belongs to the map), atomic
-  e.bytes = fs::file_size(path);
-  e.checksum = trailing_checksum(path, e.bytes);
-  e.fit = {};
-  if (fit) e.fit = {fit->K, fit->max_rmse_pp(), fit->mean_rmse_pp(), 0.0};
-  if (fit)
-    for (const auto& s : fit->slices) e.fit.max_abs = std::max(e.fit.max_abs, s.max_abs_pp);
-}
-
-void MapSetCache::Writer::add_fit(const maps::ScalarMap& map, const maps::MapFit& fit) {
-  if (done_) throw maps::MapError("map set " + key_ + ": add_fit() after commit or abort");
-  check_fit(map, fit);
-  for (auto& e : entries_) {
-    if (e.name != map.info.element) continue;
-    if (e.map_key != maps::map_cache_key(map)) throw maps::MapError("map set " + key_ + ": add_fit() of another map '" + e.name + "' than the one added");
-    write_entry(map, &fit, e);
-    return;
-  }
-  throw maps::MapError("map set " + key_ + ": add_fit() of map '" + map.info.element + "', which was not added");
-}
-
-void MapSetCache::Writer::add(const maps::ScalarMap& map, const maps::MapFit* fit) {
+void MapSetCache::Writer::add(const maps::ScalarMap& map) {
   if (done_) throw maps::MapError("map set " + key_ + ": add() after commit or abort");
-  if (fit) check_fit(map, *fit);
   const std::string where = "map set " + key_ + ": map '" + map.info.element + "'";
   const auto at = std::find(names_.begin(), names_.end(), map.info.element);
   if (at == names_.end()) {
@@ -353,8 +310,11 @@ void MapSetCache::Writer::add(const maps::ScalarMap& map, const maps::MapFit* fi
   e.name = want;
   e.file = want + maps::kMapFileExtension;
   e.aggregate = aggregate;
+  const fs::path path = fs::path(staging_) / e.file;
+  maps::write_map_file(path.string(), map);   // validates (finite values), atomic
+  e.bytes = fs::file_size(path);
+  e.checksum = trailing_checksum(path, e.bytes);
   e.map_key = maps::map_cache_key(map);
-  write_entry(map, fit, e);
   const auto [lo, hi] = std::minmax_element(map.values.begin(), map.values.end());
   e.min = *lo, e.max = *hi;
   entries_.push_back(std::move(e));
@@ -364,8 +324,6 @@ MapSetManifest MapSetCache::Writer::commit(const BuildFigures& figures) {
   if (done_) throw maps::MapError("map set " + key_ + ": commit() after commit or abort");
   if (entries_.size() != names_.size())
     throw maps::MapError("map set " + key_ + ": commit() with " + std::to_string(entries_.size()) + " of its " + std::to_string(names_.size()) + " maps");
-  for (const auto& e : entries_)   // a set under this key says it holds fits: never one without
-    if (e.fit.K != spec_.fit_k) throw maps::MapError("map set " + key_ + ": commit() with map '" + e.name + "' not fitted");
   MapSetManifest m;
   m.key = key_;
   m.spec = spec_;
@@ -377,7 +335,6 @@ MapSetManifest MapSetCache::Writer::commit(const BuildFigures& figures) {
   m.build_seconds = figures.seconds;
   m.build_threads = figures.threads;
   m.unconverged = figures.unconverged;
-  m.fit_seconds = figures.fit_seconds;
   const fs::path staging(staging_), target = cache_->directory_of(key_);
   write_file_atomically(staging / kManifest, manifest_json(m).dump(2) + "\n");   // last, after every map
   ::unlink((staging / kLock).c_str());   // still held through lock_fd_ until the rename is done

@@ -2,9 +2,7 @@
 // direct build's bit for bit (also when built element by element under the memory bound); identical starts
 // share one job; cancelling stores nothing; a finished set is found again by a new cache over the same
 // directory; what a killed build leaves is not a set; a damaged file is reported by name; progress is monotone
-// and reaches 100 %; bad specs fail at start and create nothing; every map is stored with its Gaussian fit (the
-// fit run_map_fit gives that map), the fit phase is in the progress and can be cancelled, and no set without fits
-// is ever committed. The generic shoulder model, on coarse grids.
+// and reaches 100 %; bad specs fail at start and create nothing. The generic shoulder model, on coarse grids.
 #include <gtest/gtest.h>
 
 #include <atomic>
@@ -173,9 +171,9 @@ TEST(MapSetKey, StableAcrossRunsAndChangedByEveryPart) {
   MapSetSpec pinned;
   pinned.model_sha256 = std::string(64, 'a');
   pinned.elements = {Element::supraspinatus_a};
-  EXPECT_EQ(map_set_key(pinned), "f145f997fad2a2cd1115bbf26a0406b6d164d102d90eed2f72acaa68e80a45bd");
+  EXPECT_EQ(map_set_key(pinned), "10113a8fd937c453bc9e27cafe8a71225675bd22f7a595b0658a778d9845a577");
 
-  std::vector<MapSetSpec> changed(13, base);
+  std::vector<MapSetSpec> changed(12, base);
   changed[0].model_sha256[63] = changed[0].model_sha256[63] == '0' ? '1' : '0';
   changed[1].elements.push_back(Element::teres_minor);
   changed[2].elements.pop_back();
@@ -188,7 +186,6 @@ TEST(MapSetKey, StableAcrossRunsAndChangedByEveryPart) {
   changed[9].activation_levels[1] = std::nextafter(0.25, 1.0);   // one ulp
   changed[10].elements = {Element::supraspinatus_a, Element::infraspinatus_s};
   changed[11].activation_levels = {0.0};                       // one level is not passive
-  changed[12].fit_k = 2;
   std::set<std::string> keys{k};
   for (const auto& s : changed) keys.insert(map_set_key(s));
   EXPECT_EQ(keys.size(), changed.size() + 1) << "two different specs share a key";
@@ -482,8 +479,7 @@ TEST(MapSetCache, WhatAKilledBuildLeavesIsNotASetAndIsCleanedOnOpen) {
   // A live writer's staging directory is kept (another cache object opening: another process, as far as flock
   // is concerned).
   MapSetCache::Writer w = cache.begin(spec);
-  const maps::MapFit fit = maps::fit_map(direct.maps[0], spec.fit_k);
-  w.add(direct.maps[0], &fit);
+  w.add(direct.maps[0]);
   EXPECT_EQ(MapSetCache(dir.path()).cleaned_on_open(), 1u);   // the manifest-less <key>/, not the live staging
   EXPECT_FALSE(cache.contains(key));
   const MapSetManifest m = w.commit({});
@@ -622,148 +618,4 @@ TEST(MapBuildJobs, BadSpecsFailAtStartAndCreateNothing) {
   EXPECT_EQ(rec.size(), 0u);
   EXPECT_TRUE(dir.entries().empty());
   EXPECT_FALSE(jobs.status(map_set_key(spec_of({Element::teres_minor}))).has_value());
-}
-
-namespace {
-
-// The fit a set build must store for `map`: run_map_fit with the set's K and warm passes (bit-identical whatever
-// the thread count, maps/gaussian_fit.hpp).
-maps::MapFit expected_fit(const maps::ScalarMap& map, const MapSetSpec& spec) {
-  maps::MapFitOptions o;
-  o.threads = 1;
-  o.max_warm_passes = map_set_fit_warm_passes(spec);
-  return maps::run_map_fit(map_set_fit_input(map, spec), spec.fit_k, o).fit;
-}
-
-}  // namespace
-
-TEST(MapSetBuild, EveryMapIsStoredWithItsGaussianFitAndTheFitPhaseIsInTheProgress) {
-  TempDir dir;
-  MapSetCache cache(dir.path());
-  // 13 levels: the fits cover 7 of them (0, 2, …, 12: strain::map_set_fit_levels).
-  std::vector<double> thirteen;
-  for (int l = 0; l < 13; ++l) thirteen.push_back(0.03 * l);
-  EXPECT_EQ(map_set_fit_levels(spec_of({Element::teres_minor}, coarse_grid(), thirteen)), (std::vector<std::size_t>{0, 2, 4, 6, 8, 10, 12}));
-  EXPECT_EQ(map_set_fit_levels(spec_of({Element::teres_minor}, coarse_grid(), maps::default_activation_levels())),
-            (std::vector<std::size_t>{0, 10, 20, 30, 40, 50, 60, 70, 80, 90, 99}));
-  for (const MapSetSpec& spec : {spec_of(all()), spec_of({Element::supraspinatus_a, Element::supraspinatus_p}, coarse_grid(), {0.0, 0.2, 0.4}),
-                                 spec_of({Element::teres_minor}, coarse_grid(), thirteen)}) {
-    std::vector<MapSetBuildProgress> seen;
-    MapSetBuildOptions o;
-    o.threads = 2;
-    o.progress = [&](const MapSetBuildProgress& p) { seen.push_back(p); };
-    const MapSetBuildOutcome out = build_map_set(*generic(), spec, cache, o);
-    ASSERT_TRUE(out.manifest.has_value());
-    EXPECT_GT(out.fit_seconds, 0);
-    EXPECT_EQ(out.manifest->fit_seconds, out.fit_seconds);
-    std::printf("%zu maps, %s: built and fitted in %.2f s, of which the fit %.2f s\n", out.manifest->maps.size(),
-                spec.is_active() ? "active" : "passive", out.seconds, out.fit_seconds);
-    const MapSet set = cache.load(out.manifest->key);
-    const MapBuildResult direct = direct_build(spec);
-    for (const maps::ScalarMap& m : direct.maps) {
-      const std::string& n = m.info.element;
-      const auto fit = set.fit(n);
-      ASSERT_TRUE(fit) << n;
-      EXPECT_EQ(fit->K, maps::kDefaultFitK) << n;
-      const std::vector<std::size_t> fitted = spec.is_active() ? map_set_fit_levels(spec) : std::vector<std::size_t>{0};
-      EXPECT_EQ(fit->level_count, static_cast<int>(fitted.size())) << n;
-      EXPECT_TRUE(*fit == expected_fit(m, spec)) << n << ": not the fit of this map";
-      const MapSetEntry& e = *set.manifest().entry(n);
-      EXPECT_EQ(e.fit.K, fit->K);
-      EXPECT_EQ(e.fit.max_rmse, fit->max_rmse_pp());
-      EXPECT_EQ(e.fit.mean_rmse, fit->mean_rmse_pp());
-      // At the nodes, the fit is the map within the slice's stated max error.
-      for (int i = 0; i < spec.grid.ar.count; i += 3)
-        for (std::size_t q = 0; q < fitted.size(); ++q)
-          for (int j = 0; j < spec.grid.pe.count; j += 2)
-            for (int k = 0; k < spec.grid.se.count; k += 3) {
-              const std::size_t l = fitted[q];
-              const double v = m.values[spec.grid.index(i, j, k) * m.level_count() + l];
-              const double a = spec.is_active() ? spec.activation_levels[l] : std::nan("");
-              const double f = fit->evaluate(spec.grid.ar.node(i), spec.grid.pe.node(j), spec.grid.se.node(k), a).value;
-              EXPECT_LE(std::abs(f - v), fit->at(i, static_cast<int>(q)).max_abs_pp + 1e-9) << n << " at " << i << "," << j << "," << k;
-            }
-    }
-    // Progress: the maps, then the fit; `fraction` never goes back and ends at 1, with every slice fit counted.
-    ASSERT_FALSE(seen.empty());
-    bool fitted = false;
-    for (std::size_t q = 0; q < seen.size(); ++q) {
-      if (q > 0) {
-        EXPECT_GE(seen[q].fraction, seen[q - 1].fraction);
-        EXPECT_GE(seen[q].fits_done, seen[q - 1].fits_done);
-        EXPECT_FALSE(seen[q - 1].fitting && !seen[q].fitting) << "back from the fit to the maps";
-      }
-      if (seen[q].fitting) {
-        fitted = true;
-        EXPECT_EQ(seen[q].poses_done, seen[q].poses_total);
-      }
-    }
-    EXPECT_TRUE(fitted);
-    const std::size_t slices = direct.maps.size() * spec.grid.ar.count * (spec.is_active() ? map_set_fit_levels(spec).size() : 1);
-    EXPECT_EQ(seen.back().fits_total, slices * (1 + map_set_fit_warm_passes(spec)));
-    EXPECT_EQ(seen.back().fits_done, seen.back().fits_total);
-    EXPECT_DOUBLE_EQ(seen.back().fraction, 1.0);
-    EXPECT_GT(seen.back().fits_per_second, 0);
-  }
-}
-
-TEST(MapSetBuild, CancelDuringTheFitStoresNothing) {
-  TempDir dir;
-  MapSetCache cache(dir.path());
-  std::atomic<bool> cancel{false};
-  MapSetBuildOptions o;
-  o.threads = 2;
-  o.cancel = &cancel;
-  bool cancelled_while_fitting = false;
-  o.progress = [&](const MapSetBuildProgress& p) {
-    if (p.fitting && p.fits_done > 0 && !cancel.load()) {
-      cancelled_while_fitting = p.fits_done < p.fits_total;
-      cancel.store(true);
-    }
-  };
-  const MapSetBuildOutcome out = build_map_set(*generic(), spec_of(all(), slice_rich_grid()), cache, o);
-  EXPECT_TRUE(cancelled_while_fitting);
-  EXPECT_TRUE(out.cancelled);
-  EXPECT_FALSE(out.manifest.has_value());
-  EXPECT_TRUE(dir.entries().empty()) << "the cancelled fit left " << dir.entries().front();
-}
-
-TEST(MapSetCache, NoSetIsCommittedWithoutItsFits) {
-  TempDir dir;
-  MapSetCache cache(dir.path());
-  const MapSetSpec spec = spec_of({Element::teres_minor});   // TeresMinor and its tendon teres_minor
-  const MapBuildResult direct = direct_build(spec);
-  MapSetCache::Writer w = cache.begin(spec);
-  for (const auto& m : direct.maps) w.add(m);
-  EXPECT_THROW((void)w.commit({}), maps::MapError) << "a set of maps without fits";
-  const maps::MapFit k2 = maps::fit_map(direct.maps[0], 2);
-  EXPECT_THROW(w.add_fit(direct.maps[0], k2), maps::MapError) << "a fit of another K than the spec's";
-  const maps::MapFit f0 = expected_fit(direct.maps[0], spec);
-  for (const auto& m : direct.maps) w.add_fit(m, expected_fit(m, spec));
-  const MapSetManifest mf = w.commit({});
-  const MapSet set = cache.load(mf.key);
-  EXPECT_TRUE(*set.fit("TeresMinor") == f0);
-  // The fit is read with the map, and the map is the one stored.
-  expect_same_bits(*set.map("teres_minor"), direct.map("teres_minor"));
-}
-
-TEST(MapSetBuild, AFitOfSomeLevelsIsStoredAndReadBackButNotOneOfOtherLevels) {
-  std::vector<double> thirteen;
-  for (int l = 0; l < 13; ++l) thirteen.push_back(0.03 * l);
-  const MapSetSpec spec = spec_of({Element::teres_minor}, coarse_grid(), thirteen);
-  const MapBuildResult direct = direct_build(spec);
-  const maps::ScalarMap& m = direct.maps[0];
-  const maps::MapFit fit = expected_fit(m, spec);   // levels 0, 0.06, …, 0.36 (map_set_fit_levels)
-  ASSERT_EQ(fit.activation_levels.size(), 7u);
-  TempDir dir;
-  const std::string path = dir.path() + "/tm.cwmap";
-  maps::write_map_file(path, m, &fit);
-  const maps::MapFileContents back = maps::read_map_file_with_fit(path);
-  ASSERT_TRUE(back.fit.has_value());
-  EXPECT_TRUE(*back.fit == fit);
-  expect_same_bits(back.map, m);
-  // A level the map does not have is refused.
-  maps::MapFit other = fit;
-  other.activation_levels[3] += 0.001;
-  EXPECT_THROW(maps::write_map_file(path, m, &other), maps::MapError);
 }

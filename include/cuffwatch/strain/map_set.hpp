@@ -11,7 +11,6 @@
 #include <nlohmann/json.hpp>
 
 #include "cuffwatch/common/pose_grid.hpp"
-#include "cuffwatch/maps/gaussian_fit.hpp"
 #include "cuffwatch/maps/scalar_map.hpp"
 #include "cuffwatch/strain/vocabulary.hpp"
 
@@ -25,12 +24,9 @@ struct MapSetSpec {
   Aggregate aggregate = Aggregate::max;    // how tendon and cuff maps combine their elements
   common::PoseGrid grid = common::PoseGrid::standard();
   std::vector<double> activation_levels;   // empty = passive (3-D maps); else finite, strictly increasing, in [0, 1]
-  // Every map of a set is stored with its Gaussian fit (maps/gaussian_fit.hpp) of this many components, 1 …
-  // kMaxMapSetFitK. Part of the key: a set found in the cache under it holds fits of that K.
-  int fit_k = maps::kDefaultFitK;
 
   // common::Error (invalid_input) naming the field: "model_sha256", "elements", "grid.ar|pe|se",
-  // "activation_levels" (also when one map would exceed kMaxMapSetMapValues values), "fit_k".
+  // "activation_levels" (also when one map would exceed kMaxMapSetMapValues values).
   void validate() const;
   // The same spec with the elements in vocabulary order (the order every map set and key uses).
   MapSetSpec canonical() const;
@@ -43,24 +39,14 @@ struct MapSetSpec {
 // One map of a set may hold at most this many values (2^25 float64 = 256 MiB); the standard active map holds
 // 7,776,000 (59 MiB). A spec over this is refused by validate() rather than allowed to exhaust memory.
 inline constexpr std::size_t kMaxMapSetMapValues = std::size_t{1} << 25;
-// choose_k's search range: no K above it is needed for the 0.3 pp rule on any map we build.
-inline constexpr int kMaxMapSetFitK = 8;
 
 // 64 lower-case hex digits: BLAKE2b-256 over a canonical, length-prefixed encoding of the canonical spec (doubles
 // by their bits, −0 as +0, as maps::map_cache_key does) and kMapSetBuilderVersion. Stable across runs and
 // machines; any change of any part changes it; the elements' order does not. Validates the spec first.
 std::string map_set_key(const MapSetSpec& spec);
 // Bumped whenever the strain code would build different values from the same spec, so that old cached sets are
-// no longer found (they are rebuilt under their new key). 2: every map carries its Gaussian fit (fit_k, fitted as
-// map_set_build.hpp says), so no set of version 1 (maps without fits) is found under a version-2 key.
-inline constexpr const char* kMapSetBuilderVersion = "cuffwatch.strain.map_set/2";
-
-// An active set's fits cover at most this many of its levels (map_set_build.hpp, map_set_fit_warm_passes).
-inline constexpr std::size_t kMaxFittedLevels = 11;
-// The level indices an active set's fits cover: every level when there are at most kMaxFittedLevels, else
-// 0, s, 2s, … and the last, s = ⌈(L − 1) / (kMaxFittedLevels − 1)⌉ (the standard 100: 0, 0.05, …, 0.45 and
-// 0.495). Empty for a passive set.
-std::vector<std::size_t> map_set_fit_levels(const MapSetSpec& spec);
+// no longer found (they are rebuilt under their new key).
+inline constexpr const char* kMapSetBuilderVersion = "cuffwatch.strain.map_set/1";
 
 // The maps a set of these elements holds, in build order: the elements, each tendon all of whose elements are
 // in, then `cuff` when all 8 are (what build_strain_maps returns).
@@ -69,9 +55,8 @@ std::vector<std::string> map_set_map_names(const MapSetSpec& spec);
 // The spec as JSON (the manifest's and the API's form), and back:
 //   {"model_sha256": "…", "elements": ["Supraspinatus_A", …], "aggregate": "max",
 //    "grid": {"ar": {"start_deg": -90, "step_deg": 4, "count": 48}, "pe": {…}, "se": {…}},
-//    "activation_levels": [], "fit_k": 3}
-// spec_from_json: "grid", "aggregate", "activation_levels" and "fit_k" may be omitted (standard grid, max,
-// passive, maps::kDefaultFitK);
+//    "activation_levels": []}
+// spec_from_json: "grid" and "aggregate" and "activation_levels" may be omitted (standard grid, max, passive);
 // "elements" also takes tendon names and "cuff" (their elements). common::Error naming the field otherwise; the
 // result is canonical and validated.
 nlohmann::json map_set_spec_json(const MapSetSpec& spec);
@@ -86,11 +71,6 @@ struct MapSetEntry {
   std::string checksum;     // the file's own BLAKE2b-256 (its last 32 bytes), 64 hex digits
   std::string map_key;      // maps::map_cache_key of the map
   double min = 0, max = 0;  // over all its values
-  // Its Gaussian fit (stored in the map's file): K and the error per AR slice (and level), map units (pp).
-  struct Fit {
-    int K = 0;
-    double max_rmse = 0, mean_rmse = 0, max_abs = 0;
-  } fit;
 };
 
 // What the manifest says about a finished set.
@@ -102,7 +82,6 @@ struct MapSetManifest {
   double build_seconds = 0;
   unsigned build_threads = 0;
   int unconverged = 0;             // equilibria that did not converge (their values are the solver's last iterate)
-  double fit_seconds = 0;          // of build_seconds, the fit phase
 
   const MapSetEntry* entry(std::string_view name) const;   // nullptr when the set has no such map
 };
@@ -125,19 +104,11 @@ class MapSet {
   // when the set does not hold it; maps::MapError naming the file when it is missing, damaged (checksum) or not
   // the map the manifest says (element, grid, levels, model hash).
   std::shared_ptr<const maps::ScalarMap> map(std::string_view name) const;
-  // The Gaussian fit stored with that map (read with it, kept like it). Errors as map(); maps::MapError when the
-  // file holds no fit or one of another K than the spec's.
-  std::shared_ptr<const maps::MapFit> fit(std::string_view name) const;
   // Whether map(name) would be served from memory now (for tests of the lazy loading).
   bool is_loaded(std::string_view name) const;
 
  private:
   struct Shared;
-  struct Loaded {
-    std::shared_ptr<const maps::ScalarMap> map;
-    std::shared_ptr<const maps::MapFit> fit;
-  };
-  Loaded load(std::string_view name, bool want_fit) const;
   std::shared_ptr<Shared> shared_;
 };
 

@@ -13,8 +13,7 @@ namespace cuffwatch::strain {
 
 // Layout under `root` (docs/strain.md, "Build jobs and the map-set cache"):
 //   <root>/<key>/<name>.cwmap    one map file per map (maps::write_map_file: checksummed, atomic)
-//   <root>/<key>/manifest.json   written last: spec, key, maps (file, bytes, checksum, min/max, fit summary),
-//                                build figures
+//   <root>/<key>/manifest.json   written last: spec, key, maps (file, bytes, checksum, min/max), build figures
 //   <root>/.staging-<key>-…/     a build in progress (locked with flock while its writer lives)
 // A set is built in a staging directory, its manifest written last (temp + fsync + rename), and the directory
 // renamed to <key> (then the root fsync'd): a set is complete iff <root>/<key>/manifest.json exists and every file
@@ -53,7 +52,6 @@ class MapSetCache {
     double seconds = 0;
     unsigned threads = 0;
     int unconverged = 0;
-    double fit_seconds = 0;
   };
 
   // Writes one set: add() each map of map_set_map_names (in any order; the manifest lists them in that order),
@@ -67,15 +65,11 @@ class MapSetCache {
     const std::string& key() const { return key_; }
     const MapSetSpec& spec() const { return spec_; }
     // maps::MapError when the map is not one the spec needs (name, grid, levels, model hash, aggregate), was
-    // added already, or cannot be written, or when `fit` is not its fit of the spec's K. Without a fit now, the
-    // map needs add_fit before commit().
-    void add(const maps::ScalarMap& map, const maps::MapFit* fit = nullptr);
-    // Stores the fit with a map added earlier (its file is written again, with the fit section). `map` must be
-    // the map added (the same cache key); maps::MapError otherwise, or for a fit of another K.
-    void add_fit(const maps::ScalarMap& map, const maps::MapFit& fit);
+    // added already, or cannot be written.
+    void add(const maps::ScalarMap& map);
     // The file a map added earlier was written to (the builder reads elements back to make aggregates).
     std::string staged_path(const std::string& name) const;
-    // Writes the manifest and moves the set into place; maps::MapError unless every map was added with its fit. If a complete set of this key appeared meanwhile (another
+    // Writes the manifest and moves the set into place. If a complete set of this key appeared meanwhile (another
     // process built the same spec), that one is kept and this one dropped. Returns the set's manifest.
     MapSetManifest commit(const BuildFigures& figures);
     // Removes the staging directory now (also done by the destructor).
@@ -84,8 +78,6 @@ class MapSetCache {
    private:
     friend class MapSetCache;
     Writer(const MapSetCache& cache, MapSetSpec spec, std::string key);
-    void check_fit(const maps::ScalarMap& map, const maps::MapFit& fit) const;
-    void write_entry(const maps::ScalarMap& map, const maps::MapFit* fit, MapSetEntry& e) const;
     const MapSetCache* cache_;
     MapSetSpec spec_;
     std::string key_, staging_;
@@ -97,10 +89,8 @@ class MapSetCache {
   // Validates the spec (common::Error naming the field) and creates a staging directory.
   Writer begin(const MapSetSpec& spec) const;
 
-  // Stores a whole set held in memory (e.g. a build_strain_maps result and each map's fit, in the same order):
-  // begin + add each with its fit + commit.
-  MapSetManifest store(const MapSetSpec& spec, const std::vector<maps::ScalarMap>& maps, const std::vector<maps::MapFit>& fits,
-                       const BuildFigures& figures);
+  // Stores a whole set held in memory (e.g. a build_strain_maps result): begin + add each + commit.
+  MapSetManifest store(const MapSetSpec& spec, const std::vector<maps::ScalarMap>& maps, const BuildFigures& figures);
 
   // How many leftovers the constructor removed (killed builds, manifest-less directories).
   std::size_t cleaned_on_open() const { return cleaned_; }

@@ -1,0 +1,360 @@
+#include "cuffwatch/strain/map_set_fits.hpp"
+
+#include <sodium.h>
+#include <cstdio>
+
+#include <algorithm>
+#include <chrono>
+#include <exception>
+#include <filesystem>
+#include <fstream>
+#include <mutex>
+#include <sstream>
+#include <thread>
+
+#include <nlohmann/json.hpp>
+
+#include "cuffwatch/common/atomic_file.hpp"
+#include "cuffwatch/common/error.hpp"
+#include "cuffwatch/maps/map_file.hpp"
+
+namespace cuffwatch::strain {
+namespace {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+using Clock = std::chrono::steady_clock;
+
+constexpr const char* kFitsListing = "fits.json";
+constexpr const char* kFitsFormat = "cuffwatch.map_set_fits";
+constexpr int kFitsVersion = 1;
+constexpr const char* kFitFileSuffix = ".fit.cwmap";
+// A warm fit worse than this against its neighbour's is checked against a greedy fit of the slice (see header).
+constexpr double kWarmWorseFactor = 1.5, kWarmWorseMarginPp = 0.02;
+
+// The last 32 bytes of a map file (its own BLAKE2b-256, docs/maps.md) as hex; empty when unreadable.
+std::string trailing_checksum(const fs::path& p, std::uint64_t size) {
+  if (size < 32) return {};
+  std::ifstream f(p, std::ios::binary);
+  f.seekg(static_cast<std::streamoff>(size - 32));
+  unsigned char sum[32];
+  if (!f.read(reinterpret_cast<char*>(sum), 32)) return {};
+  std::string hex(65, '\0');
+  sodium_bin2hex(hex.data(), hex.size(), sum, 32);
+  hex.pop_back();
+  return hex;
+}
+
+// Every listed entry, whether or not its file checks out (the writer keeps them all; readers filter).
+std::vector<MapSetFitEntry> read_listing(const fs::path& dir) {
+  std::vector<MapSetFitEntry> out;
+  std::ifstream f(dir / kFitsListing, std::ios::binary);
+  if (!f) return out;
+  std::ostringstream s;
+  s << f.rdbuf();
+  try {
+    const json j = json::parse(s.str());
+    if (j.at("format") != kFitsFormat || j.at("version") != kFitsVersion) return {};
+    for (const json& e : j.at("maps")) {
+      MapSetFitEntry x;
+      x.name = e.at("name").get<std::string>();
+      x.file = e.at("file").get<std::string>();
+      x.bytes = e.at("bytes").get<std::uint64_t>();
+      x.checksum = e.at("checksum").get<std::string>();
+      x.K = e.at("K").get<int>();
+      x.max_rmse = e.at("max_rmse").get<double>();
+      x.mean_rmse = e.at("mean_rmse").get<double>();
+      x.max_abs = e.at("max_abs").get<double>();
+      x.seconds = e.at("seconds").get<double>();
+      if (x.file != x.name + kFitFileSuffix) continue;   // a listing never points outside its own names
+      out.push_back(std::move(x));
+    }
+  } catch (const std::exception&) {
+    return {};   // unreadable listing: no fits (they are fitted again)
+  }
+  return out;
+}
+
+json listing_json(const std::vector<MapSetFitEntry>& entries) {
+  json maps = json::array();
+  for (const auto& e : entries)
+    maps.push_back({{"name", e.name}, {"file", e.file}, {"bytes", e.bytes}, {"checksum", e.checksum}, {"K", e.K},
+                    {"max_rmse", e.max_rmse}, {"mean_rmse", e.mean_rmse}, {"max_abs", e.max_abs}, {"seconds", e.seconds}});
+  return {{"format", kFitsFormat}, {"version", kFitsVersion}, {"maps", maps}};
+}
+
+bool file_matches(const fs::path& dir, const MapSetFitEntry& e) {
+  std::error_code ec;
+  const auto size = fs::file_size(dir / e.file, ec);
+  return !ec && size == e.bytes && trailing_checksum(dir / e.file, size) == e.checksum;
+}
+
+// Runs job(n), n in [0, count), on up to `threads` workers (the caller is one); the first exception is rethrown.
+template <class Job>
+void run_parallel(std::size_t count, unsigned threads, Job&& job) {
+  std::atomic<std::size_t> next{0};
+  std::exception_ptr error;
+  std::mutex mutex;
+  auto worker = [&] {
+    try {
+      for (std::size_t n; (n = next.fetch_add(1)) < count;) job(n);
+    } catch (...) {
+      std::lock_guard lock(mutex);
+      if (!error) error = std::current_exception();
+      next.store(count);
+    }
+  };
+  std::vector<std::thread> pool;
+  const unsigned t = static_cast<unsigned>(std::min<std::size_t>(threads, std::max<std::size_t>(count, 1)));
+  for (unsigned w = 1; w < t; ++w) pool.emplace_back(worker);
+  worker();
+  for (auto& th : pool) th.join();
+  if (error) std::rethrow_exception(error);
+}
+
+}  // namespace
+
+std::vector<std::size_t> map_set_fit_levels(const MapSetSpec& spec) {
+  const std::size_t L = spec.activation_levels.size();
+  std::vector<std::size_t> out;
+  if (L <= kMaxFittedLevels) {
+    for (std::size_t l = 0; l < L; ++l) out.push_back(l);
+    return out;
+  }
+  const std::size_t step = (L - 1 + kMaxFittedLevels - 2) / (kMaxFittedLevels - 1);
+  for (std::size_t l = 0; l < L - 1; l += step) out.push_back(l);
+  out.push_back(L - 1);
+  return out;
+}
+
+maps::ScalarMap map_set_fit_input(const maps::ScalarMap& map, const MapSetSpec& spec) {
+  const auto levels = map_set_fit_levels(spec);
+  if (!spec.is_active() || levels.size() == map.level_count()) return map;
+  std::vector<double> lv;
+  for (std::size_t l : levels) lv.push_back(map.activation_levels[l]);
+  maps::ScalarMap sub(map.grid, std::move(lv), map.info);
+  const std::size_t L = map.level_count(), n = levels.size();
+  for (std::size_t p = 0; p < map.grid.size(); ++p)
+    for (std::size_t q = 0; q < n; ++q) sub.values[p * n + q] = map.values[p * L + levels[q]];
+  return sub;
+}
+
+maps::GaussianFitOptions map_set_fit_options() {
+  maps::GaussianFitOptions o;
+  o.function_tolerance = 1e-8;
+  o.parameter_tolerance = 1e-8;
+  o.gradient_tolerance = 1e-10;
+  return o;
+}
+
+const MapSetFitEntry* MapSetFits::entry(std::string_view name) const {
+  for (const auto& e : maps)
+    if (e.name == name) return &e;
+  return nullptr;
+}
+
+bool MapSetFits::complete(const MapSetManifest& manifest) const {
+  return std::all_of(manifest.maps.begin(), manifest.maps.end(), [&](const MapSetEntry& m) { return entry(m.name) != nullptr; });
+}
+
+MapSetFits read_map_set_fits(const MapSetCache& cache, const std::string& key) {
+  const fs::path dir = cache.directory_of(key);
+  MapSetFits out;
+  for (auto& e : read_listing(dir))
+    if (e.K == kMapSetFitK && file_matches(dir, e)) out.maps.push_back(std::move(e));
+  return out;
+}
+
+MapSetFitEntry store_map_set_fit(const MapSetCache& cache, const MapSetManifest& manifest, const maps::ScalarMap& fitted,
+                                 const maps::MapFit& fit, double seconds) {
+  const std::string& name = fitted.info.element;
+  const std::string where = "map set " + manifest.key + ": fit of '" + name + "'";
+  const MapSetEntry* m = manifest.entry(name);
+  if (!m) throw maps::MapError(where + ": the set holds no such map");
+  if (fit.K != kMapSetFitK) throw maps::MapError(where + ": K = " + std::to_string(fit.K) + ", sets are fitted at " + std::to_string(kMapSetFitK));
+  if (!(fitted.grid == manifest.spec.grid) || fitted.info.model_sha256 != manifest.spec.model_sha256)
+    throw maps::MapError(where + ": not a map of this set (grid or model)");
+  const fs::path dir = cache.directory_of(manifest.key);
+  MapSetFitEntry e;
+  e.name = name;
+  e.file = name + kFitFileSuffix;
+  maps::write_map_file((dir / e.file).string(), fitted, &fit);   // validates that the fit belongs to the map; atomic
+  e.bytes = fs::file_size(dir / e.file);
+  e.checksum = trailing_checksum(dir / e.file, e.bytes);
+  e.K = fit.K;
+  e.max_rmse = fit.max_rmse_pp();
+  e.mean_rmse = fit.mean_rmse_pp();
+  for (const auto& s : fit.slices) e.max_abs = std::max(e.max_abs, s.max_abs_pp);
+  e.seconds = seconds;
+  // The listing after the file: a fit is there only once listed, and the listing is replaced whole.
+  auto entries = read_listing(dir);
+  entries.erase(std::remove_if(entries.begin(), entries.end(), [&](const MapSetFitEntry& x) { return x.name == name; }), entries.end());
+  entries.push_back(e);
+  try {
+    common::write_file_atomically(dir / kFitsListing, listing_json(entries).dump(2) + "\n");
+  } catch (const common::Error& err) {
+    throw maps::MapError(where + ": " + err.what());
+  }
+  return e;
+}
+
+maps::MapFit load_map_set_fit(const MapSetCache& cache, const MapSetManifest& manifest, std::string_view name) {
+  const MapSetFits fits = read_map_set_fits(cache, manifest.key);
+  const MapSetFitEntry* e = fits.entry(name);
+  if (!e)
+    throw common::Error(common::ErrorKind::conflict, "fits_pending",
+                        "map set " + manifest.key + ": the Gaussian fit of '" + std::string(name) + "' is not stored yet");
+  const std::string path = (fs::path(cache.directory_of(manifest.key)) / e->file).string();
+  maps::MapFileContents c = maps::read_map_file_with_fit(path);   // MapError naming the file (checksum, format)
+  const auto wrong = [&](const std::string& what) { throw maps::MapError(path + ": not the fit set " + manifest.key + " lists: " + what); };
+  if (c.map.info.element != e->name) wrong("it holds '" + c.map.info.element + "'");
+  if (!(c.map.grid == manifest.spec.grid)) wrong("another grid");
+  if (c.map.info.model_sha256 != manifest.spec.model_sha256) wrong("built from model " + c.map.info.model_sha256);
+  if (!c.fit) wrong("it holds no Gaussian fit");
+  if (c.fit->K != kMapSetFitK) wrong("K = " + std::to_string(c.fit->K));
+  std::vector<double> fitted;
+  for (std::size_t l : map_set_fit_levels(manifest.spec)) fitted.push_back(manifest.spec.activation_levels[l]);
+  if (c.fit->activation_levels != fitted) wrong("its fit covers other activation levels than the set's fits do");
+  return std::move(*c.fit);
+}
+
+maps::MapFitRun fit_map_along_ar(const maps::ScalarMap& map, int K, const maps::MapFitOptions& o) {
+  if (K < 1) throw common::invalid_field("K", "Gaussian fit: K must be >= 1 (got " + std::to_string(K) + ")");
+  maps::validate(o.fit);
+  map.validate("Gaussian fit map");
+  const auto start = Clock::now();
+  maps::MapFitRun run;
+  maps::MapFit& fit = run.fit;
+  fit.K = K;
+  fit.ar = map.grid.ar;
+  fit.ar_count = map.grid.ar.count;
+  fit.activation_levels = map.activation_levels;
+  fit.level_count = static_cast<int>(map.level_count());
+  fit.options = o.fit;
+  const int A = fit.ar_count, L = fit.level_count;
+  const std::size_t n = static_cast<std::size_t>(A) * L;
+  fit.slices.resize(n);
+  run.threads = o.threads ? o.threads : std::max(1u, std::thread::hardware_concurrency());
+
+  const auto slice_at = [&](int i_ar, int level) {
+    const auto& g = map.grid;
+    maps::MapSlice s;
+    s.pe_start_deg = g.pe.start_deg, s.pe_step_deg = g.pe.step_deg, s.pe_count = g.pe.count;
+    s.se_start_deg = g.se.start_deg, s.se_step_deg = g.se.step_deg, s.se_count = g.se.count;
+    s.values.resize(static_cast<std::size_t>(s.pe_count) * s.se_count);
+    for (int j = 0; j < s.pe_count; ++j)
+      for (int k = 0; k < s.se_count; ++k)
+        s.values[static_cast<std::size_t>(j) * s.se_count + k] = map.values[g.index(i_ar, j, k) * L + static_cast<std::size_t>(level)];
+    return s;
+  };
+
+  std::mutex progress_mutex;
+  std::size_t done = 0;
+  std::atomic<bool> cancelled{false};
+  const auto report = [&] {
+    std::lock_guard lock(progress_mutex);
+    ++done;
+    if (!o.progress) return;
+    maps::MapFitProgress p;
+    p.done = done / 2, p.total = n;   // two chains: each slice is fitted twice
+    p.seconds = std::chrono::duration<double>(Clock::now() - start).count();
+    p.slices_per_second = p.seconds > 0 ? static_cast<double>(done) / p.seconds : 0;
+    o.progress(p);
+  };
+  std::atomic<std::size_t> solves{0};
+  // Two chains per level: upwards from AR index 0 and downwards from the last, each starting greedily; every
+  // slice then keeps the better of its two fits. One chain alone can carry a poor start a long way (on the
+  // passive cuff map: max RMSE 0.37 pp against 0.26 with both).
+  std::vector<std::vector<maps::SliceFit>> chains(2 * static_cast<std::size_t>(L), std::vector<maps::SliceFit>(static_cast<std::size_t>(A)));
+  run_parallel(chains.size(), run.threads, [&](std::size_t t) {
+    const int l = static_cast<int>(t / 2);
+    const bool up = t % 2 == 0;
+    std::vector<maps::SliceFit>& out = chains[t];
+    for (int step = 0; step < A; ++step) {
+      if (cancelled.load() || (o.cancel && o.cancel->load())) return cancelled.store(true);
+      const int i = up ? step : A - 1 - step;
+      const maps::MapSlice s = slice_at(i, l);
+      if (step == 0) {
+        out[static_cast<std::size_t>(i)] = maps::fit_slice(s, K, o.fit);
+      } else {
+        const maps::SliceFit& prev = out[static_cast<std::size_t>(up ? i - 1 : i + 1)];
+        maps::SliceFit warm = maps::refit_slice(s, prev, o.fit);
+        solves.fetch_add(1);
+        if (warm.rmse_pp > kWarmWorseFactor * prev.rmse_pp + kWarmWorseMarginPp) {
+          maps::SliceFit greedy = maps::fit_slice(s, K, o.fit);
+          if (greedy.rmse_pp < warm.rmse_pp) warm = std::move(greedy);
+        }
+        out[static_cast<std::size_t>(i)] = std::move(warm);
+      }
+      report();
+    }
+  });
+  if (!cancelled.load())
+    for (int l = 0; l < L; ++l)
+      for (int i = 0; i < A; ++i) {
+        maps::SliceFit& a = chains[2 * static_cast<std::size_t>(l)][static_cast<std::size_t>(i)];
+        maps::SliceFit& b = chains[2 * static_cast<std::size_t>(l) + 1][static_cast<std::size_t>(i)];
+        fit.slices[static_cast<std::size_t>(i) * L + l] = std::move(b.rmse_pp < a.rmse_pp ? b : a);   // a tie: the upward one
+      }
+  run.seconds = std::chrono::duration<double>(Clock::now() - start).count();
+  run.solves = solves.load();
+  if (cancelled.load()) {
+    run.cancelled = true;
+    fit.slices.clear();
+  }
+  return run;
+}
+
+MapSetFitOutcome fit_map_set(const MapSetCache& cache, const std::string& key, const MapSetFitOptions& options) {
+  const auto start = Clock::now();
+  const auto elapsed = [&] { return std::chrono::duration<double>(Clock::now() - start).count(); };
+  const MapSet set = cache.load(key);   // not_found unless complete
+  const MapSetManifest& mf = set.manifest();
+  MapSetFitOutcome out;
+  const MapSetFits have = read_map_set_fits(cache, key);
+  std::vector<std::string> todo;
+  for (const auto& e : mf.maps)
+    if (!have.entry(e.name)) todo.push_back(e.name);
+  MapSetFitProgress prog;
+  prog.maps_total = mf.maps.size();
+  prog.maps_done = mf.maps.size() - todo.size();
+  const std::size_t per_map = static_cast<std::size_t>(mf.spec.grid.ar.count) * std::max<std::size_t>(1, map_set_fit_levels(mf.spec).size());
+  prog.slices_total = per_map * todo.size();
+  const double before = static_cast<double>(prog.maps_done);
+  std::size_t slices_before = 0;   // of the maps this run finished
+  const auto report = [&](std::size_t in_map) {
+    if (!options.progress) return;
+    prog.slices_done = slices_before + in_map;
+    prog.seconds = elapsed();
+    prog.slices_per_second = prog.seconds > 0 ? static_cast<double>(prog.slices_done) / prog.seconds : 0;
+    prog.fraction = prog.maps_total
+                        ? (before + static_cast<double>(prog.slices_done) / static_cast<double>(per_map)) / static_cast<double>(prog.maps_total)
+                        : 1.0;
+    prog.eta_seconds = prog.slices_per_second > 0 ? static_cast<double>(prog.slices_total - prog.slices_done) / prog.slices_per_second : -1;
+    options.progress(prog);
+  };
+  report(0);
+  for (const std::string& name : todo) {
+    if (options.cancel && options.cancel->load()) return out.cancelled = true, out.seconds = elapsed(), out;
+    if (options.yield && options.yield()) return out.yielded = true, out.seconds = elapsed(), out;
+    const auto map_start = Clock::now();
+    const maps::ScalarMap input = map_set_fit_input(*set.map(name), mf.spec);
+    maps::MapFitOptions fo;
+    fo.fit = map_set_fit_options();
+    fo.threads = options.threads;
+    fo.cancel = options.cancel;
+    fo.progress = [&](const maps::MapFitProgress& p) { report(p.done); };
+    maps::MapFitRun r = fit_map_along_ar(input, kMapSetFitK, fo);
+    if (r.cancelled) return out.cancelled = true, out.seconds = elapsed(), out;
+    store_map_set_fit(cache, mf, input, r.fit, std::chrono::duration<double>(Clock::now() - map_start).count());
+    ++out.fitted;
+    ++prog.maps_done;
+    slices_before += per_map;
+    report(0);
+  }
+  out.complete = true;
+  out.seconds = elapsed();
+  return out;
+}
+
+}  // namespace cuffwatch::strain

@@ -1,0 +1,267 @@
+// The fit phase of a map-set job (issue 5, "Differentiable fit" and "Jobs"; docs/strain.md, "Fits of a set"): a
+// set is ready as soon as its maps are stored, before any fit; the fits follow in the same job and are stored one
+// file per map; cancelling the fit keeps the maps and the fits made so far, and a later start fits the rest; a
+// new process over the same cache resumes the fits without rebuilding the maps; a damaged fit file is not a fit.
+// The generic shoulder model, on coarse grids.
+#include <gtest/gtest.h>
+
+#include <chrono>
+#include <filesystem>
+#include <fstream>
+#include <mutex>
+#include <thread>
+
+#include "cuffwatch/common/error.hpp"
+#include "cuffwatch/maps/map_file.hpp"
+#include "cuffwatch/model/model_file.hpp"
+#include "cuffwatch/strain/map_build_jobs.hpp"
+#include "cuffwatch/strain/map_set_fits.hpp"
+
+using namespace cuffwatch;
+using namespace cuffwatch::strain;
+namespace fs = std::filesystem;
+using namespace std::chrono_literals;
+
+namespace {
+
+const std::string model_path = std::string(CUFFWATCH_SOURCE_DIR) + "/../shared/models/ThoracoscapularShoulderModel.osim";
+
+const std::shared_ptr<const model::Model>& generic() {
+  static const auto m = std::make_shared<const model::Model>(model::read_model_file(model_path));
+  return m;
+}
+const std::string& generic_sha() {
+  static const std::string s = [] {
+    std::ifstream f(model_path, std::ios::binary);
+    return model::sha256_hex(std::string(std::istreambuf_iterator<char>(f), std::istreambuf_iterator<char>()));
+  }();
+  return s;
+}
+
+// 10 × 9 × 8 = 720 poses over the standard grid's range; and all 48 AR slices, coarse in PE and SE (a cancel
+// lands between many slice fits).
+common::PoseGrid coarse_grid() { return common::PoseGrid({-90, 20, 10}, {-20, 20, 9}, {0, 20, 8}); }
+common::PoseGrid slice_rich_grid() { return common::PoseGrid({-90, 4, 48}, {-20, 15, 12}, {0, 15, 10}); }
+
+MapSetSpec spec_of(std::vector<Element> elements, common::PoseGrid grid) {
+  MapSetSpec s;
+  s.model_sha256 = generic_sha();
+  s.elements = std::move(elements);
+  s.grid = grid;
+  return s;
+}
+std::vector<Element> all() { return {all_elements.begin(), all_elements.end()}; }
+std::vector<Element> supraspinatus() { return {Element::supraspinatus_a, Element::supraspinatus_p}; }
+
+class TempDir {
+ public:
+  TempDir() {
+    std::string t = (fs::temp_directory_path() / "cuffwatch-map-fits-XXXXXX").string();
+    path_ = ::mkdtemp(t.data());
+  }
+  ~TempDir() { fs::remove_all(path_); }
+  const std::string& path() const { return path_; }
+
+ private:
+  std::string path_;
+};
+
+MapBuildJobsOptions two_threads() {
+  MapBuildJobsOptions o;
+  o.threads = 2;
+  return o;
+}
+
+JobStatus wait_until_fitting(const MapBuildJobs& jobs, const std::string& key) {
+  for (int n = 0; n < 6000; ++n) {
+    const auto s = jobs.status(key);
+    if (s && (s->fits.status == "fitting" && s->fits.slices_done > 0)) return *s;
+    if (s && s->fits.status == "ready") break;
+    std::this_thread::sleep_for(5ms);
+  }
+  ADD_FAILURE() << "the fit phase never ran";
+  return {};
+}
+
+}  // namespace
+
+TEST(MapSetFits, SetIsReadyBeforeItsFitsAndTheFitsFollow) {
+  TempDir dir;
+  MapSetCache cache(dir.path());
+  const MapSetSpec spec = spec_of(all(), coarse_grid());
+  const std::string key = map_set_key(spec);
+  std::mutex m;
+  bool saw_ready = false;
+  std::size_t fits_at_ready = 99;
+  MapBuildJobsOptions o = two_threads();
+  // The callback runs on the worker before it goes on, so the fit phase cannot have begun while it looks.
+  o.on_change = [&](const JobStatus& s) {
+    if (s.state != JobState::ready) return;
+    std::lock_guard lock(m);
+    saw_ready = true;
+    fits_at_ready = read_map_set_fits(cache, key).maps.size();
+    EXPECT_EQ(cache.load(key).map("cuff")->grid, spec.grid) << "a ready set's maps are readable at once";
+    EXPECT_EQ(s.percent, 100) << "the top-level progress is the maps'";
+    EXPECT_EQ(s.fits.status, "pending");
+  };
+  MapBuildJobs jobs(cache, o);
+  jobs.start(generic(), spec);
+  const auto maps_ready = jobs.wait(key, 120s);
+  ASSERT_TRUE(maps_ready);
+  EXPECT_EQ(maps_ready->state, JobState::ready);
+  {
+    std::lock_guard lock(m);
+    EXPECT_TRUE(saw_ready);
+    EXPECT_EQ(fits_at_ready, 0u) << "ready with no fit stored: the maps do not wait for the fits";
+  }
+  const auto done = jobs.wait_fits(key, 300s);
+  ASSERT_TRUE(done);
+  EXPECT_EQ(done->fits.status, "ready");
+  EXPECT_EQ(done->fits.percent, 100);
+  EXPECT_EQ(done->fits.maps_done, 13u);
+  EXPECT_EQ(done->fits.maps_total, 13u);
+  const MapSetManifest mf = *cache.find(key);
+  EXPECT_TRUE(read_map_set_fits(cache, key).complete(mf));
+  // Each stored fit is fit_map_along_ar of its map with the set's options, bit for bit (here on 1 thread: the
+  // chains give the same bits whatever the thread count), with K = 3.
+  for (const char* name : {"Supraspinatus_A", "supraspinatus", "cuff"}) {
+    const maps::MapFit stored = load_map_set_fit(cache, mf, name);
+    maps::MapFitOptions fo;
+    fo.fit = map_set_fit_options();
+    fo.threads = 1;
+    const maps::MapFitRun again = fit_map_along_ar(*cache.load(key).map(name), kMapSetFitK, fo);
+    EXPECT_EQ(stored, again.fit) << name;
+    EXPECT_EQ(stored.K, 3);
+  }
+}
+
+TEST(MapSetFits, CancelDuringFittingKeepsTheMapsAndAStartFitsTheRest) {
+  TempDir dir;
+  MapSetCache cache(dir.path());
+  const MapSetSpec spec = spec_of(supraspinatus(), slice_rich_grid());
+  const std::string key = map_set_key(spec);
+  std::atomic<int> builds{0};
+  MapBuildJobsOptions o = two_threads();
+  o.on_change = [&](const JobStatus& s) { builds += s.state == JobState::building; };
+  MapBuildJobs jobs(cache, o);
+  jobs.start(generic(), spec);
+  wait_until_fitting(jobs, key);
+  EXPECT_TRUE(jobs.cancel(key)) << "a running fit can be cancelled";
+  const auto cancelled = jobs.wait_fits(key, 120s);
+  ASSERT_TRUE(cancelled);
+  EXPECT_EQ(cancelled->state, JobState::ready) << "cancelling the fit leaves the maps ready";
+  EXPECT_EQ(cancelled->fits.status, "cancelled");
+  const MapSetManifest mf = *cache.find(key);
+  const MapSetFits part = read_map_set_fits(cache, key);
+  EXPECT_FALSE(part.complete(mf)) << "never a set that claims fits it does not have";
+  EXPECT_LT(cancelled->fits.maps_done, 3u);
+  EXPECT_EQ(cancelled->fits.maps_done, part.maps.size());
+  // A map without its fit: the fit is refused as pending, its map still served.
+  const std::string missing = [&] {
+    for (const auto& e : mf.maps)
+      if (!part.entry(e.name)) return e.name;
+    return std::string();
+  }();
+  try {
+    load_map_set_fit(cache, mf, missing);
+    ADD_FAILURE() << "a fit that is not stored was served";
+  } catch (const common::Error& e) {
+    EXPECT_STREQ(e.code().c_str(), "fits_pending");
+  }
+  EXPECT_NO_THROW(cache.load(key).map(missing));
+  EXPECT_FALSE(jobs.cancel(key)) << "nothing left to cancel";
+
+  // A later start fits the rest; the maps are not built again.
+  const JobStatus restarted = jobs.start(generic(), spec);
+  EXPECT_EQ(restarted.state, JobState::ready);
+  EXPECT_EQ(restarted.fits.status, "pending");
+  const auto done = jobs.wait_fits(key, 300s);
+  ASSERT_TRUE(done);
+  EXPECT_EQ(done->fits.status, "ready");
+  EXPECT_TRUE(read_map_set_fits(cache, key).complete(mf));
+  EXPECT_EQ(builds.load(), 1) << "the maps were built once";
+  EXPECT_EQ(cache.find(key)->created_at, mf.created_at) << "the set's maps are the ones stored first";
+}
+
+TEST(MapSetFits, ANewProcessResumesTheFitsWithoutRebuildingTheMaps) {
+  TempDir dir;
+  const MapSetSpec spec = spec_of(supraspinatus(), slice_rich_grid());
+  const std::string key = map_set_key(spec);
+  std::string created;
+  {
+    MapSetCache cache(dir.path());
+    MapBuildJobs jobs(cache, two_threads());
+    jobs.start(generic(), spec);
+    ASSERT_EQ(jobs.wait(key, 120s)->state, JobState::ready);
+    created = cache.find(key)->created_at;
+  }   // stopped with the fits pending or under way
+  MapSetCache cache(dir.path());
+  EXPECT_TRUE(cache.contains(key)) << "the maps survive the stop";
+  std::atomic<int> builds{0};
+  MapBuildJobsOptions o = two_threads();
+  o.on_change = [&](const JobStatus& s) { builds += s.state == JobState::building; };
+  MapBuildJobs jobs(cache, o);
+  const auto before = jobs.status(key);
+  ASSERT_TRUE(before);
+  EXPECT_EQ(before->state, JobState::ready);
+  if (before->fits.status != "ready") {
+    EXPECT_EQ(before->fits.status, "none") << "not fitted and nothing fitting until a start";
+    const JobStatus s = jobs.start(generic(), spec);
+    EXPECT_EQ(s.state, JobState::ready);
+    EXPECT_TRUE(s.from_cache);
+    EXPECT_EQ(s.fits.status, "pending");
+  }
+  const auto done = jobs.wait_fits(key, 300s);
+  ASSERT_TRUE(done);
+  EXPECT_EQ(done->fits.status, "ready");
+  EXPECT_EQ(builds.load(), 0) << "no map was rebuilt";
+  EXPECT_EQ(cache.find(key)->created_at, created);
+  EXPECT_TRUE(read_map_set_fits(cache, key).complete(*cache.find(key)));
+}
+
+TEST(MapSetFits, ADamagedFitFileIsNotAFitAndIsMadeAgain) {
+  TempDir dir;
+  MapSetCache cache(dir.path());
+  const MapSetSpec spec = spec_of({Element::teres_minor}, coarse_grid());
+  const std::string key = map_set_key(spec);
+  {
+    MapBuildJobs jobs(cache, two_threads());
+    jobs.start(generic(), spec);
+    ASSERT_EQ(jobs.wait_fits(key, 120s)->fits.status, "ready");
+  }
+  const MapSetManifest mf = *cache.find(key);
+  const MapSetFitEntry e = *read_map_set_fits(cache, key).entry("TeresMinor");
+  const fs::path file = fs::path(cache.directory_of(key)) / e.file;
+  {
+    std::fstream f(file, std::ios::in | std::ios::out | std::ios::binary);
+    f.seekp(static_cast<std::streamoff>(e.bytes - 5));
+    f.put('\x5a');
+  }
+  EXPECT_EQ(read_map_set_fits(cache, key).entry("TeresMinor"), nullptr) << "a fit whose checksum differs is not listed";
+  EXPECT_TRUE(cache.contains(key)) << "the maps are not affected";
+  MapBuildJobs jobs(cache, two_threads());
+  EXPECT_NE(jobs.status(key)->fits.status, "ready");
+  jobs.start(generic(), spec);
+  EXPECT_EQ(jobs.wait_fits(key, 120s)->fits.status, "ready");
+  EXPECT_NO_THROW(load_map_set_fit(cache, mf, "TeresMinor"));
+}
+
+TEST(MapSetFits, FitAlongArIsTheSameOnOneAndTwoThreadsAndMeetsItsLevels) {
+  TempDir dir;
+  MapSetCache cache(dir.path());
+  MapSetSpec spec = spec_of({Element::teres_minor}, coarse_grid());
+  spec.activation_levels = {0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95, 1.0};   // 12 > kMaxFittedLevels
+  EXPECT_EQ(map_set_fit_levels(spec), (std::vector<std::size_t>{0, 2, 4, 6, 8, 10, 11}));
+  MapBuildJobs jobs(cache, two_threads());
+  const std::string key = map_set_key(spec);
+  jobs.start(generic(), spec);
+  ASSERT_EQ(jobs.wait_fits(key, 120s)->fits.status, "ready");
+  const MapSetManifest mf = *cache.find(key);
+  const maps::MapFit stored = load_map_set_fit(cache, mf, "TeresMinor");
+  EXPECT_EQ(stored.activation_levels, (std::vector<double>{0.0, 0.2, 0.4, 0.6, 0.8, 0.95, 1.0}));
+  const maps::ScalarMap input = map_set_fit_input(*cache.load(key).map("TeresMinor"), spec);
+  maps::MapFitOptions fo;
+  fo.fit = map_set_fit_options();
+  fo.threads = 1;
+  EXPECT_EQ(fit_map_along_ar(input, kMapSetFitK, fo).fit, stored) << "1 thread vs the job's 2";
+}
