@@ -247,7 +247,11 @@ void body_point_jacobians(const Model& model, const Data& data, int body, const 
     const Joint& j = model.joints[static_cast<std::size_t>(model.bodies[static_cast<std::size_t>(b)].parent_joint)];
     for (int c : j.coordinates) {
       const auto& m = data.coordinate_motion[static_cast<std::size_t>(c)];
-      for (int k = 0; k < count; ++k) out[k]->col(c).noalias() += m.leftCols<3>() * ground_points[k] + m.col(3);
+      for (int k = 0; k < count; ++k) {   // (written out: Eigen's column expression here was a call per point)
+        const Vec3& x = ground_points[k];
+        double* o = out[k]->col(c).data();
+        for (int r = 0; r < 3; ++r) o[r] += m(r, 0) * x[0] + m(r, 1) * x[1] + m(r, 2) * x[2] + m(r, 3);
+      }
     }
     b = j.parent_body;
   }
