@@ -104,11 +104,15 @@ Response create_map_set(App& app, RequestContext& ctx) {
 
 Response get_map_set(App& app, RequestContext& ctx) {
   require(ctx, auth::kMapsRead);
-  ctx.allow_query({"wait"});
+  ctx.allow_query({"wait", "for"});
   auto set = find_set(app, ctx.param(0));
+  // ?for=fits: the long poll waits for the fit phase too (a ready set's fits), not only for the maps.
+  const auto for_what = ctx.query_string("for", 8);
+  if (for_what && *for_what != "maps" && *for_what != "fits") throw invalid_query("for", "'for' is 'maps' (the default) or 'fits'");
+  const bool for_fits = for_what && *for_what == "fits";
   // ?wait=S: answer when the build is over or after S seconds, whichever comes first (watching without polling).
-  if (const auto wait = ctx.query_double("wait", 0, kMaxWaitSeconds); wait && *wait > 0 && !is_final(set.status)) {
-    app.map_sets().wait(set.cache_key, std::chrono::milliseconds(static_cast<long long>(*wait * 1000)));
+  if (const auto wait = ctx.query_double("wait", 0, kMaxWaitSeconds); wait && *wait > 0 && (!is_final(set.status) || (for_fits && set.status == "ready"))) {
+    app.map_sets().wait(set.cache_key, std::chrono::milliseconds(static_cast<long long>(*wait * 1000)), for_fits);
     set = find_set(app, set.id);
   }
   auto conn = app.pool().acquire();
@@ -122,7 +126,8 @@ Response cancel_map_set(App& app, RequestContext& ctx) {
   const auto set = find_set(app, ctx.param(0));
   if (!app.map_sets().cancel(set))
     throw common::Error(common::ErrorKind::conflict, "not_running",
-                        "map set " + std::to_string(set.id) + " is " + set.status + ": only a queued or building set can be cancelled");
+                        "map set " + std::to_string(set.id) + " is " + set.status +
+                            ": only a queued or building set, or a ready set's pending or running fits, can be cancelled");
   const auto now = find_set(app, set.id);
   auto conn = app.pool().acquire();
   auto m = store::ModelRepository(*conn).find(now.model_id);
@@ -149,7 +154,13 @@ Response map_fit(App& app, RequestContext& ctx) {
   const auto spec = strain::map_set_spec_from_json(nlohmann::json::parse(set.spec));
   strain::target_from_name(ctx.name(0), "map");   // 400 naming every accepted name for one outside the vocabulary
   auto q = read_slice_query(ctx, spec, false);
-  const auto fit = app.map_sets().fit(set, ctx.name(0));
+  std::shared_ptr<const maps::MapFit> fit;
+  try {
+    fit = app.map_sets().fit(set, ctx.name(0));
+  } catch (const common::Error& e) {
+    if (e.code() != "fits_pending") throw;
+    return fits_pending_response(e, app.map_sets().job_status(set.cache_key));
+  }
   const int level = nearest_fit_level(*fit, q);
   return fit_response(*fit, fit->at(q.i_ar, level), q, SliceLabelsExtra{ctx.name(0), set.id, std::nullopt});
 }

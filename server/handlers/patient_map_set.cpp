@@ -144,7 +144,13 @@ Response patient_fit(App& app, RequestContext& ctx) {
     throw common::Error(common::ErrorKind::conflict, "map_set_not_ready",
                         "this patient's strain maps have not been built yet: POST /api/v1/patients/" +
                             std::to_string(pm.patient.id) + "/map-set builds them");
-  const auto fit = app.map_sets().fit(*pm.set, target.name);
+  std::shared_ptr<const maps::MapFit> fit;
+  try {
+    fit = app.map_sets().fit(*pm.set, target.name);
+  } catch (const common::Error& e) {
+    if (e.code() != "fits_pending") throw;
+    return fits_pending_response(e, app.map_sets().job_status(pm.set->cache_key));
+  }
   const int level = nearest_fit_level(*fit, q);   // a patient's set is passive: 0
   const maps::SliceFit scaled = strain::scale_fit_for_patient(fit->at(q.i_ar, level), target.name, pm.settings);
   return fit_response(*fit, scaled, q, SliceLabelsExtra{target.name, pm.set->id, pm.patient.id});

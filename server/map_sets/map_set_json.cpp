@@ -3,6 +3,7 @@
 #include "cuffwatch/common/time_format.hpp"
 #include "cuffwatch/strain/map_build_jobs.hpp"
 #include "cuffwatch/strain/map_set.hpp"
+#include "cuffwatch/strain/map_set_fits.hpp"
 #include "map_sets/map_set_service.hpp"
 
 namespace cuffwatch::server {
@@ -37,11 +38,12 @@ nlohmann::json map_set_json(App& app, const store::MapSetRecord& s, const store:
       {"started_at", opt(s.started_at)},
       {"finished_at", opt(s.finished_at)},
   };
-  nlohmann::json progress = {{"percent", s.status == "ready" ? 100.0 : 0.0}, {"phase", nullptr}, {"poses_done", nullptr},
-                             {"poses_total", nullptr}, {"poses_per_second", nullptr}, {"fits_done", nullptr},
-                             {"fits_total", nullptr}, {"fits_per_second", nullptr}, {"eta_seconds", nullptr}};
+  nlohmann::json progress = {{"percent", s.status == "ready" ? 100.0 : 0.0}, {"poses_done", nullptr},
+                             {"poses_total", nullptr}, {"poses_per_second", nullptr}, {"eta_seconds", nullptr}};
+  nlohmann::json fit_phase = nullptr;   // the job's fits part (its second phase), once the maps are ready
   // While it runs the job is the truth (the row follows it a moment later); once final, the row is.
-  if (auto job = app.map_sets().job_status(s.cache_key); job && job->spec == spec) {
+  const auto job = app.map_sets().job_status(s.cache_key);
+  if (job && job->spec == spec) {
     if (!is_final(s.status)) {
       j["status"] = std::string(strain::name(job->state));
       if (job->started_at && !s.started_at) j["started_at"] = common::format_utc(*job->started_at);
@@ -49,27 +51,27 @@ nlohmann::json map_set_json(App& app, const store::MapSetRecord& s, const store:
     if (!is_final(s.status) || s.status == "ready") {
       const auto live = strain::job_status_json(*job);   // the jobs' own JSON form; the API shows its progress part
       progress = nlohmann::json::object();
-      for (const char* k : {"percent", "phase", "poses_done", "poses_total", "passes", "poses_per_second", "fits_done", "fits_total",
-                            "fits_per_second", "eta_seconds"})
-        progress[k] = live[k];
-      if (j["status"] == "ready") progress["percent"] = 100.0;
+      for (const char* k : {"percent", "poses_done", "poses_total", "passes", "poses_per_second", "eta_seconds"}) progress[k] = live[k];
+      if (j["status"] == "ready") progress["percent"] = 100.0, fit_phase = live["fits"];
     }
   }
   j["progress"] = std::move(progress);
   // Each map's value range over the whole set, so that a viewer can colour every slice on one scale.
-  // And each map's Gaussian fit: K and its error over the slices (the fit itself: .../maps/{name}/fit).
-  nlohmann::json ranges = nullptr, fits = nullptr;
+  // And the fit phase: its status and progress, and each stored map's Gaussian fit (K and its error over the
+  // slices; the fit itself: .../maps/{name}/fit). null until the maps are ready.
+  nlohmann::json ranges = nullptr;
   if (j["status"] == "ready")
     if (const auto m = app.map_sets().manifest(s.cache_key)) {
       ranges = nlohmann::json::object();
-      fits = nlohmann::json::object();
-      for (const auto& e : m->maps) {
-        ranges[e.name] = {{"min", e.min}, {"max", e.max}};
-        fits[e.name] = {{"K", e.fit.K}, {"max_rmse_pp", e.fit.max_rmse}, {"mean_rmse_pp", e.fit.mean_rmse}, {"max_abs_error_pp", e.fit.max_abs}};
-      }
+      for (const auto& e : m->maps) ranges[e.name] = {{"min", e.min}, {"max", e.max}};
+      if (fit_phase.is_null()) fit_phase = {{"status", "none"}, {"percent", 0.0}, {"eta_s", nullptr}};
+      nlohmann::json per_map = nlohmann::json::object();
+      for (const auto& e : strain::read_map_set_fits(app.map_sets().cache(), s.cache_key).maps)
+        per_map[e.name] = {{"K", e.K}, {"max_rmse_pp", e.max_rmse}, {"mean_rmse_pp", e.mean_rmse}, {"max_abs_error_pp", e.max_abs}};
+      fit_phase["maps"] = std::move(per_map);
     }
   j["ranges"] = std::move(ranges);
-  j["fits"] = std::move(fits);
+  j["fits"] = std::move(fit_phase);
   return j;
 }
 

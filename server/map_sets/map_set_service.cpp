@@ -6,6 +6,7 @@
 #include "cuffwatch/model/model_file.hpp"
 #include "cuffwatch/store/map_set_repository.hpp"
 #include "cuffwatch/store/model_repository.hpp"
+#include "cuffwatch/strain/map_set_fits.hpp"
 #include "cuffwatch/strain/vocabulary.hpp"
 
 namespace cuffwatch::server {
@@ -22,8 +23,8 @@ bool is_running(const std::string& status) { return status == "queued" || status
 // Fits kept loaded (a passive map's is 8 KB, an active one's ≈ 0.8 MB).
 constexpr std::size_t kMaxFits = 256;
 
-// A row whose cache key is not its spec's key under this builder: built by an older one (before sets stored their
-// maps' Gaussian fits, kMapSetBuilderVersion 1). Its files are not found under the key any more.
+// A row whose cache key is not its spec's key under this builder: built by another one (e.g. the one that keyed
+// sets by their fit's K, kMapSetBuilderVersion 2). Its files are not found under the key any more.
 bool is_stale(const store::MapSetRecord& row) {
   try {
     return strain::map_set_key(strain::map_set_spec_from_json(nlohmann::json::parse(row.spec))) != row.cache_key;
@@ -111,7 +112,13 @@ store::MapSetRecord MapSetService::request(const store::ModelRecord& model_row, 
     }
     const auto job = jobs_->status(key);
     const bool job_alive = job && !strain::is_final(job->state);
-    if (row.status == "ready" && cache_.contains(key)) return row;
+    if (row.status == "ready" && cache_.contains(key)) {
+      // A request of a ready set restarts its fit phase when its fits are not all stored and none runs (after a
+      // cancelled or failed fit); the maps are not touched.
+      const std::string fits = job ? job->fits.status : "none";
+      if (fits == "none" || fits == "cancelled" || fits == "failed") (void)jobs_->start(m, spec);
+      return row;
+    }
     if (is_running(row.status) && job_alive) return row;
     if (row.status != "queued") {
       store::MapSetStatusUpdate u;
@@ -154,7 +161,7 @@ void MapSetService::on_job_change(const strain::JobStatus& s) {
 }
 
 int MapSetService::resume() {
-  std::vector<store::MapSetRecord> todo;
+  std::vector<store::MapSetRecord> todo, fits_todo;
   {
     auto conn = pool_.acquire();
     store::MapSetRepository repo(*conn);
@@ -170,7 +177,7 @@ int MapSetService::resume() {
             store::MapSetStatusUpdate u;
             u.status = "failed";
             u.expected_status = s.status;
-            u.error = "built by an older map-set builder, without Gaussian fits; request the set again to rebuild it";
+            u.error = "built by another map-set builder version; request the set again to rebuild it";
             u.at = common::format_utc(clock_.now());
             repo.update_status(s.id, u);
           }
@@ -178,6 +185,7 @@ int MapSetService::resume() {
         }
         const bool files_gone = s.status == "ready" && !cache_.contains(s.cache_key);
         if (is_running(s.status) || s.status == "interrupted" || files_gone) todo.push_back(s);
+        else if (s.status == "ready") fits_todo.push_back(s);   // the fit phase resumes (a no-op when all are stored)
       }
       if (!page.next) break;
       q.after = page.next;
@@ -204,6 +212,21 @@ int MapSetService::resume() {
       common::log_error("map set not resumed", {{"map_set_id", s.id}, {"error", e.what()}});
     }
   }
+  // Ready sets whose fits were not all stored when the server stopped: their maps stay as they are (ready); only
+  // the missing fits are queued (behind the builds above).
+  for (auto& s : fits_todo) {
+    try {
+      auto conn = pool_.acquire();
+      auto found = store::ModelRepository(*conn).find(s.model_id);
+      if (!found) continue;
+      const auto m = cache_.find(s.cache_key);
+      if (!m || strain::read_map_set_fits(cache_, s.cache_key).complete(*m)) continue;
+      // Straight to the jobs: the row is ready and stays as it is (no status write, same finished_at).
+      (void)jobs_->start(model(*found), strain::map_set_spec_from_json(nlohmann::json::parse(s.spec)));
+    } catch (const std::exception& e) {
+      common::log_error("map set fits not resumed", {{"map_set_id", s.id}, {"error", e.what()}});
+    }
+  }
   return queued;
 }
 
@@ -211,13 +234,14 @@ std::optional<strain::JobStatus> MapSetService::job_status(const std::string& ca
   return jobs_->status(cache_key);
 }
 
-bool MapSetService::wait(const std::string& cache_key, std::chrono::milliseconds timeout) const {
+bool MapSetService::wait(const std::string& cache_key, std::chrono::milliseconds timeout, bool fits) const {
   struct Slot {   // the waiter count goes back down however this returns
     std::atomic<int>& n;
     ~Slot() { n.fetch_sub(1); }
   } slot{waiters_};
   if (waiters_.fetch_add(1) >= options_.max_waiters) return false;
-  jobs_->wait(cache_key, timeout);
+  if (fits) jobs_->wait_fits(cache_key, timeout);
+  else jobs_->wait(cache_key, timeout);
   return true;
 }
 
@@ -250,16 +274,18 @@ void require_ready(const store::MapSetRecord& set, const strain::MapBuildJobs& j
 }  // namespace
 
 std::shared_ptr<const maps::MapFit> MapSetService::fit(const store::MapSetRecord& set, std::string_view name) {
-  if (is_stale(set))
-    throw Error(ErrorKind::conflict, "no_fit", "map set " + std::to_string(set.id) +
-                                                   " was built before map sets stored Gaussian fits; request it again to build it with them");
   require_ready(set, *jobs_);
   const std::string key = set.cache_key + "/" + std::string(name);
   {
     std::lock_guard lock(maps_mutex_);
     if (auto it = fits_.find(key); it != fits_.end()) return it->second;
   }
-  auto loaded = cache_.load(set.cache_key).fit(name);   // outside the lock: reads the whole map file once
+  const auto manifest = cache_.find(set.cache_key);
+  if (!manifest) throw Error(ErrorKind::conflict, "map_set_not_ready", "map set " + std::to_string(set.id) + ": its files are not on disk");
+  if (!manifest->entry(strain::target_from_name(name).name))
+    throw Error(ErrorKind::not_found, "not_found", "map set " + std::to_string(set.id) + " holds no map '" + std::string(name) + "'");
+  // Outside the lock: reads the fit's file once. conflict "fits_pending" until that map's fit is stored.
+  auto loaded = std::make_shared<const maps::MapFit>(strain::load_map_set_fit(cache_, *manifest, name));
   std::lock_guard lock(maps_mutex_);
   if (fits_.size() >= kMaxFits) fits_.clear();
   return fits_.emplace(key, loaded).first->second;

@@ -16,6 +16,7 @@
 #include <string_view>
 
 #include "cuffwatch/common/clock.hpp"
+#include "cuffwatch/maps/gaussian_fit.hpp"
 #include "cuffwatch/maps/scalar_map.hpp"
 #include "cuffwatch/model/model.hpp"
 #include "cuffwatch/store/database.hpp"
@@ -54,21 +55,23 @@ class MapSetService {
   std::optional<strain::JobStatus> job_status(const std::string& cache_key) const;
   // Blocks until the key's job is final or `timeout` passes (for GET ...?wait=); at once when no job runs or when
   // max_waiters others are waiting already (then false).
-  bool wait(const std::string& cache_key, std::chrono::milliseconds timeout) const;
+  // fits: until the fit phase of a ready set is over too (MapBuildJobs::wait_fits).
+  bool wait(const std::string& cache_key, std::chrono::milliseconds timeout, bool fits = false) const;
   // Cancels a queued or building set; false when it was neither.
   bool cancel(const store::MapSetRecord& set);
 
   // One map of a ready set, from memory or disk. common::Error not_found when the set holds no such map;
   // conflict when the set is not ready.
   std::shared_ptr<const maps::ScalarMap> map(const store::MapSetRecord& set, std::string_view name);
-  // The Gaussian fit stored with that map (kept in memory once read; fits are small). Errors as map(), and
-  // conflict "no_fit" for a row built before sets held fits (its cache key is not its spec's key now).
+  // The Gaussian fit of that map, once the set's fit phase has stored it (kept in memory once read; fits are
+  // small). Errors as map(), and conflict "fits_pending" until it is stored (the job's fits progress says how far).
   std::shared_ptr<const maps::MapFit> fit(const store::MapSetRecord& set, std::string_view name);
 
   // The loaded model of a row (loaded once per file hash).
   std::shared_ptr<const model::Model> model(const store::ModelRecord& row);
 
   std::string directory_of(const std::string& cache_key) const;   // relative to the data dir
+  const strain::MapSetCache& cache() const { return cache_; }
   // The manifest of a complete set on disk (its maps' files, value ranges, build figures); nullopt otherwise.
   std::optional<strain::MapSetManifest> manifest(const std::string& cache_key) const;
 

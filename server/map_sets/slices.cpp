@@ -1,5 +1,7 @@
 #include "map_sets/slices.hpp"
 
+#include <algorithm>
+
 #include <cmath>
 #include <cstdint>
 #include <cstring>
@@ -184,6 +186,19 @@ Response zones_response(const maps::ZoneSet& zs, const SliceQuery& q, const Slic
   if (labels.map_set_id) body["map_set_id"] = *labels.map_set_id;
   if (labels.patient_id) body["patient_id"] = *labels.patient_id;
   return json_response(http::status::ok, body);
+}
+
+Response fits_pending_response(const common::Error& e, const std::optional<strain::JobStatus>& job) {
+  nlohmann::json body = {{"error", {{"code", e.code()}, {"message", e.what()}, {"fits", nullptr}}}};
+  double retry = 5;
+  if (job) {
+    body["error"]["fits"] = strain::job_status_json(*job)["fits"];
+    if (job->state != strain::JobState::ready) retry = job->eta_seconds > 0 ? job->eta_seconds + 5 : 5;
+    else if (job->fits.eta_seconds > 0) retry = job->fits.eta_seconds;
+  }
+  Response r = json_response(http::status::conflict, body);
+  r.set(http::field::retry_after, std::to_string(static_cast<int>(std::clamp(std::ceil(retry), 1.0, 30.0))));
+  return r;
 }
 
 }  // namespace cuffwatch::server

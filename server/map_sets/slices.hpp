@@ -7,7 +7,9 @@
 
 #include <nlohmann/json.hpp>
 
+#include "cuffwatch/common/error.hpp"
 #include "cuffwatch/maps/gaussian_fit.hpp"
+#include "cuffwatch/strain/map_build_jobs.hpp"
 #include "cuffwatch/maps/map_slice.hpp"
 #include "cuffwatch/maps/zones.hpp"
 #include "cuffwatch/strain/map_set.hpp"
@@ -46,6 +48,10 @@ Response fit_response(const maps::MapFit& fit, const maps::SliceFit& slice, cons
 // An active set's fits cover some of its levels (strain::map_set_fit_levels): the fitted level nearest the slice
 // query's (ties to the lower), which `q` then names. Returns fit.at's level index (0 on a passive set).
 int nearest_fit_level(const maps::MapFit& fit, SliceQuery& q);
+// 409 for a fit that is not stored yet (strain::load_map_set_fit's "fits_pending"): the error with the set's fit
+// progress in error.fits {"status", "percent", "eta_s", …} (null when no job knows the set) and a Retry-After header (the fit's
+// ETA, 1 … 30 s; 5 when unknown).
+Response fits_pending_response(const common::Error& e, const std::optional<strain::JobStatus>& job);
 
 // `thresholds`: what the zones were computed against, as the response states it ({"unsafe", "damped"} in strain %,
 // or a patient's per-tendon thresholds for their cuff zones); null: zones.thresholds.

@@ -88,6 +88,13 @@ JobStatus from_cache_status(const std::string& key, const MapSetManifest& m) {
 
 bool fits_final(const std::string& status) { return status != "pending" && status != "fitting"; }
 
+// A set's fit work in slice nodes (maps × grid nodes × fitted levels): the fit queue takes the smallest first, so a
+// small set's fits do not wait a minute behind the default set's.
+double fit_work(const MapSetSpec& spec) {
+  return static_cast<double>(map_set_map_names(spec).size()) * static_cast<double>(spec.grid.size()) *
+         static_cast<double>(std::max<std::size_t>(1, map_set_fit_levels(spec).size()));
+}
+
 }  // namespace
 
 MapBuildJobs::MapBuildJobs(MapSetCache& cache, MapBuildJobsOptions options) : cache_(cache), options_(std::move(options)) {
@@ -357,9 +364,11 @@ void MapBuildJobs::fit(const std::shared_ptr<Job>& job, std::unique_lock<std::mu
   MapSetFitOptions o;
   o.threads = options_.threads;
   o.cancel = &job->fit_cancel;
+  const double work = fit_work(job->spec);
   o.yield = [&] {
     std::lock_guard l(mutex_);
-    return !queue_.empty();   // a clinician's maps first
+    if (!queue_.empty()) return true;   // a clinician's maps first
+    return std::any_of(fit_queue_.begin(), fit_queue_.end(), [&](const auto& j) { return fit_work(j->spec) < work; });
   };
   o.progress = [&](const MapSetFitProgress& p) {
     std::lock_guard l(mutex_);
@@ -400,8 +409,10 @@ void MapBuildJobs::run() {
     changed_.wait(lock, [&] { return stopping_ || !queue_.empty() || !fit_queue_.empty(); });
     if (stopping_) return;
     if (queue_.empty()) {   // no map build waits: the oldest ready set's fits
-      const std::shared_ptr<Job> job = fit_queue_.front();
-      fit_queue_.pop_front();
+      const auto next = std::min_element(fit_queue_.begin(), fit_queue_.end(),
+                                         [](const auto& a, const auto& b) { return fit_work(a->spec) < fit_work(b->spec); });
+      const std::shared_ptr<Job> job = *next;   // the smallest; the oldest of equal ones
+      fit_queue_.erase(next);
       fit(job, lock);
       continue;
     }

@@ -400,7 +400,7 @@ function parseHeaders(text) {
  * The runner's own curl function adds the flags that capture the status, headers and body.
  * Returns { status, bodyText, headers, stderr, exitCode }.
  */
-export function execExample(ex, vars, { timeoutMs = 75000, docVariables = new Set() } = {}) {
+export function execExample(ex, vars, { timeoutMs = 60000, docVariables = new Set() } = {}) {
   const dir = mkdtempSync(path.join(tmpdir(), 'cw-doc-example-'));
   try {
     const bodyFile = path.join(dir, 'body');
@@ -408,8 +408,7 @@ export function execExample(ex, vars, { timeoutMs = 75000, docVariables = new Se
     const script = [
       'set -u',
       // -q must come first: ignore any ~/.curlrc. Our flags come last so that they win.
-      // 65 s: a long poll of a map set (?wait= up to 60 s) is answered within it.
-      'curl() { command curl -q "$@" --max-time 65 --silent --show-error '
+      'curl() { command curl -q "$@" --max-time 30 --silent --show-error '
         + '--output "$CW_DOC_BODY" --dump-header "$CW_DOC_HEADERS" --write-out "%{http_code}"; }',
       ex.command,
     ].join('\n');

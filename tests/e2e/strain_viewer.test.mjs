@@ -9,9 +9,7 @@ import path from 'node:path';
 import { startServer, api, login, ADMIN_PASSWORD, artifactsDir } from '../support/server.mjs';
 import { launchBrowser } from '../support/browser.mjs';
 
-// The default set's maps take ≈ 5 s, their Gaussian fits ≈ 40 s on 2 idle cores (docs/strain.md, "Fits of a set"),
-// minutes on a loaded machine.
-const TIMEOUT = 600_000;
+const TIMEOUT = 120_000;
 const CELL_PX = 12;   // web/js/views/strain_maps.js
 
 let server;
@@ -57,7 +55,7 @@ test('the viewer shows the build\'s progress, then the cuff map; changing AR red
 
   await page.click('#main-nav a[data-nav="maps"]');
   // Either still building (progress shown) or already done: both end in a drawn map.
-  await page.locator('#strain-canvas[data-drawn]').waitFor({ timeout: 540_000 });
+  await page.locator('#strain-canvas[data-drawn]').waitFor({ timeout: 90_000 });
   assert.equal(await page.locator('#map-name').inputValue(), 'cuff', 'the cuff map is shown by default');
   assert.equal(await page.locator('#strain-canvas').getAttribute('data-ar'), '-2', 'AR starts at the node nearest 0°');
   const size = await page.evaluate(() => { const c = document.getElementById('strain-canvas'); return [c.width, c.height, c.clientWidth, c.clientHeight]; });

@@ -11,7 +11,7 @@ import path from 'node:path';
 import { rmSync } from 'node:fs';
 import { readNpy } from '../support/files.mjs';
 import { repoRoot } from '../support/server.mjs';
-import { bootServer, shutdown, call, serverErrors, assertError, sleep, sql, count, createPatient, userWithToken, uniq } from './lib/fixtures.mjs';
+import { bootServer, shutdown, call, serverErrors, assertError, sleep, sql, count, createPatient, userWithToken, uniq, header } from './lib/fixtures.mjs';
 
 const GENERIC = 'thoracoscapular_generic.cwmodel.json';
 // A coarse grid (AR −90, −2, 86; PE/SE every 16°) keeps the job tests to a second or two; the OpenSim check
@@ -32,6 +32,19 @@ async function waitFinal(id, { timeoutMs = 120_000 } = {}) {
     if (!['queued', 'building'].includes(r.body.status)) return { set: r.body, seen };
     if (Date.now() - t0 > timeoutMs) throw new Error(`map set ${id} still ${r.body.status} after ${timeoutMs} ms`);
     await sleep(100);
+  }
+}
+
+// Polls a ready set until its fit phase is over (docs/api.md: `fits.status`); only the fit tests wait for it.
+async function waitFits(id, { timeoutMs = 300_000 } = {}) {
+  const t0 = Date.now();
+  for (;;) {
+    const r = await call(ctx.base, 'GET', `/api/v1/map-sets/${id}`, { token: ctx.adminToken });
+    assert.equal(r.status, 200, r.text);
+    assert.equal(r.body.status, 'ready', r.text);
+    if (!['pending', 'fitting'].includes(r.body.fits.status)) return r.body;
+    if (Date.now() - t0 > timeoutMs) throw new Error(`map set ${id} fits still ${r.body.fits.status} after ${timeoutMs} ms`);
+    await sleep(250);
   }
 }
 
@@ -207,9 +220,22 @@ describe('a passive map set of the generic model', () => {
 
   test('every map holds its Gaussian fit: the fit of a slice equals the slice at its nodes within its max error', async () => {
     const t = { token: ctx.adminToken };
-    const r = await call(ctx.base, 'GET', `/api/v1/map-sets/${set.id}`, t);
-    assert.equal(r.body.spec.fit_k, 3, 'the default K (docs/maps.md: the smallest with max RMSE ≤ 0.3 pp on the passive cuff map)');
+    const now = await call(ctx.base, 'GET', `/api/v1/map-sets/${set.id}`, t);
+    assert.equal(now.body.status, 'ready');
+    assert.equal(now.body.progress.percent, 100, 'the top-level progress is the maps\'');
+    if (now.body.fits.status !== 'ready') {
+      // The maps are served while the fits are made; a fit is refused until it is stored, saying how far the fit is.
+      const pending = await call(ctx.base, 'GET', `/api/v1/map-sets/${set.id}/maps/cuff/fit?ar=-2`, t);
+      assertError(pending, 409, 'fits_pending');
+      assert.ok(Number(header(pending, 'retry-after')) >= 1, 'Retry-After');
+      assert.ok(['pending', 'fitting', 'ready'].includes(pending.body.error.fits.status), pending.text);
+    }
+    const r = { body: await waitFits(set.id) };
+    assert.equal(r.body.fits.status, 'ready', JSON.stringify(r.body.fits));
+    assert.equal(r.body.fits.percent, 100);
+    r.body.fits = r.body.fits.maps;
     assert.deepEqual(Object.keys(r.body.fits).sort(), [...r.body.maps].sort());
+    for (const name of r.body.maps) assert.equal(r.body.fits[name].K, 3, 'K = 3 (docs/maps.md: the smallest with max RMSE ≤ 0.3 pp on the passive cuff map)');
     for (const [ar, name] of [[-2, 'cuff'], [-90, 'cuff'], [42, 'supraspinatus'], [86, 'Infraspinatus_I']]) {
       const [fit, slice] = await Promise.all([
         call(ctx.base, 'GET', `/api/v1/map-sets/${set.id}/maps/${name}/fit?ar=${ar}`, t),
@@ -226,8 +252,8 @@ describe('a passive map set of the generic model', () => {
       assert.ok(fit.body.rmse_pp <= r.body.fits[name].max_rmse_pp);
       assertFitMatchesSlice(fit.body, slice.body, 2);
     }
-    // Issue 5, must-show 5: at K = 3 no AR slice of the passive cuff map has an RMSE above 0.3 pp (docs/maps.md:
-    // 0.257 pp with the set's one warm pass, docs/strain.md); the set's summary is the max over the 48 slices served.
+    // Issue 5, must-show 5: at K = 3 no AR slice of the passive cuff map has an RMSE above 0.3 pp (docs/strain.md,
+    // "Fits of a set": 0.258 pp with the fit along AR); the set's summary is the max over the 48 slices served.
     let worst = 0;
     for (let i = 0; i < 48; i++) {
       const f = await call(ctx.base, 'GET', `/api/v1/map-sets/${set.id}/maps/cuff/fit?ar=${-90 + 4 * i}`, t);
@@ -246,12 +272,6 @@ describe('a passive map set of the generic model', () => {
     assertError(await call(ctx.base, 'GET', `${base}/cuff/fit?ar=-2&activation=0.1`, t), 400, 'invalid_query', 'activation');
     assertError(await call(ctx.base, 'GET', `${base}/cuff/fit?ar=-2&format=png`, t), 400, 'invalid_query');
     assertError(await call(ctx.base, 'GET', `/api/v1/map-sets/999999/maps/cuff/fit`, t), 404, 'not_found');
-    // A row of a set built before sets held fits (its key is not its spec's key under this builder).
-    sql(ctx.dbFile, `INSERT INTO map_sets (model_id, cache_key, kind, spec, status, created_at, directory)
-      SELECT model_id, '${'ab'.repeat(32)}', kind, spec, 'ready', created_at, directory FROM map_sets WHERE id = ${set.id}`);
-    const old = Number(sql(ctx.dbFile, `SELECT id FROM map_sets WHERE cache_key = '${'ab'.repeat(32)}'`));
-    assertError(await call(ctx.base, 'GET', `/api/v1/map-sets/${old}/maps/cuff/fit?ar=-2`, t), 409, 'no_fit');
-    sql(ctx.dbFile, `DELETE FROM map_sets WHERE id = ${old}`);
   });
 
   test('bad slice requests are refused clearly', async () => {
@@ -295,6 +315,7 @@ describe('a patient\'s maps', () => {
     ]);
     assert.deepEqual(mine.body.values, plain.body.values);
     assert.equal(mine.body.patient_id, patient.id);
+    await waitFits(modelSet.id);   // the fit test above waited already: at once
     const [myFit, setFit] = await Promise.all([
       call(ctx.base, 'GET', `/api/v1/patients/${patient.id}/map-set/maps/cuff/fit?ar=-2`, { token: ctx.adminToken }),
       call(ctx.base, 'GET', `/api/v1/map-sets/${modelSet.id}/maps/cuff/fit?ar=-2`, { token: ctx.adminToken }),
@@ -341,6 +362,7 @@ describe('a patient\'s maps', () => {
     assert.equal(png.type, 'image/png');
     // The fit of the patient's supraspinatus map is the stored fit with amplitudes, offset and errors × 2, and it
     // matches the patient's (scaled) slice; the cuff mixes multipliers 2 and 1, so it has no scaled fit.
+    await waitFits(modelSet.id);
     const [mine, stored] = await Promise.all([
       call(ctx.base, 'GET', `/api/v1/patients/${patient.id}/map-set/maps/supraspinatus/fit?ar=-2`, t),
       call(ctx.base, 'GET', `/api/v1/map-sets/${modelSet.id}/maps/supraspinatus/fit?ar=-2`, t),
@@ -400,9 +422,41 @@ describe('build jobs', () => {
     assertError(await call(ctx.base, 'POST', `/api/v1/map-sets/${r.body.id}/cancel`, { token: ctx.adminToken }), 409, 'not_running');
   });
 
+  test('cancelling a ready set\'s fits keeps its maps; the fit is refused as pending until a new request fits it', async () => {
+    // The supraspinatus on the standard grid: maps in under a second, then 3 maps' fits (a few seconds).
+    const t = { token: ctx.adminToken };
+    const r = await call(ctx.base, 'POST', '/api/v1/map-sets', { ...t, body: { model_id: generic.id, elements: ['supraspinatus'] } });
+    assert.equal(r.status, 202, r.text);
+    const { set } = await waitFinal(r.body.id);
+    assert.equal(set.status, 'ready');
+    assert.ok(['pending', 'fitting'].includes(set.fits.status), JSON.stringify(set.fits));
+    const c = await call(ctx.base, 'POST', `/api/v1/map-sets/${set.id}/cancel`, t);
+    assert.equal(c.status, 200, c.text);
+    const after = await waitFits(set.id);
+    assert.equal(after.status, 'ready', 'the maps stay ready');
+    assert.equal(after.fits.status, 'cancelled');
+    assert.ok(Object.keys(after.fits.maps).length < 3, 'never a set that claims fits it does not have');
+    const slice = await call(ctx.base, 'GET', `/api/v1/map-sets/${set.id}/maps/supraspinatus?ar=-2`, t);
+    assert.equal(slice.status, 200, 'its maps are still served');
+    const missing = set.maps.find((m) => !(m in after.fits.maps));
+    const pending = await call(ctx.base, 'GET', `/api/v1/map-sets/${set.id}/maps/${missing}/fit?ar=-2`, t);
+    assertError(pending, 409, 'fits_pending');
+    assert.equal(pending.body.error.fits.status, 'cancelled');
+    assert.ok(Number(header(pending, 'retry-after')) >= 1);
+    // The same request again: the maps are found (200, not rebuilt), the fits are made.
+    const again = await call(ctx.base, 'POST', '/api/v1/map-sets', { ...t, body: { model_id: generic.id, elements: ['supraspinatus'] } });
+    assert.equal(again.status, 200, again.text);
+    assert.equal(again.body.id, set.id);
+    assert.equal(again.body.finished_at, set.finished_at, 'the maps were not rebuilt');
+    const done = await waitFits(set.id);
+    assert.equal(done.fits.status, 'ready');
+    const fit = await call(ctx.base, 'GET', `/api/v1/map-sets/${set.id}/maps/${missing}/fit?ar=-2`, t);
+    assert.equal(fit.status, 200, fit.text);
+  });
+
   test('one long poll waits at a time; a second is answered at once (the blocking pool stays free)', async () => {
-    // 6 activation levels of one element on the standard grid: maps in a few seconds, then their fits (6 levels ×
-    // 48 AR slices, greedy: docs/strain.md, "Fits of a set") in about 20 s — well within the long poll's 60 s.
+    // 6 activation levels of one element on the standard grid: maps in a few seconds (the long poll returns when
+    // they are ready; the fits follow).
     const levels = Array.from({ length: 6 }, (_, i) => 0.3 + i / 100);
     const r = await call(ctx.base, 'POST', '/api/v1/map-sets', { token: ctx.adminToken, body: { elements: ['Infraspinatus_S'], activation_levels: levels } });
     assert.equal(r.status, 202, r.text);
@@ -414,6 +468,9 @@ describe('build jobs', () => {
     assert.ok(['queued', 'building'].includes(second.body.status), second.body.status);
     const done = await first;
     assert.equal(done.body.status, 'ready', 'the first waited for the end of the build');
+    // Its fits (6 levels × 48 slices) are not this test's: cancelled, so that the fit tests after it do not queue
+    // behind them.
+    assert.equal((await call(ctx.base, 'POST', `/api/v1/map-sets/${r.body.id}/cancel`, { token: ctx.adminToken })).status, 200);
   });
 
   test('an active set serves the level nearest the activation asked for', async () => {
@@ -431,7 +488,8 @@ describe('build jobs', () => {
     assert.equal(dflt.body.activation, 0.1, 'no activation: the first level');
     assertError(await call(ctx.base, 'GET', `/api/v1/map-sets/${set.id}/maps/Supraspinatus_A?activation=0.5`, t), 400, 'invalid_query', 'activation');
     assertError(await call(ctx.base, 'GET', `/api/v1/map-sets/${set.id}/maps/cuff`, t), 404, 'not_found');
-    // Each level of an active set has its own fit (the nearest level, as for slices).
+    // Each level of an active set has its own fit (the nearest level, as for slices), once the fit phase is over.
+    assert.equal((await waitFits(set.id)).fits.status, 'ready');
     const fitHi = await call(ctx.base, 'GET', `/api/v1/map-sets/${set.id}/maps/Supraspinatus_A/fit?ar=-2&activation=0.28`, t);
     assert.equal(fitHi.status, 200, fitHi.text);
     assert.equal(fitHi.body.activation, 0.3);
@@ -452,6 +510,11 @@ describe('restarts', () => {
     const body = { model_id: generic.id, elements: ['TeresMinor'], activation_levels: levels };
     const r = await call(ctx.base, 'POST', '/api/v1/map-sets', { token: ctx.adminToken, body });
     assert.equal(r.status, 202, r.text);
+    // And a ready set killed during its fit phase: the 8 elements on a grid of 48 AR slices, coarse in PE/SE.
+    const fitBody = { model_id: generic.id, elements: ['cuff'], grid: { ar: { start_deg: -90, step_deg: 4, count: 48 }, pe: { start_deg: -20, step_deg: 16, count: 12 }, se: { start_deg: 0, step_deg: 16, count: 9 } } };
+    const fr = await call(ctx.base, 'POST', '/api/v1/map-sets', { token: ctx.adminToken, body: fitBody });
+    const { set: fitting } = await waitFinal(fr.body.id);
+    assert.equal(fitting.status, 'ready');
     const readyBefore = sql(ctx.dbFile, `SELECT id, finished_at FROM map_sets WHERE status = 'ready' AND id != ${r.body.id} ORDER BY id`);
     assert.ok(readyBefore.split('\n').length >= 2, `several finished sets to check: ${readyBefore}`);
     await ctx.server.kill();
@@ -464,6 +527,11 @@ describe('restarts', () => {
     const slice = await call(ctx.base, 'GET', `/api/v1/map-sets/${set.id}/maps/TeresMinor?ar=-2&activation=0.15`, { token: ctx.adminToken });
     assert.equal(slice.status, 200);
     assert.equal(slice.body.activation, 0.15);
+    // The fit phase of the set that was ready before the kill resumed by itself: its fits complete, its maps not
+    // rebuilt (its row is among the unchanged ones above).
+    const fitsAfter = await waitFits(fitting.id);
+    assert.equal(fitsAfter.fits.status, 'ready', JSON.stringify(fitsAfter.fits));
+    assert.equal(Object.keys(fitsAfter.fits.maps).length, 13);
     leftovers.push(dataDir);
   });
 });

@@ -8,7 +8,7 @@
 import { test, before, after } from 'node:test';
 import assert from 'node:assert/strict';
 import { spawn, spawnSync } from 'node:child_process';
-import { existsSync, mkdirSync, mkdtempSync, readFileSync, rmSync } from 'node:fs';
+import { existsSync, mkdirSync, mkdtempSync, readFileSync, rmSync, statSync } from 'node:fs';
 import { tmpdir } from 'node:os';
 import path from 'node:path';
 import { repoRoot, serverBinary } from '../support/server.mjs';
@@ -248,6 +248,35 @@ test('build --cache: the second run reuses the cached map set (no rebuild) and w
   assert.equal(sum.status, 0, sum.stderr);
   assert.doesNotMatch(sum.stderr, /reused/);
   assert.doesNotMatch(sum.stderr, new RegExp(key));
+});
+
+test('build --cache --fit: the set\'s fit phase in the cache, one fit file per map listed in fits.json; the maps untouched', () => {
+  // The teres minor: its element and its tendon's map (2 maps × 48 AR slices on the standard grid).
+  const cache = path.join(dir, 'cache_fit');
+  const args = (out) => ['build', model, '--out', out, '--elements', 'TeresMinor', '--threads', '2', '--cache', cache];
+  const plain = run(args(path.join(dir, 'fit_plain')));
+  assert.equal(plain.status, 0, plain.stderr);
+  const key = plain.stderr.match(/map set ([0-9a-f]{64}) built into the cache/)[1];
+  assert.ok(!existsSync(path.join(cache, key, 'fits.json')), 'without --fit the maps alone are stored');
+  const manifestBefore = readFileSync(path.join(cache, key, 'manifest.json'));
+  const fitted = run([...args(path.join(dir, 'fit_after')), '--fit']);
+  assert.equal(fitted.status, 0, fitted.stderr);
+  assert.match(fitted.stderr, /reused, not rebuilt/);
+  assert.match(fitted.stderr, /fits ready \(2\/2 maps\)/);
+  const fits = JSON.parse(readFileSync(path.join(cache, key, 'fits.json'), 'utf8'));
+  assert.equal(fits.format, 'cuffwatch.map_set_fits');
+  assert.deepEqual(fits.maps.map((m) => m.name).sort(), ['TeresMinor', 'teres_minor']);
+  for (const m of fits.maps) {
+    assert.equal(m.K, 3);
+    assert.equal(m.file, `${m.name}.fit.cwmap`);
+    assert.equal(statSync(path.join(cache, key, m.file)).size, m.bytes);
+    assert.ok(m.max_rmse > 0 && m.max_rmse <= 0.3, `${m.name}: max RMSE ${m.max_rmse} pp`);
+  }
+  assert.ok(readFileSync(path.join(cache, key, 'manifest.json')).equals(manifestBefore), 'the set\'s maps are the ones stored first');
+  // Fitted already: a second --fit has nothing to do.
+  const again = run([...args(path.join(dir, 'fit_again')), '--fit']);
+  assert.equal(again.status, 0, again.stderr);
+  assert.match(again.stderr, /fits ready \(2\/2 maps\)/);
 });
 
 test('fit: every AR slice of a map file fitted, progress shown, the fit stored with the unchanged map', () => {

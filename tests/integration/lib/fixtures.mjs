@@ -125,7 +125,9 @@ export function assertErrorShape(res) {
   assert.ok(e.code.length > 0, `error.code empty: ${ctx}`);
   assert.equal(typeof e.message, 'string', `error.message missing: ${ctx}`);
   assert.ok(e.message.length > 0, `error.message empty: ${ctx}`);
-  for (const k of Object.keys(e)) assert.ok(['code', 'message', 'field'].includes(k), `unexpected key error.${k}: ${ctx}`);
+  // fits_pending also says how far the set's fit phase is (docs/api.md, "Fit of a slice").
+  const allowed = e.code === 'fits_pending' ? ['code', 'message', 'field', 'fits'] : ['code', 'message', 'field'];
+  for (const k of Object.keys(e)) assert.ok(allowed.includes(k), `unexpected key error.${k}: ${ctx}`);
   if ('field' in e) assert.equal(typeof e.field, 'string', `error.field must be a string: ${ctx}`);
   assertSecurityHeaders(res);
 }
