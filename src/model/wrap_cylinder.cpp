@@ -81,10 +81,14 @@ BasicWrapResult<S> wrap_cylinder(const WrapObject& o, const WrapVec3<S>& p1, con
     out.code = WrapCode::inside_radius;
     return out;
   }
+  // Quantities that only decide (which candidates, whether the path hits) are computed on the values: for dual
+  // numbers their derivatives would be thrown away.
+  auto values = [](const V& x) { return Vec3(scalar_value(x[0]), scalar_value(x[1]), scalar_value(x[2])); };
+  const Vec3 p1v = values(p1), p2v = values(p2);
   // NaN when the path is parallel to the axis (no closest approach): then nothing below counts as a hit.
-  V near12 = V::Constant(S(std::numeric_limits<double>::quiet_NaN())), near00 = near12;
-  S t12(0.0), t00(0.0);
-  const bool crosses = intersect_lines<S>(p1, p2, V(S(0.0), S(0.0), S(-half)), V(S(0.0), S(0.0), S(half)), near12, t12, near00, t00);
+  Vec3 near12 = Vec3::Constant(std::numeric_limits<double>::quiet_NaN()), near00 = near12;
+  double t12 = 0.0, t00 = 0.0;
+  const bool crosses = intersect_lines<double>(p1v, p2v, Vec3(0.0, 0.0, -half), Vec3(0.0, 0.0, half), near12, t12, near00, t00);
   const bool hit = crosses && (near12 - near00).squaredNorm() < R * R && t12 > 0 && t12 < 1;
   WrapCode code = WrapCode::wrapped;
   const int k = o.quadrant_axis;
@@ -112,20 +116,24 @@ BasicWrapResult<S> wrap_cylinder(const WrapObject& o, const WrapVec3<S>& p1, con
   V r1, r2;
   bool far_side = false, long_wrap = false;
   if (!constrained) {
-    const V a1a = unit<S>(V(r1a - p11)), a1b = unit<S>(V(r1b - p11)), a2a = unit<S>(V(r2a - p22)), a2b = unit<S>(V(r2b - p22));
-    const S d1 = a1a.dot(a2a), d2 = a1a.dot(a2b), d3 = a1b.dot(a2a), d4 = a1b.dot(a2b);
+    const Vec3 p11v = values(p11), p22v = values(p22);
+    const Vec3 a1a = unit<double>(Vec3(values(r1a) - p11v)), a1b = unit<double>(Vec3(values(r1b) - p11v)),
+               a2a = unit<double>(Vec3(values(r2a) - p22v)), a2b = unit<double>(Vec3(values(r2b) - p22v));
+    const double d1 = a1a.dot(a2a), d2 = a1a.dot(a2b), d3 = a1b.dot(a2a), d4 = a1b.dot(a2b);
     if (d1 > d2 && d1 > d3 && d1 > d4) r1 = r1a, r2 = r2a;
     else if (d2 > d3 && d2 > d4) r1 = r1a, r2 = r2b;
     else if (d3 > d4) r1 = r1b, r2 = r2a;
     else r1 = r1b, r2 = r2b;
   } else {
-    auto in_q = [&](const V& x) { return sign_of(x[k]) == s; };
+    auto in_q = [&](const auto& x) { return sign_of(x[k]) == s; };
     if (in_q(p1) || in_q(p2)) {
       if (hit) code = WrapCode::mandatory;
       else if (sign_of(p1[k]) != sign_of(p2[k]) && !in_q(near12)) code = WrapCode::wrapped;
       else return out;
     }
-    const S alpha = angle_between<S>(V(r1a - p11), V(r2b - p22)), beta = angle_between<S>(V(r1b - p11), V(r2a - p22));
+    const Vec3 p11v = values(p11), p22v = values(p22);
+    const double alpha = angle_between<double>(Vec3(values(r1a) - p11v), Vec3(values(r2b) - p22v)),
+                 beta = angle_between<double>(Vec3(values(r1b) - p11v), Vec3(values(r2a) - p22v));
     const bool alpha_bigger = alpha > beta;
     auto ccw = [&](bool far) { r1 = r1a, r2 = r2b, far_side = far; };
     auto cw = [&](bool far) { r1 = r1b, r2 = r2a, far_side = far; };
@@ -145,7 +153,8 @@ BasicWrapResult<S> wrap_cylinder(const WrapObject& o, const WrapVec3<S>& p1, con
     } else {
       cw(true);
     }
-    long_wrap = ((r1 - p11) + (r2 - p22)).dot((r1 - p1) + (r2 - p2)) < 0;
+    const Vec3 r1v = values(r1), r2v = values(r2);
+    long_wrap = ((r1v - p11v) + (r2v - p22v)).dot((r1v - p1v) + (r2v - p2v)) < 0;
   }
 
   // Slide the tangent points along the axis onto the plane through p1, p2 and an apex on the surface.
@@ -165,17 +174,19 @@ BasicWrapResult<S> wrap_cylinder(const WrapObject& o, const WrapVec3<S>& p1, con
     const auto r2p = intersect_segment_plane<S>(V(r2 - ten), V(r2 + ten), n, d);
     // OpenSim projects onto the line through p11 with direction p22 (a position used as a direction): when that
     // direction is zero the projection is p11 itself and the point never slides. Reproduced.
-    auto closest_on_line = [](const V& pt, const V& a, const V& dir) -> V {
-      const V u = unit<S>(dir);
+    // (These tests only decide: on the values.)
+    auto closest_on_line = [](const Vec3& pt, const Vec3& a, const Vec3& dir) -> Vec3 {
+      const Vec3 u = unit<double>(dir);
       return a + (pt - a).dot(u) * u;
     };
+    const Vec3 p11v = values(p11), p22v = values(p22);
     if (r1p) {
-      const V qq = closest_on_line(*r1p, p11, p22);
-      if ((qq - p22).squaredNorm() < (p11 - p22).squaredNorm()) r1 = *r1p;
+      const Vec3 qq = closest_on_line(values(*r1p), p11v, p22v);
+      if ((qq - p22v).squaredNorm() < (p11v - p22v).squaredNorm()) r1 = *r1p;
     }
     if (r2p) {
-      const V qq = closest_on_line(*r2p, p11, p22);   // OpenSim uses the same line for both points
-      if ((qq - p11).squaredNorm() < (p22 - p11).squaredNorm()) r2 = *r2p;
+      const Vec3 qq = closest_on_line(values(*r2p), p11v, p22v);   // OpenSim uses the same line for both points
+      if ((qq - p11v).squaredNorm() < (p22v - p11v).squaredNorm()) r2 = *r2p;
     }
   }
   // The cylinder's finite length matters only here.

@@ -759,7 +759,10 @@ BasicWrapResult<S> wrap_ellipsoid(const WrapObject& o, const PathWrap& wrap, con
     return out;
   }
   const V p1p2 = p1 - p2;
-  if (abs(unit<S>(p1).dot(unit<S>(p2)) - 1) < kSurfaceTolerance) return out;   // both on nearly one ray from the centre
+  // (Tests that only decide are taken on the values.)
+  auto values = [](const V& w) { return Vec3(scalar_value(w[0]), scalar_value(w[1]), scalar_value(w[2])); };
+  const Vec3 p1v = values(p1), p2v = values(p2);
+  if (std::abs(unit<double>(p1v).dot(unit<double>(p2v)) - 1) < kSurfaceTolerance) return out;   // both on nearly one ray from the centre
   // The segment must cross the surface twice: x(l) = p2 + l (p1 − p2), 0 < l < 1.
   const V f1 = p1p2.cwiseQuotient(s), f2 = p2.cwiseQuotient(s);
   const S A = f1.squaredNorm(), B = 2 * f1.dot(f2), C = f2.squaredNorm() - 1, disc = B * B - 4 * A * C;
@@ -842,7 +845,9 @@ BasicWrapResult<S> wrap_ellipsoid(const WrapObject& o, const PathWrap& wrap, con
   S length = surface_distance<S>(r1, r2, s, vs, vs4, factor, false, points, second, penultimate);
   // With a quadrant, a path leaving a tangent point back toward its own end point has gone the wrong way round.
   if (o.quadrant_axis >= 0 && points > 2) {
-    if (unit<S>(V(p1 - r1)).dot(unit<S>(V(second - r1))) > 0 || unit<S>(V(p2 - r2)).dot(unit<S>(V(penultimate - r2))) > 0)
+    const Vec3 r1v = values(r1), r2v = values(r2);
+    if (unit<double>(Vec3(p1v - r1v)).dot(unit<double>(Vec3(values(second) - r1v))) > 0 ||
+        unit<double>(Vec3(p2v - r2v)).dot(unit<double>(Vec3(values(penultimate) - r2v))) > 0)
       length = surface_distance<S>(r1, r2, s, vs, vs4, factor, true, points, second, penultimate);
   }
   out.discrete = points;
