@@ -8,6 +8,7 @@
 #include <thread>
 
 #include "cuffwatch/common/error.hpp"
+#include "cuffwatch/common/parallel.hpp"
 #include "cuffwatch/maps/gaussian_fit.hpp"
 
 namespace cuffwatch::maps {
@@ -30,40 +31,6 @@ MapSlice slice_at(const ScalarMap& map, int i_ar, int level) {
   return s;
 }
 
-// Runs `job(n)` for n in [0, count) on `threads` workers (the caller is one); the first exception wins and stops
-// the others; `cancel` is checked before each job. Returns false when cancelled.
-template <class Job>
-bool run_parallel(std::size_t count, unsigned threads, const std::atomic<bool>* cancel, Job&& job) {
-  std::atomic<std::size_t> next{0};
-  std::atomic<bool> failed{false}, cancelled{false};
-  std::exception_ptr error;
-  std::mutex mutex;
-  auto worker = [&] {
-    try {
-      for (;;) {
-        if (failed.load()) return;
-        if (cancel && cancel->load()) {
-          cancelled.store(true);
-          return;
-        }
-        const std::size_t n = next.fetch_add(1);
-        if (n >= count) return;
-        job(n);
-      }
-    } catch (...) {
-      std::lock_guard lock(mutex);
-      if (!error) error = std::current_exception();
-      failed.store(true);
-    }
-  };
-  std::vector<std::thread> pool;
-  const unsigned t = static_cast<unsigned>(std::min<std::size_t>(threads, std::max<std::size_t>(count, 1)));
-  for (unsigned w = 1; w < t; ++w) pool.emplace_back(worker);
-  worker();
-  for (auto& th : pool) th.join();
-  if (error) std::rethrow_exception(error);
-  return !cancelled.load();
-}
 
 void check_k(int K) {
   if (K < 1)
@@ -236,7 +203,7 @@ MapFitRun run_map_fit(const ScalarMap& map, int K, const MapFitOptions& o) {
   {
     std::atomic<std::size_t> done{0};
     const auto pass_start = Clock::now();
-    const bool ok = run_parallel(n, run.threads, o.cancel, [&](std::size_t s) {
+    const bool ok = common::run_parallel(n, run.threads, o.cancel, [&](std::size_t s) {
       cur[s] = fit_slice(slice_at(map, static_cast<int>(s / fit.level_count), static_cast<int>(s % fit.level_count)), K, o.fit);
       report(0, done.fetch_add(1) + 1, n, pass_start);
     });
@@ -272,7 +239,7 @@ MapFitRun run_map_fit(const ScalarMap& map, int K, const MapFitOptions& o) {
     std::vector<char> next_changed(n, 0);
     std::atomic<std::size_t> done{0};
     const auto pass_start = Clock::now();
-    const bool ok = run_parallel(work.size(), run.threads, o.cancel, [&](std::size_t w) {
+    const bool ok = common::run_parallel(work.size(), run.threads, o.cancel, [&](std::size_t w) {
       const std::size_t s = work[w];
       const MapSlice slice = slice_at(map, static_cast<int>(s) / L, static_cast<int>(s) % L);
       std::size_t nb[4];

@@ -67,18 +67,6 @@ std::string read_text(const fs::path& p) {
   return s.str();
 }
 
-// The last 32 bytes of a map file: its BLAKE2b-256 over everything before (docs/maps.md), as hex.
-std::string trailing_checksum(const fs::path& p, std::uint64_t size) {
-  if (size < 32) return {};
-  std::ifstream f(p, std::ios::binary);
-  f.seekg(static_cast<std::streamoff>(size - 32));
-  unsigned char sum[32];
-  if (!f.read(reinterpret_cast<char*>(sum), 32)) return {};
-  std::string hex(65, '\0');
-  sodium_bin2hex(hex.data(), hex.size(), sum, 32);
-  hex.pop_back();
-  return hex;
-}
 
 json manifest_json(const MapSetManifest& m) {
   json maps = json::array();
@@ -140,7 +128,7 @@ std::optional<MapSetManifest> read_manifest(const fs::path& dir, const std::stri
     if (ec) return problem = f.string() + " is missing", std::nullopt;
     if (size != e.bytes)
       return problem = f.string() + ": " + std::to_string(size) + " bytes, the manifest says " + std::to_string(e.bytes) + " (truncated or replaced)", std::nullopt;
-    if (trailing_checksum(f, size) != e.checksum) return problem = f.string() + ": checksum differs from the manifest's (replaced or damaged)", std::nullopt;
+    if (map_file_checksum(f, size) != e.checksum) return problem = f.string() + ": checksum differs from the manifest's (replaced or damaged)", std::nullopt;
   }
   return m;
 }
@@ -313,7 +301,7 @@ void MapSetCache::Writer::add(const maps::ScalarMap& map) {
   const fs::path path = fs::path(staging_) / e.file;
   maps::write_map_file(path.string(), map);   // validates (finite values), atomic
   e.bytes = fs::file_size(path);
-  e.checksum = trailing_checksum(path, e.bytes);
+  e.checksum = map_file_checksum(path, e.bytes);
   e.map_key = maps::map_cache_key(map);
   const auto [lo, hi] = std::minmax_element(map.values.begin(), map.values.end());
   e.min = *lo, e.max = *hi;
@@ -359,6 +347,19 @@ MapSetManifest MapSetCache::Writer::commit(const BuildFigures& figures) {
   done_ = true;
   if (lock_fd_ >= 0) ::close(lock_fd_), lock_fd_ = -1;
   return m;
+}
+
+// The last 32 bytes of a map file: its BLAKE2b-256 over everything before (docs/maps.md), as hex.
+std::string map_file_checksum(const std::filesystem::path& p, std::uint64_t size) {
+  if (size < 32) return {};
+  std::ifstream f(p, std::ios::binary);
+  f.seekg(static_cast<std::streamoff>(size - 32));
+  unsigned char sum[32];
+  if (!f.read(reinterpret_cast<char*>(sum), 32)) return {};
+  std::string hex(65, '\0');
+  sodium_bin2hex(hex.data(), hex.size(), sum, 32);
+  hex.pop_back();
+  return hex;
 }
 
 }  // namespace cuffwatch::strain

@@ -1,6 +1,5 @@
 #include "cuffwatch/strain/map_set_fits.hpp"
 
-#include <sodium.h>
 #include <cstdio>
 
 #include <algorithm>
@@ -16,6 +15,7 @@
 
 #include "cuffwatch/common/atomic_file.hpp"
 #include "cuffwatch/common/error.hpp"
+#include "cuffwatch/common/parallel.hpp"
 #include "cuffwatch/maps/map_file.hpp"
 
 namespace cuffwatch::strain {
@@ -32,18 +32,6 @@ constexpr const char* kFitFileSuffix = ".fit.cwmap";
 // A warm fit worse than this against its neighbour's is checked against a greedy fit of the slice (see header).
 constexpr double kWarmWorseFactor = 1.5, kWarmWorseMarginPp = 0.02;
 
-// The last 32 bytes of a map file (its own BLAKE2b-256, docs/maps.md) as hex; empty when unreadable.
-std::string trailing_checksum(const fs::path& p, std::uint64_t size) {
-  if (size < 32) return {};
-  std::ifstream f(p, std::ios::binary);
-  f.seekg(static_cast<std::streamoff>(size - 32));
-  unsigned char sum[32];
-  if (!f.read(reinterpret_cast<char*>(sum), 32)) return {};
-  std::string hex(65, '\0');
-  sodium_bin2hex(hex.data(), hex.size(), sum, 32);
-  hex.pop_back();
-  return hex;
-}
 
 // Every listed entry, whether or not its file checks out (the writer keeps them all; readers filter).
 std::vector<MapSetFitEntry> read_listing(const fs::path& dir) {
@@ -86,31 +74,9 @@ json listing_json(const std::vector<MapSetFitEntry>& entries) {
 bool file_matches(const fs::path& dir, const MapSetFitEntry& e) {
   std::error_code ec;
   const auto size = fs::file_size(dir / e.file, ec);
-  return !ec && size == e.bytes && trailing_checksum(dir / e.file, size) == e.checksum;
+  return !ec && size == e.bytes && map_file_checksum(dir / e.file, size) == e.checksum;
 }
 
-// Runs job(n), n in [0, count), on up to `threads` workers (the caller is one); the first exception is rethrown.
-template <class Job>
-void run_parallel(std::size_t count, unsigned threads, Job&& job) {
-  std::atomic<std::size_t> next{0};
-  std::exception_ptr error;
-  std::mutex mutex;
-  auto worker = [&] {
-    try {
-      for (std::size_t n; (n = next.fetch_add(1)) < count;) job(n);
-    } catch (...) {
-      std::lock_guard lock(mutex);
-      if (!error) error = std::current_exception();
-      next.store(count);
-    }
-  };
-  std::vector<std::thread> pool;
-  const unsigned t = static_cast<unsigned>(std::min<std::size_t>(threads, std::max<std::size_t>(count, 1)));
-  for (unsigned w = 1; w < t; ++w) pool.emplace_back(worker);
-  worker();
-  for (auto& th : pool) th.join();
-  if (error) std::rethrow_exception(error);
-}
 
 }  // namespace
 
@@ -180,7 +146,7 @@ MapSetFitEntry store_map_set_fit(const MapSetCache& cache, const MapSetManifest&
   e.file = name + kFitFileSuffix;
   maps::write_map_file((dir / e.file).string(), fitted, &fit);   // validates that the fit belongs to the map; atomic
   e.bytes = fs::file_size(dir / e.file);
-  e.checksum = trailing_checksum(dir / e.file, e.bytes);
+  e.checksum = map_file_checksum(dir / e.file, e.bytes);
   e.K = fit.K;
   e.max_rmse = fit.max_rmse_pp();
   e.mean_rmse = fit.mean_rmse_pp();
@@ -266,7 +232,7 @@ maps::MapFitRun fit_map_along_ar(const maps::ScalarMap& map, int K, const maps::
   // slice then keeps the better of its two fits. One chain alone can carry a poor start a long way (on the
   // passive cuff map: max RMSE 0.37 pp against 0.26 with both).
   std::vector<std::vector<maps::SliceFit>> chains(2 * static_cast<std::size_t>(L), std::vector<maps::SliceFit>(static_cast<std::size_t>(A)));
-  run_parallel(chains.size(), run.threads, [&](std::size_t t) {
+  common::run_parallel(chains.size(), run.threads, nullptr, [&](std::size_t t) {
     const int l = static_cast<int>(t / 2);
     const bool up = t % 2 == 0;
     std::vector<maps::SliceFit>& out = chains[t];

@@ -2,6 +2,8 @@
 // never leaves a set that looks finished, and found again by any later process over the same root.
 #pragma once
 
+#include <cstdint>
+#include <filesystem>
 #include <optional>
 #include <string>
 #include <vector>
@@ -100,5 +102,9 @@ class MapSetCache {
   const common::Clock* clock_;
   std::size_t cleaned_ = 0;
 };
+
+// A map file's own checksum (its last 32 bytes: BLAKE2b-256 over everything before, docs/maps.md) as hex, for a
+// file of `size` bytes; empty when the file is shorter or unreadable. What manifests record and compare.
+std::string map_file_checksum(const std::filesystem::path& path, std::uint64_t size);
 
 }  // namespace cuffwatch::strain
