@@ -18,6 +18,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "cuffwatch/common/text.hpp"
 #include "cuffwatch/model/kinematics.hpp"
 #include "cuffwatch/model/millard_muscle.hpp"
 #include "cuffwatch/model/model_file.hpp"
@@ -201,17 +202,6 @@ int static_optimization_cmd(const Model& m, const std::string& motion_file, cons
   return so.failed_frames() == 0 ? 0 : 3;
 }
 
-// A number given on the command line: the whole argument must parse.
-bool parse_number(const std::string& text, double& value) {
-  try {
-    std::size_t used = 0;
-    value = std::stod(text, &used);
-    return used == text.size();
-  } catch (const std::exception&) {
-    return false;
-  }
-}
-
 }  // namespace
 
 // Tendon strain of every muscle at every frame: compliant-tendon static equilibrium (fibre speed 0) at the
@@ -284,16 +274,16 @@ int main(int argc, char** argv) {
     else if (a == "--out-prefix" && i + 1 < argc) out_prefix = argv[++i];
     else if (a == "--renamed-thelen") so_options.muscle_types = MillardMuscle::Types::rename_to_millard;
     else if (a == "--activation" && i + 1 < argc) {
-      if (!parse_number(argv[++i], activation) || !(activation >= 0 && activation <= 1))
+      if (!common::parse_finite_number(argv[++i], activation) || !(activation >= 0 && activation <= 1))
         return std::fprintf(stderr, "cuffwatch-model: --activation needs a number in [0, 1], not '%s'\n", argv[i]), 2;
     }
     else if (a == "--exponent" && i + 1 < argc) {
-      if (!parse_number(argv[++i], so_options.activation_exponent))
+      if (!common::parse_finite_number(argv[++i], so_options.activation_exponent))
         return std::fprintf(stderr, "cuffwatch-model: %s needs a number, not '%s'\n", a.c_str(), argv[i]), 2;
     }
     else if ((a == "--lowpass" || a == "--start" || a == "--end") && i + 1 < argc) {
       double v = 0.0;
-      if (!parse_number(argv[++i], v)) return std::fprintf(stderr, "cuffwatch-model: %s needs a number, not '%s'\n", a.c_str(), argv[i]), 2;
+      if (!common::parse_finite_number(argv[++i], v)) return std::fprintf(stderr, "cuffwatch-model: %s needs a number, not '%s'\n", a.c_str(), argv[i]), 2;
       (a == "--lowpass" ? run.preprocessing.lowpass_cutoff_hz : a == "--start" ? run.start_time : run.end_time) = v;
     }
     else return std::fprintf(stderr, "cuffwatch-model: unknown option %s\n%s", a.c_str(), kUsage), 2;

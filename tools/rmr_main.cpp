@@ -15,6 +15,7 @@
 #include <string>
 #include <vector>
 
+#include "cuffwatch/common/text.hpp"
 #include "cuffwatch/model/model_file.hpp"
 #include "cuffwatch/model/motion.hpp"
 #include "cuffwatch/rmr/frame_export.hpp"
@@ -34,16 +35,6 @@ constexpr const char* kUsage =
     "--lowpass HZ: zero-phase low-pass of the coordinates (default 3, the authors'; a negative value: none)\n"
     "--no-cone: without the glenohumeral stability cone\n"
     "writes P_activation.sto, P_reserves.sto, P_gh.sto; --export-frames: every frame's problem as JSON Lines\n";
-
-bool parse_number(const std::string& text, double& value) {
-  try {
-    std::size_t used = 0;
-    value = std::stod(text, &used);
-    return used == text.size();
-  } catch (const std::exception&) {
-    return false;
-  }
-}
 
 double median(std::vector<double> v) {
   if (v.empty()) return 0;
@@ -76,7 +67,7 @@ int main(int argc, char** argv) {
     else if (a == "--export-frames" && i + 1 < argc) export_file = argv[++i];
     else if (a == "--no-cone") options.solver.cone = false;
     else if (a == "--lowpass" && i + 1 < argc) {
-      if (!parse_number(argv[++i], options.lowpass_cutoff_hz) || options.lowpass_cutoff_hz == 0)
+      if (!common::parse_finite_number(argv[++i], options.lowpass_cutoff_hz) || options.lowpass_cutoff_hz == 0)
         return std::fprintf(stderr, "cuffwatch-rmr: --lowpass needs a number of Hz (> 0, or < 0 for none), not '%s'\n", argv[i]), 2;
     }
     else return std::fprintf(stderr, "cuffwatch-rmr: unknown option or missing value: %s\n%s", a.c_str(), kUsage), 2;

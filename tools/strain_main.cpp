@@ -30,6 +30,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "cuffwatch/common/text.hpp"
 #include "cuffwatch/common/error.hpp"
 #include "cuffwatch/maps/gaussian_fit.hpp"
 #include "cuffwatch/maps/map_file.hpp"
@@ -63,12 +64,6 @@ extern "C" void on_signal(int) { g_cancel.store(true); }
 struct Usage {
   std::string message;
 };
-
-bool parse_number(const std::string& s, double& v) {
-  char* end = nullptr;
-  v = std::strtod(s.c_str(), &end);
-  return !s.empty() && end == s.c_str() + s.size() && std::isfinite(v);
-}
 
 std::vector<std::string> split(const std::string& s, char sep) {
   std::vector<std::string> out;
@@ -309,7 +304,7 @@ int render_cmd(const std::string& dir, const std::string& name, double ar_deg, c
   if (!scale.empty()) {
     const auto parts = split(scale, ',');
     double lo = 0, hi = 0;
-    if (parts.size() != 2 || !parse_number(parts[0], lo) || !parse_number(parts[1], hi))
+    if (parts.size() != 2 || !common::parse_finite_number(parts[0], lo) || !common::parse_finite_number(parts[1], hi))
       throw Usage{"--scale needs MIN,MAX, not '" + scale + "'"};
     o.scale_min = lo;
     o.scale_max = hi;
@@ -382,7 +377,7 @@ int route_cmd(const std::string& dir, const std::string& name, double ar_deg, co
   for (const std::string& w : split(waypoints, ';')) {
     const auto xy = split(w, ',');
     double pe = 0, se = 0;
-    if (xy.size() != 2 || !parse_number(xy[0], pe) || !parse_number(xy[1], se))
+    if (xy.size() != 2 || !common::parse_finite_number(xy[0], pe) || !common::parse_finite_number(xy[1], se))
       throw Usage{"--waypoints needs \"PE,SE;PE,SE;...\" in degrees, not '" + waypoints + "'"};
     wp_deg.emplace_back(pe, se);
   }
@@ -480,7 +475,7 @@ int main(int argc, char** argv) {
   double ar = 0, activation = 0, threshold = 2.0, threads_d = 0;
   auto need_number = [&](int& i, double& v) {
     const std::string flag = argv[i];
-    if (i + 1 >= argc || !parse_number(argv[i + 1], v))
+    if (i + 1 >= argc || !common::parse_finite_number(argv[i + 1], v))
       throw Usage{flag + " needs a number" + (i + 1 < argc ? std::string(", not '") + argv[i + 1] + "'" : std::string())};
     ++i;
   };

@@ -1,6 +1,9 @@
 #include "cuffwatch/common/text.hpp"
 
+#include <cmath>
 #include <cstdint>
+#include <cstdlib>
+#include <string>
 
 namespace cuffwatch::common {
 namespace {
@@ -62,6 +65,16 @@ std::string fold_case(std::string_view s) {
     i += n;
   }
   return out;
+}
+
+bool parse_finite_number(std::string_view text, double& value) {
+  if (text.empty()) return false;
+  const std::string copy(text);   // strtod needs a terminated string
+  char* end = nullptr;
+  const double v = std::strtod(copy.c_str(), &end);
+  if (end != copy.c_str() + copy.size() || !std::isfinite(v)) return false;
+  value = v;
+  return true;
 }
 
 }  // namespace cuffwatch::common

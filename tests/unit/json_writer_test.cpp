@@ -43,3 +43,15 @@ TEST(Utf8, StrictValidation) {
   EXPECT_FALSE(valid_utf8("\xed\xa0\x80"));      // surrogate
   EXPECT_FALSE(valid_utf8("\xf4\x90\x80\x80"));  // beyond U+10FFFF
 }
+
+// Numbers typed on the command line: the whole argument, finite, or refused (the tools' --ar, --activation, ...).
+TEST(Text, ParsesOnlyWholeFiniteNumbers) {
+  double v = 7;
+  EXPECT_TRUE(cuffwatch::common::parse_finite_number("-2.5e-1", v));
+  EXPECT_EQ(v, -0.25);
+  for (const char* bad : {"", "1.5x", "abc", "nan", "inf", "-inf", "1e999", "2,5"}) {
+    double w = 7;
+    EXPECT_FALSE(cuffwatch::common::parse_finite_number(bad, w)) << bad;
+    EXPECT_EQ(w, 7) << bad;   // unchanged on failure
+  }
+}

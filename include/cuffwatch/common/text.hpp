@@ -10,4 +10,8 @@ namespace cuffwatch::common {
 // European clinic records); other code points pass unchanged. Input is assumed valid UTF-8.
 std::string fold_case(std::string_view utf8);
 
+// A number typed on a command line or in a form: the whole text must be one finite decimal number (no trailing
+// characters, no NaN or infinity). Writes `value` only on success.
+bool parse_finite_number(std::string_view text, double& value);
+
 }  // namespace cuffwatch::common
