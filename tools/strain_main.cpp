@@ -38,6 +38,7 @@
 #include "cuffwatch/model/model_file.hpp"
 #include "cuffwatch/strain/map_build_jobs.hpp"
 #include "cuffwatch/strain/map_builder.hpp"
+#include "cuffwatch/strain/map_set_cache.hpp"
 #include "cuffwatch/strain/map_set_fits.hpp"
 #include "cuffwatch/strain/vocabulary.hpp"
 
@@ -178,14 +179,16 @@ void fit_in_cache(const model::Model& m, strain::MapSetCache& cache, const strai
                  e.seconds);
 }
 
-strain::MapBuildResult build_through_cache(const model::Model& m, const strain::MapBuildOptions& o, const std::string& cache_dir) {
+// The maps are not read here: `set` gets the cached set, whose maps build_cmd then reads one at a time.
+strain::MapBuildResult build_through_cache(const model::Model& m, const strain::MapBuildOptions& o, strain::MapSetCache& cache,
+                                           std::optional<strain::MapSet>& set) {
   strain::MapSetSpec spec;
   spec.model_sha256 = o.model_sha256;
   spec.elements = o.elements;
   spec.aggregate = o.aggregate;
   spec.grid = o.grid;
   spec.activation_levels = o.activation_levels;
-  strain::MapSetCache cache(cache_dir);
+  const std::string& cache_dir = cache.root();
   const std::string key = strain::map_set_key(spec);
   strain::MapBuildResult r;
   r.poses_total = spec.grid.size();
@@ -218,12 +221,11 @@ strain::MapBuildResult build_through_cache(const model::Model& m, const strain::
     std::fprintf(stderr, "%scuffwatch-strain: map set %s built into the cache %s\n", ::isatty(2) ? "\n" : "", key.c_str(), cache_dir.c_str());
   }
   if (g_fit_too) fit_in_cache(m, cache, spec, o.threads);
-  const strain::MapSet set = cache.load(key);
-  for (const std::string& n : set.names()) r.maps.push_back(*set.map(n));
+  set.emplace(cache.load(key));
   r.poses_done = r.poses_total;
-  r.seconds = set.manifest().build_seconds;
-  r.threads = set.manifest().build_threads;
-  r.unconverged = set.manifest().unconverged;
+  r.seconds = set->manifest().build_seconds;
+  r.threads = set->manifest().build_threads;
+  r.unconverged = set->manifest().unconverged;
   return r;
 }
 
@@ -250,7 +252,10 @@ int build_cmd(const std::string& model_path, const std::string& out_dir, const s
   o.cancel = &g_cancel;
   std::signal(SIGINT, on_signal);
   std::signal(SIGTERM, on_signal);
-  const strain::MapBuildResult r = cache_dir.empty() ? strain::build_strain_maps(m, o) : build_through_cache(m, o, cache_dir);
+  std::optional<strain::MapSetCache> cache;
+  std::optional<strain::MapSet> cached;
+  if (!cache_dir.empty()) cache.emplace(cache_dir);
+  const strain::MapBuildResult r = cache ? build_through_cache(m, o, *cache, cached) : strain::build_strain_maps(m, o);
   if (::isatty(2)) std::fputc('\n', stderr);
   if (r.cancelled) {
     std::fprintf(stderr, "cuffwatch-strain: build cancelled after %zu of %zu poses; nothing written\n", r.poses_done, r.poses_total);
@@ -260,16 +265,36 @@ int build_cmd(const std::string& model_path, const std::string& out_dir, const s
   nlohmann::json index = {{"format", "cuffwatch-map-index"}, {"version", 1}, {"model", fs::path(model_path).filename().string()},
                           {"model_sha256", o.model_sha256}, {"active", active}, {"threads", r.threads},
                           {"seconds", r.seconds}, {"unconverged", r.unconverged}, {"maps", nlohmann::json::array()}};
-  for (const maps::ScalarMap& map : r.maps) {
+  std::size_t with_fit = 0;
+  auto write_one = [&](const maps::ScalarMap& map, const maps::MapFit* fit) {
     const std::string file = map.info.element + maps::kMapFileExtension;
-    maps::write_map_file((fs::path(out_dir) / file).string(), map);
+    maps::write_map_file((fs::path(out_dir) / file).string(), map, fit);
     const auto [lo, hi] = std::minmax_element(map.values.begin(), map.values.end());
-    index["maps"].push_back({{"name", map.info.element}, {"file", file}, {"aggregate", map.info.aggregate},
-                             {"cache_key", maps::map_cache_key(map)}, {"min", *lo}, {"max", *hi}});
-    std::printf("%-16s %-8s %8.3f … %7.3f %%  %s\n", map.info.element.c_str(), map.info.aggregate.c_str(), *lo, *hi, file.c_str());
+    nlohmann::json entry = {{"name", map.info.element}, {"file", file}, {"aggregate", map.info.aggregate},
+                            {"cache_key", maps::map_cache_key(map)}, {"min", *lo}, {"max", *hi}};
+    if (fit) entry["fit_K"] = fit->K, ++with_fit;
+    index["maps"].push_back(std::move(entry));
+    std::printf("%-16s %-8s %8.3f … %7.3f %%  %s%s\n", map.info.element.c_str(), map.info.aggregate.c_str(), *lo, *hi, file.c_str(),
+                fit ? "  (with its Gaussian fit)" : "");
+  };
+  if (cached) {
+    // From the cache one map at a time (the set loads a map when asked and frees it when dropped), each with its
+    // stored fit when the set has one: what is written equals what the API serves.
+    for (const std::string& name : cached->names()) {
+      std::optional<maps::MapFit> fit;
+      try {
+        fit = strain::load_map_set_fit(*cache, cached->manifest(), name);
+      } catch (const common::Error& e) {
+        if (e.code() != "fits_pending") throw;
+      }
+      write_one(*cached->map(name), fit ? &*fit : nullptr);
+    }
+  } else {
+    for (const maps::ScalarMap& map : r.maps) write_one(map, nullptr);
   }
   write_atomically((fs::path(out_dir) / "index.json").string(), index.dump(2) + "\n");
-  std::printf("built %zu maps (%zu poses, %u threads, %.2f s, %.0f poses/s, %d unconverged) into %s\n", r.maps.size(),
+  if (with_fit) std::fprintf(stderr, "cuffwatch-strain: %zu of %zu maps written with their Gaussian fits\n", with_fit, index["maps"].size());
+  std::printf("built %zu maps (%zu poses, %u threads, %.2f s, %.0f poses/s, %d unconverged) into %s\n", index["maps"].size(),
               r.poses_total, r.threads, r.seconds, r.seconds > 0 ? r.poses_total / r.seconds : 0.0, r.unconverged, out_dir.c_str());
   return 0;
 }

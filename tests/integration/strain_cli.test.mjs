@@ -273,6 +273,20 @@ test('build --cache --fit: the set\'s fit phase in the cache, one fit file per m
     assert.ok(m.max_rmse > 0 && m.max_rmse <= 0.3, `${m.name}: max RMSE ${m.max_rmse} pp`);
   }
   assert.ok(readFileSync(path.join(cache, key, 'manifest.json')).equals(manifestBefore), 'the set\'s maps are the ones stored first');
+  // --out gets each map with its stored fit (what the API serves for the set); the map's values are unchanged.
+  const outIndex = JSON.parse(readFileSync(path.join(dir, 'fit_after', 'index.json'), 'utf8'));
+  assert.deepEqual(outIndex.maps.map((m) => m.fit_K), [3, 3]);
+  assert.match(fitted.stderr, /2 of 2 maps written with their Gaussian fits/);
+  for (const name of ['TeresMinor', 'teres_minor']) {
+    const withFit = readMapHeader(path.join(dir, 'fit_after', `${name}.cwmap`));
+    const plainMap = readMapHeader(path.join(dir, 'fit_plain', `${name}.cwmap`));
+    assert.equal(plainMap.header.fit, undefined, 'before the fit phase the maps are written without one');
+    assert.equal(withFit.header.fit.K, 3);
+    assert.equal(withFit.header.fit.slice_count, 48);
+    const n = 48 * 45 * 36 * 8;
+    assert.ok(withFit.bytes.subarray(withFit.dataStart, withFit.dataStart + n)
+      .equals(plainMap.bytes.subarray(plainMap.dataStart, plainMap.dataStart + n)), `${name}: values differ`);
+  }
   // Fitted already: a second --fit has nothing to do.
   const again = run([...args(path.join(dir, 'fit_again')), '--fit']);
   assert.equal(again.status, 0, again.stderr);
