@@ -22,6 +22,87 @@ int node_of_point(const std::vector<PathNode>& nodes, int point) {
   return -1;
 }
 
+int parent_body(const Model& model, int body) {
+  return model.joints[static_cast<std::size_t>(model.bodies[static_cast<std::size_t>(body)].parent_joint)].parent_body;
+}
+
+int body_depth(const Model& model, int body) {
+  int depth = 0;
+  for (; body != 0; body = parent_body(model, body)) ++depth;
+  return depth;
+}
+
+// The deepest body that every body of the path (its points', inactive ones included, and its wrap objects') lies
+// on or below. The coordinates of the joints above it move the whole path as one rigid body, which changes neither
+// its length nor where it wraps: their columns of dl/dq are zero (the full chain rule gave rounding, ~1e-17), so
+// the point Jacobians need not walk those joints. A property of the path alone, the same at every pose.
+int path_common_ancestor(const Model& model, const GeometryPath& path) {
+  int ancestor = -1, ancestor_depth = 0;
+  auto meet = [&](int body) {
+    if (ancestor < 0) {
+      ancestor = body, ancestor_depth = body_depth(model, body);
+      return;
+    }
+    int depth = body_depth(model, body);
+    for (; depth > ancestor_depth; --depth) body = parent_body(model, body);
+    for (; ancestor_depth > depth; --ancestor_depth) ancestor = parent_body(model, ancestor);
+    while (body != ancestor) body = parent_body(model, body), ancestor = parent_body(model, ancestor), --ancestor_depth;
+  };
+  int previous = -1;   // neighbouring points mostly share a body
+  for (const PathPoint& p : path.points)
+    if (p.body != previous) meet(previous = p.body);
+  for (const PathWrap& w : path.wraps) meet(model.wrap_objects[static_cast<std::size_t>(w.wrap_object)].body);
+  return ancestor < 0 ? 0 : ancestor;
+}
+
+// The columns of dl/dq a path can have: the coordinates of the joints between its bodies and their common ancestor
+// (the point Jacobians walk no further), and those its moving points follow. Every other column is zero, so the
+// chain rule's column loops run over these alone. A few steps up the tree per body, at every call.
+struct PathColumns {
+  int stop_body = 0;
+  int count = 0;   // -1: too many to list, every column
+  std::array<int, 24> index{};
+
+  void add(int c) {
+    if (count < 0) return;
+    for (int k = 0; k < count; ++k)
+      if (index[static_cast<std::size_t>(k)] == c) return;
+    if (count == static_cast<int>(index.size())) {
+      count = -1;
+      return;
+    }
+    index[static_cast<std::size_t>(count++)] = c;
+  }
+};
+
+PathColumns path_columns(const Model& model, const GeometryPath& path) {
+  PathColumns pc;
+  pc.stop_body = path_common_ancestor(model, path);
+  auto walk = [&](int body) {
+    for (int b = body; b != pc.stop_body; b = parent_body(model, b))
+      for (int c : model.joints[static_cast<std::size_t>(model.bodies[static_cast<std::size_t>(b)].parent_joint)].coordinates) pc.add(c);
+  };
+  int previous = -1;
+  for (const PathPoint& p : path.points) {
+    if (p.body != previous) walk(previous = p.body);
+    if (p.kind != PathPointKind::moving) continue;
+    for (std::size_t k = 0; k < 3; ++k)
+      if (p.moving_location[k] && p.moving_coordinate[k] >= 0) pc.add(p.moving_coordinate[k]);
+  }
+  for (const PathWrap& w : path.wraps) walk(model.wrap_objects[static_cast<std::size_t>(w.wrap_object)].body);
+  return pc;
+}
+
+// Calls f(c) for each column of `pc` (all nq of them when it could not list them).
+template <typename F>
+void for_each_column(const PathColumns& pc, Eigen::Index nq, F&& f) {
+  if (pc.count < 0) {
+    for (Eigen::Index c = 0; c < nq; ++c) f(c);
+    return;
+  }
+  for (int k = 0; k < pc.count; ++k) f(static_cast<Eigen::Index>(pc.index[static_cast<std::size_t>(k)]));
+}
+
 }  // namespace
 
 double path_nodes_length(const std::vector<PathNode>& nodes) {
@@ -60,23 +141,20 @@ WrapResult values_of(const BasicWrapResult<WrapDual>& w) {
   return v;
 }
 
-// In ground coordinates the wrap's derivatives are four 3×3 blocks per tangent point, ∂t/∂(p1, p2) = R·∂r/∂x·Rᵀ,
-// and two gradients of the surface length, R·∂L/∂x; dp/dq enters as the end nodes' Jacobians less the wrap body's
-// own motion of those points. Columns where neither end moves relative to the wrap body add nothing.
+// The chain rule through one wrap: a tangent point t moves with its wrap body and with the wrap's inputs, J_t =
+// J_fixed(t) + R·∂r/∂x·Rᵀ·(J_end − J_fixed(end)) for the two end nodes (x the ends in the wrap frame, R the wrap
+// frame in ground), and the surface length by ∂L/∂x·Rᵀ·(…). Column by column in the wrap frame: a path has only a
+// few columns (PathColumns), for which that is cheaper than forming the ground-frame blocks R·∂r/∂x·Rᵀ first.
+// Columns where neither end moves relative to the wrap body add nothing.
 void differentiate_wrap(const Model& model, Data& d, const WrapObject& wo, const BasicWrapResult<WrapDual>& wr,
                         const Transform& ground_wrap, const PathNode& n1, const PathNode& n2, const Eigen::VectorXd& q, PathNode& t1,
-                        PathNode& t2, int wrap_index) {
+                        PathNode& t2, int wrap_index, const PathColumns& columns) {
   const Mat3 R = ground_wrap.linear();
+  const Mat3 Rt = R.transpose();
   const auto nq = static_cast<Eigen::Index>(q.size());
   Eigen::Matrix<double, 3, 6> dr1, dr2;
   for (int i = 0; i < 3; ++i) dr1.row(i) = wr.r1[i].derivatives().transpose(), dr2.row(i) = wr.r2[i].derivatives().transpose();
   const Eigen::Matrix<double, 6, 1> dlen = wr.length.derivatives();
-  // (Coefficient-wise products: small enough to inline, where Eigen's general product would be a call.)
-  const Mat3 Rt = R.transpose();
-  const Eigen::Matrix<double, 3, 6> m1 = R.lazyProduct(dr1), m2 = R.lazyProduct(dr2);
-  const Mat3 a1 = m1.leftCols<3>().lazyProduct(Rt), b1 = m1.rightCols<3>().lazyProduct(Rt);
-  const Mat3 a2 = m2.leftCols<3>().lazyProduct(Rt), b2 = m2.rightCols<3>().lazyProduct(Rt);
-  const Vec3 ga = R * dlen.head<3>(), gb = R * dlen.tail<3>();
   // Column by column with fixed-size temporaries, so that nothing here touches the heap (live ticks call this).
   Jacobian& rel1 = d.point_jacobian_a;
   Jacobian& rel2 = d.point_jacobian_b;
@@ -87,23 +165,26 @@ void differentiate_wrap(const Model& model, Data& d, const WrapObject& wo, const
   // The four points' motion with the wrap body (end nodes held in it, then the tangent points), in one walk.
   const std::array<Vec3, 4> fixed_points{n1.ground, n2.ground, t1.ground, t2.ground};
   const std::array<Jacobian*, 4> fixed_out{&rel1, &rel2, &j1, &j2};
-  body_point_jacobians(model, d, wo.body, fixed_points.data(), 4, q, fixed_out.data());
+  body_point_jacobians(model, d, wo.body, fixed_points.data(), 4, q, fixed_out.data(), columns.stop_body);
   Eigen::RowVectorXd& arc = d.arc_gradients[static_cast<std::size_t>(wrap_index)];
-  for (Eigen::Index c = 0; c < nq; ++c) {
+  arc.setZero();
+  for_each_column(columns, nq, [&](Eigen::Index c) {
     const Vec3 in1 = node1.col(c) - rel1.col(c), in2 = node2.col(c) - rel2.col(c);   // d(segment ends)/dq_c, relative
-    if (in1.isZero(0.0) && in2.isZero(0.0)) {
-      arc[c] = 0.0;
-      continue;
-    }
-    j1.col(c) += a1 * in1 + b1 * in2;
-    j2.col(c) += a2 * in1 + b2 * in2;
-    arc[c] = ga.dot(in1) + gb.dot(in2);
-  }
+    if (in1.isZero(0.0) && in2.isZero(0.0)) return;
+    Eigen::Matrix<double, 6, 1> x;   // the same, in the wrap frame: d(x1, x2)/dq_c
+    x.head<3>() = Rt.lazyProduct(in1);
+    x.tail<3>() = Rt.lazyProduct(in2);
+    // (Coefficient-wise products: small enough to inline, where Eigen's general product would be a call.)
+    j1.col(c) += R.lazyProduct(Vec3(dr1.lazyProduct(x)));
+    j2.col(c) += R.lazyProduct(Vec3(dr2.lazyProduct(x)));
+    arc[c] = dlen.dot(x);
+  });
 }
 
 int build_path(const Model& model, const Data& data, const GeometryPath& path, const Eigen::VectorXd& q,
-               std::vector<PathNode>& nodes, Data* derivatives) {
+               std::vector<PathNode>& nodes, Data* derivatives, const PathColumns* columns) {
   nodes.clear();
+  const int stop_body = columns ? columns->stop_body : 0;
   for (std::size_t i = 0; i < path.points.size(); ++i) {
     const PathPoint& p = path.points[i];
     if (!path_point_active(p, q)) continue;
@@ -115,7 +196,7 @@ int build_path(const Model& model, const Data& data, const GeometryPath& path, c
     if (derivatives) {
       n.slot = static_cast<int>(i);
       Jacobian& j = derivatives->node_jacobians[i];
-      body_point_jacobian(model, data, p.body, n.ground, q, j);
+      body_point_jacobian(model, data, p.body, n.ground, q, j, stop_body);
       add_moving_point_jacobian(data, p, q, j);
     }
     nodes.push_back(n);
@@ -198,7 +279,7 @@ int build_path(const Model& model, const Data& data, const GeometryPath& path, c
       if (derivatives) {
         t1.slot = points + 2 * wi, t2.slot = points + 2 * wi + 1;
         differentiate_wrap(model, *derivatives, wo, best_with_derivatives, ground_wrap, nodes[static_cast<std::size_t>(best_after)],
-                           nodes[static_cast<std::size_t>(best_after + 1)], q, t1, t2, wi);
+                           nodes[static_cast<std::size_t>(best_after + 1)], q, t1, t2, wi, *columns);
       }
       nodes.insert(nodes.begin() + best_after + 1, {t1, t2});
     }
@@ -218,12 +299,42 @@ int build_path(const Model& model, const Data& data, const GeometryPath& path, c
 
 int compute_path(const Model& model, const Data& data, const GeometryPath& path, const Eigen::VectorXd& q,
                  std::vector<PathNode>& nodes) {
-  return build_path(model, data, path, q, nodes, nullptr);
+  return build_path(model, data, path, q, nodes, nullptr, nullptr);
 }
 
 int compute_path_with_jacobians(const Model& model, Data& data, const GeometryPath& path, const Eigen::VectorXd& q) {
   update_coordinate_motion(model, data, q);
-  return build_path(model, data, path, q, data.path_nodes, &data);
+  const PathColumns columns = path_columns(model, path);
+  return build_path(model, data, path, q, data.path_nodes, &data, &columns);
+}
+
+double path_length_derivative(const Model& model, Data& data, const GeometryPath& path, const Eigen::VectorXd& q,
+                              Eigen::Ref<Eigen::VectorXd> dl_dq) {
+  update_coordinate_motion(model, data, q);
+  const PathColumns columns = path_columns(model, path);
+  build_path(model, data, path, q, data.path_nodes, &data, &columns);
+  const auto& nodes = data.path_nodes;
+  const auto nq = static_cast<Eigen::Index>(q.size());
+  dl_dq.setZero();
+  for (std::size_t k = 0; k + 1 < nodes.size(); ++k) {
+    const PathNode &a = nodes[k], &b = nodes[k + 1];
+    if (a.wrap_object >= 0 && a.wrap_object == b.wrap_object) {   // over the surface
+      const Eigen::RowVectorXd& arc = data.arc_gradients[static_cast<std::size_t>(b.wrap)];
+      for_each_column(columns, nq, [&](Eigen::Index c) { dl_dq[c] += arc[c]; });
+      continue;
+    }
+    const Vec3 seg = b.ground - a.ground;
+    const double len = seg.norm();
+    if (len < 1e-15) continue;
+    const Vec3 u = seg / len;
+    const Jacobian& jb = data.node_jacobians[static_cast<std::size_t>(b.slot)];
+    const Jacobian& ja = data.node_jacobians[static_cast<std::size_t>(a.slot)];
+    for_each_column(columns, nq, [&](Eigen::Index c) {
+      dl_dq[c] += jb.col(c).dot(u);
+      dl_dq[c] -= ja.col(c).dot(u);
+    });
+  }
+  return path_nodes_length(nodes);
 }
 
 template <typename S>

@@ -3,6 +3,7 @@
 #include <algorithm>
 
 #include "cuffwatch/common/error.hpp"
+#include "cuffwatch/model/joint_motion.hpp"
 
 namespace cuffwatch::model {
 
@@ -122,61 +123,6 @@ Vec3 joint_point_derivative(const Joint& j, const Eigen::VectorXd& q, int c, con
 
 namespace {
 
-// joint_point_derivative(j, q, c, y) = D·y + e for each coordinate c of j (it is affine in y): the same terms,
-// gathered once per pose instead of once per point. Writes [D | e] of coordinate j.coordinates[k] to out[k].
-void joint_point_derivative_maps(const Joint& j, const Eigen::VectorXd& q, Eigen::Matrix<double, 3, 4>* out) {
-  const std::size_t n = j.coordinates.size();
-  for (std::size_t k = 0; k < n; ++k) out[k].setZero();
-  switch (j.type) {
-    case JointType::weld:
-    case JointType::free_of_kinematics:
-      return;
-    case JointType::pin: {
-      const int c = j.coordinates[0];
-      out[0].leftCols<3>() = Eigen::AngleAxisd(q[c], Vec3::UnitZ()).toRotationMatrix() * skew(Vec3::UnitZ());
-      return;
-    }
-    case JointType::scapulothoracic: {
-      const auto& cs = j.coordinates;
-      const Mat3 rw = Eigen::AngleAxisd(q[cs[3]], j.winging_axis).toRotationMatrix();
-      const Vec3 z0 = j.winging_origin - rw * j.winging_origin;   // z(y) = rw·y + z0
-      std::array<Mat3, 3> r;
-      for (int k = 0; k < 3; ++k) r[k] = Eigen::AngleAxisd(q[cs[k]], kScapulothoracicAxes[k]).toRotationMatrix();
-      const Mat3 re = r[0] * r[1] * r[2];
-      for (int i = 0; i < 3; ++i) {
-        Mat3 before = Mat3::Identity(), after = Mat3::Identity();
-        for (int k = 0; k < i; ++k) before = before * r[k];
-        for (int k = i; k < 3; ++k) after = after * r[k];
-        const Mat3 d = before * skew(kScapulothoracicAxes[i]) * after;
-        out[i].leftCols<3>() = d * rw;
-        out[i].col(3) = d * z0 + j.ellipsoid_radii.cwiseProduct(d.col(2));
-      }
-      const Mat3 w = re * skew(j.winging_axis) * rw;   // R_e·(u × rw·(y − o))
-      out[3].leftCols<3>() = w;
-      out[3].col(3) = -w * j.winging_origin;
-      return;
-    }
-    case JointType::custom: {
-      std::array<Mat3, 3> r;
-      for (int i = 0; i < 3; ++i) r[i] = Eigen::AngleAxisd(axis_amount(j.rotations[i], q), j.rotations[i].axis).toRotationMatrix();
-      for (std::size_t k = 0; k < n; ++k) {
-        const int c = j.coordinates[k];
-        for (int i = 0; i < 3; ++i) {
-          const auto& a = j.rotations[i];
-          if (a.coordinate != c) continue;
-          Mat3 before = Mat3::Identity(), after = Mat3::Identity();
-          for (int m = 0; m < i; ++m) before = before * r[m];
-          for (int m = i; m < 3; ++m) after = after * r[m];
-          out[k].leftCols<3>() += a.function.derivative(q[c]) * (before * skew(a.axis) * after);
-        }
-        for (const auto& a : j.translations)
-          if (a.coordinate == c) out[k].col(3) += a.function.derivative(q[c]) * a.axis;
-      }
-      return;
-    }
-  }
-}
-
 bool coordinate_motion_current(const Data& data, const Eigen::VectorXd& q) {
   return data.coordinate_motion_stamp == data.kinematics_stamp && data.coordinate_motion_q.size() == q.size() &&
          data.coordinate_motion_q == q;
@@ -188,24 +134,28 @@ void update_coordinate_motion(const Model& model, Data& data, const Eigen::Vecto
   if (coordinate_motion_current(data, q)) return;
   data.coordinate_motion_stamp = ~0ULL;
   if (data.coordinate_motion.size() != model.coordinates.size() || data.coordinate_motion_q.size() != q.size()) return;
-  std::array<Eigen::Matrix<double, 3, 4>, 8> local;
+  JointMotion motion;
   for (std::size_t ji = 0; ji < model.joints.size(); ++ji) {
     const Joint& j = model.joints[ji];
     if (j.coordinates.empty()) continue;
-    // A coordinate shared between joints, or a joint with more coordinates than this holds: leave the maps
+    // A coordinate shared between joints, or a joint with more coordinates than a joint moves in: leave the maps
     // invalid, so that body_point_jacobian takes its general path.
-    if (j.coordinates.size() > local.size()) return;
+    if (j.coordinates.size() > 6) return;
     for (int c : j.coordinates)
       if (model.coordinates[static_cast<std::size_t>(c)].joint != static_cast<int>(ji)) return;
-    joint_point_derivative_maps(j, q, local.data());
-    // In ground: v = R_F·(D·(M⁻¹g) + e) = (R_F·D·M⁻¹_lin)·g + R_F·(D·M⁻¹_t + e).
-    const Mat3 rf = data.joint_parent_frame[ji].linear();
-    const Transform& minv = data.joint_frame_inverse[ji];
+    // The joint's motion subspace (joint_motion.hpp, the dynamics' own): per unit rate of coordinate k the child
+    // side turns at ω_k and M's origin moves at v_k, both in F. A point g fixed on the child side then moves in
+    // ground at ω × (g − g_M) + R_F·v_k with ω = R_F·ω_k and g_M M's origin in ground: [ω]× | R_F·v_k − ω × g_M.
+    // (Two matrix-vector products per coordinate, where differentiating the rotation chain took several 3×3 ones.)
+    joint_motion(j, q, Eigen::VectorXd(), motion);
+    const Transform& ground_f = data.joint_parent_frame[ji];
+    const Mat3 rf = ground_f.linear();
+    const Vec3 origin = ground_f * data.joint_motion[ji].translation();
     for (std::size_t k = 0; k < j.coordinates.size(); ++k) {
       auto& m = data.coordinate_motion[static_cast<std::size_t>(j.coordinates[k])];
-      const Mat3 d = local[k].leftCols<3>();
-      m.leftCols<3>() = rf * d * minv.linear();
-      m.col(3) = rf * (d * minv.translation() + local[k].col(3));
+      const Vec3 w = rf * motion.angular.col(static_cast<Eigen::Index>(k));
+      m.leftCols<3>() = skew(w);
+      m.col(3) = rf * motion.linear.col(static_cast<Eigen::Index>(k)) - w.cross(origin);
     }
   }
   data.coordinate_motion_q = q;
@@ -213,10 +163,11 @@ void update_coordinate_motion(const Model& model, Data& data, const Eigen::Vecto
 }
 
 void body_point_jacobian(const Model& model, const Data& data, int body, const Vec3& ground_point, const Eigen::VectorXd& q,
-                         Eigen::Matrix<double, 3, Eigen::Dynamic>& out) {
+                         Eigen::Matrix<double, 3, Eigen::Dynamic>& out, int stop_body) {
   out.setZero();
+  if (body == stop_body) return;   // nothing to walk (e.g. a path's points on the body all its others lie below)
   if (coordinate_motion_current(data, q)) {
-    for (int b = body; b != 0;) {
+    for (int b = body; b != stop_body;) {
       const Joint& j = model.joints[static_cast<std::size_t>(model.bodies[static_cast<std::size_t>(b)].parent_joint)];
       for (int c : j.coordinates) {
         const auto& m = data.coordinate_motion[static_cast<std::size_t>(c)];
@@ -226,7 +177,7 @@ void body_point_jacobian(const Model& model, const Data& data, int body, const V
     }
     return;
   }
-  for (int b = body; b != 0;) {
+  for (int b = body; b != stop_body;) {
     const int ji = model.bodies[static_cast<std::size_t>(b)].parent_joint;
     const Joint& j = model.joints[static_cast<std::size_t>(ji)];
     const Transform& ground_f = data.joint_parent_frame[static_cast<std::size_t>(ji)];
@@ -237,13 +188,13 @@ void body_point_jacobian(const Model& model, const Data& data, int body, const V
 }
 
 void body_point_jacobians(const Model& model, const Data& data, int body, const Vec3* ground_points, int count,
-                          const Eigen::VectorXd& q, Eigen::Matrix<double, 3, Eigen::Dynamic>* const* out) {
-  if (!coordinate_motion_current(data, q)) {
-    for (int k = 0; k < count; ++k) body_point_jacobian(model, data, body, ground_points[k], q, *out[k]);
+                          const Eigen::VectorXd& q, Eigen::Matrix<double, 3, Eigen::Dynamic>* const* out, int stop_body) {
+  if (body == stop_body || !coordinate_motion_current(data, q)) {
+    for (int k = 0; k < count; ++k) body_point_jacobian(model, data, body, ground_points[k], q, *out[k], stop_body);
     return;
   }
   for (int k = 0; k < count; ++k) out[k]->setZero();
-  for (int b = body; b != 0;) {
+  for (int b = body; b != stop_body;) {
     const Joint& j = model.joints[static_cast<std::size_t>(model.bodies[static_cast<std::size_t>(b)].parent_joint)];
     for (int c : j.coordinates) {
       const auto& m = data.coordinate_motion[static_cast<std::size_t>(c)];
@@ -266,27 +217,6 @@ void add_moving_point_jacobian(const Data& data, const PathPoint& p, const Eigen
       continue;   // clamped: flat
     out.col(c) += data.body_pose[static_cast<std::size_t>(p.body)].linear().col(k) * p.moving_location[static_cast<std::size_t>(k)]->derivative(q[c]);
   }
-}
-
-double path_length_derivative(const Model& model, Data& data, const GeometryPath& path, const Eigen::VectorXd& q,
-                              Eigen::Ref<Eigen::VectorXd> dl_dq) {
-  compute_path_with_jacobians(model, data, path, q);
-  const auto& nodes = data.path_nodes;
-  dl_dq.setZero();
-  for (std::size_t k = 0; k + 1 < nodes.size(); ++k) {
-    const PathNode &a = nodes[k], &b = nodes[k + 1];
-    if (a.wrap_object >= 0 && a.wrap_object == b.wrap_object) {   // over the surface
-      dl_dq.noalias() += data.arc_gradients[static_cast<std::size_t>(b.wrap)].transpose();
-      continue;
-    }
-    const Vec3 seg = b.ground - a.ground;
-    const double len = seg.norm();
-    if (len < 1e-15) continue;
-    const Vec3 u = seg / len;
-    dl_dq.noalias() += data.node_jacobians[static_cast<std::size_t>(b.slot)].transpose() * u;
-    dl_dq.noalias() -= data.node_jacobians[static_cast<std::size_t>(a.slot)].transpose() * u;
-  }
-  return path_nodes_length(nodes);
 }
 
 bool path_point_active(const PathPoint& p, const Eigen::VectorXd& q) {

@@ -35,26 +35,31 @@ double path_length(const Model& model, Data& data, const GeometryPath& path, con
 
 // compute_path into data.path_nodes, and with it d(ground position)/dq of every node (data.node_jacobians) and
 // d(surface length)/dq of every wrap (data.arc_gradients): the chain rule through the joints, the moving points'
-// functions, and each wrap algorithm as computed (dual numbers through its steps, wrapping.hpp).
+// functions, and each wrap algorithm as computed (dual numbers through its steps, wrapping.hpp). The joints above
+// the deepest body all of the path's bodies lie on or below move the whole path rigidly: their coordinates' columns
+// hold only the moving points' own motion (that rigid motion changes no length, so it is left out).
 int compute_path_with_jacobians(const Model& model, Data& data, const GeometryPath& path, const Eigen::VectorXd& q);
 
 // Path length and its exact derivative dl/dq: the derivative of the length this library computes, wraps and
 // all (no finite differences). The moment arm about coordinate i is -dl_dq[i] (OpenSim's sign). `dl_dq` must have
-// one entry per coordinate. For geodesic wraps (sphere; cylinder on a multi-wrap path) this equals OpenSim's
-// moment-arm solver, which holds the tangent points fixed on the wrap body; for ellipsoids and single-wrap
-// cylinders, whose OpenSim paths are not geodesics, it also counts how the wrapping plane turns.
+// one entry per coordinate; about a coordinate that moves the whole path rigidly it is exactly 0. For geodesic
+// wraps (sphere; cylinder on a multi-wrap path) this equals OpenSim's moment-arm solver, which holds the tangent
+// points fixed on the wrap body; for ellipsoids and single-wrap cylinders, whose OpenSim paths are not geodesics,
+// it also counts how the wrapping plane turns.
 double path_length_derivative(const Model& model, Data& data, const GeometryPath& path, const Eigen::VectorXd& q,
                               Eigen::Ref<Eigen::VectorXd> dl_dq);
 
 // d(position)/dq of a point fixed in `body` that is at `ground_point` now (3 × coordinates, written to `out`).
 // Fast (a 3×4 map per coordinate) once update_coordinate_motion(q) has run since the last forward_kinematics;
 // otherwise it walks the joints' derivatives itself. Same numbers either way (to rounding).
+// `stop_body` (an ancestor of `body`): only the joints between the two are walked, the other columns left zero —
+// the motion those give is one rigid motion of everything below stop_body, which changes no path length there.
 void body_point_jacobian(const Model& model, const Data& data, int body, const Vec3& ground_point, const Eigen::VectorXd& q,
-                         Eigen::Matrix<double, 3, Eigen::Dynamic>& out);
+                         Eigen::Matrix<double, 3, Eigen::Dynamic>& out, int stop_body = 0);
 // body_point_jacobian of `count` points fixed in one body (ground positions `ground_points`, into *out[k]): one
 // walk of the body's joints for all of them.
 void body_point_jacobians(const Model& model, const Data& data, int body, const Vec3* ground_points, int count,
-                          const Eigen::VectorXd& q, Eigen::Matrix<double, 3, Eigen::Dynamic>* const* out);
+                          const Eigen::VectorXd& q, Eigen::Matrix<double, 3, Eigen::Dynamic>* const* out, int stop_body = 0);
 // Gathers every joint's point derivative at q into data.coordinate_motion (a no-op when already current);
 // `data` must hold forward_kinematics(q). compute_path_with_jacobians calls it.
 void update_coordinate_motion(const Model& model, Data& data, const Eigen::VectorXd& q);
