@@ -40,6 +40,7 @@ using WrapVec3 = Eigen::Matrix<S, 3, 1>;
 template <typename S>
 BasicWrapResult<S> wrap_sphere(const WrapObject& object, const WrapVec3<S>& p1, const WrapVec3<S>& p2);
 // `single_wrap`: the path has exactly one PathWrap; OpenSim then skips the cylinder's tangent-point sliding.
+// (With WrapDual the cylinder is solved on the values and differentiated in closed form: wrap_cylinder.cpp.)
 template <typename S>
 BasicWrapResult<S> wrap_cylinder(const WrapObject& object, const WrapVec3<S>& p1, const WrapVec3<S>& p2, bool single_wrap);
 template <typename S>
