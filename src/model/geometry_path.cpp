@@ -34,7 +34,7 @@ int body_depth(const Model& model, int body) {
 
 // The deepest body that every body of the path (its points', inactive ones included, and its wrap objects') lies
 // on or below. The coordinates of the joints above it move the whole path as one rigid body, which changes neither
-// its length nor where it wraps: their columns of dl/dq are zero (the full chain rule gave rounding, ~1e-17), so
+// its length nor where it wraps: their columns of dl/dq are zero (the full chain rule gave rounding, ≤ 1e-14), so
 // the point Jacobians need not walk those joints. A property of the path alone, the same at every pose.
 int path_common_ancestor(const Model& model, const GeometryPath& path) {
   int ancestor = -1, ancestor_depth = 0;
@@ -302,17 +302,22 @@ int compute_path(const Model& model, const Data& data, const GeometryPath& path,
   return build_path(model, data, path, q, nodes, nullptr, nullptr);
 }
 
-int compute_path_with_jacobians(const Model& model, Data& data, const GeometryPath& path, const Eigen::VectorXd& q) {
+namespace {
+int build_path_with_jacobians(const Model& model, Data& data, const GeometryPath& path, const Eigen::VectorXd& q,
+                              const PathColumns& columns) {
   update_coordinate_motion(model, data, q);
-  const PathColumns columns = path_columns(model, path);
   return build_path(model, data, path, q, data.path_nodes, &data, &columns);
+}
+}  // namespace
+
+int compute_path_with_jacobians(const Model& model, Data& data, const GeometryPath& path, const Eigen::VectorXd& q) {
+  return build_path_with_jacobians(model, data, path, q, path_columns(model, path));
 }
 
 double path_length_derivative(const Model& model, Data& data, const GeometryPath& path, const Eigen::VectorXd& q,
                               Eigen::Ref<Eigen::VectorXd> dl_dq) {
-  update_coordinate_motion(model, data, q);
   const PathColumns columns = path_columns(model, path);
-  build_path(model, data, path, q, data.path_nodes, &data, &columns);
+  build_path_with_jacobians(model, data, path, q, columns);
   const auto& nodes = data.path_nodes;
   const auto nq = static_cast<Eigen::Index>(q.size());
   dl_dq.setZero();

@@ -167,7 +167,7 @@ void body_point_jacobian(const Model& model, const Data& data, int body, const V
   out.setZero();
   if (body == stop_body) return;   // nothing to walk (e.g. a path's points on the body all its others lie below)
   if (coordinate_motion_current(data, q)) {
-    for (int b = body; b != stop_body;) {
+    for (int b = body; b != stop_body && b != 0;) {
       const Joint& j = model.joints[static_cast<std::size_t>(model.bodies[static_cast<std::size_t>(b)].parent_joint)];
       for (int c : j.coordinates) {
         const auto& m = data.coordinate_motion[static_cast<std::size_t>(c)];
@@ -177,7 +177,7 @@ void body_point_jacobian(const Model& model, const Data& data, int body, const V
     }
     return;
   }
-  for (int b = body; b != stop_body;) {
+  for (int b = body; b != stop_body && b != 0;) {
     const int ji = model.bodies[static_cast<std::size_t>(b)].parent_joint;
     const Joint& j = model.joints[static_cast<std::size_t>(ji)];
     const Transform& ground_f = data.joint_parent_frame[static_cast<std::size_t>(ji)];
@@ -194,7 +194,7 @@ void body_point_jacobians(const Model& model, const Data& data, int body, const 
     return;
   }
   for (int k = 0; k < count; ++k) out[k]->setZero();
-  for (int b = body; b != stop_body;) {
+  for (int b = body; b != stop_body && b != 0;) {
     const Joint& j = model.joints[static_cast<std::size_t>(model.bodies[static_cast<std::size_t>(b)].parent_joint)];
     for (int c : j.coordinates) {
       const auto& m = data.coordinate_motion[static_cast<std::size_t>(c)];

@@ -52,8 +52,8 @@ double path_length_derivative(const Model& model, Data& data, const GeometryPath
 // d(position)/dq of a point fixed in `body` that is at `ground_point` now (3 × coordinates, written to `out`).
 // Fast (a 3×4 map per coordinate) once update_coordinate_motion(q) has run since the last forward_kinematics;
 // otherwise it walks the joints' derivatives itself. Same numbers either way (to rounding).
-// `stop_body` (an ancestor of `body`): only the joints between the two are walked, the other columns left zero —
-// the motion those give is one rigid motion of everything below stop_body, which changes no path length there.
+// `stop_body` (an ancestor of `body`; else the walk goes to ground): only the joints between the two are walked, the
+// other columns left zero — those give one rigid motion of everything below stop_body, which changes no path length.
 void body_point_jacobian(const Model& model, const Data& data, int body, const Vec3& ground_point, const Eigen::VectorXd& q,
                          Eigen::Matrix<double, 3, Eigen::Dynamic>& out, int stop_body = 0);
 // body_point_jacobian of `count` points fixed in one body (ground positions `ground_points`, into *out[k]): one
