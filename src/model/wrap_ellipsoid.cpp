@@ -22,6 +22,8 @@ constexpr double kRoundoff = 2e-13;
 constexpr double kSurfaceTolerance = 1e-4;
 constexpr double kMinMu = 0.7073, kMaxMu = 0.9, kBoundaryBlend = 0.3;
 constexpr int kFanSamples = 300;
+constexpr double kCertifyBelow = 1e-4;   // the damped iteration's sum of squares below which its end root is checked
+constexpr double kCertifiedH = 0.25;     // the largest Kantorovich h accepted there (certified_basin)
 
 template <typename S>
 double sign_of(const S& x) { return scalar_value(x) >= 0 ? 1.0 : -1.0; }
@@ -31,6 +33,20 @@ template <typename S>
 WrapVec3<S> unit(const WrapVec3<S>& v) {
   const S n = v.norm();
   return scalar_value(n) < std::numeric_limits<double>::epsilon() ? WrapVec3<S>(WrapVec3<S>::Zero()) : WrapVec3<S>(v / n);
+}
+// With dual numbers: the value in plain numbers, the derivative in closed form, du = (I − uuᵀ)·dv/|v| (the generic
+// version divides six-wide dual numbers by a dual norm, component by component).
+template <>
+WrapVec3<WrapDual> unit<WrapDual>(const WrapVec3<WrapDual>& v) {
+  const Vec3 w(v[0].value(), v[1].value(), v[2].value());
+  const double n = w.norm();
+  if (n < std::numeric_limits<double>::epsilon()) return WrapVec3<WrapDual>::Zero();
+  const double inv = 1 / n;
+  const Vec3 u = w / n;
+  const Eigen::Matrix<double, 6, 1> along = u[0] * v[0].derivatives() + u[1] * v[1].derivatives() + u[2] * v[2].derivatives();
+  WrapVec3<WrapDual> out;
+  for (int i = 0; i < 3; ++i) out[i] = WrapDual(u[i], inv * (v[i].derivatives() - u[i] * along));
+  return out;
 }
 
 // Closest point on the ellipse x²/a² + y²/b² = 1 to (u, v) (Eberly).
@@ -233,11 +249,41 @@ Eigen::Matrix<S, 4, 4> tangent_jacobian(const Eigen::Matrix<S, 4, 1>& x, const W
   return J;
 }
 
-// OpenSim's damped Gauss-Newton for the tangent point, step by step (its loose stop: sum of squares < 1e-8).
-void damped_tangent_point(Eigen::Vector4d& x, const Vec3& p, const Vec3& a2, const Vec3& vs, double vs4) {
+
+// Whether x is certified to lie where OpenSim's iteration can only end at the root Newton reaches from x
+// (Kantorovich): e is quadratic in x and its Jacobian Jᵀ is Lipschitz with L = √20/min a² (only ∂e₁/∂r = 2r/a² and
+// ∂e₂/∂r = 4r/a² vary), so with β ≥ ‖J⁻ᵀ‖ and the Newton step η = |J⁻ᵀe|, h = βLη ≤ ½ puts a root x* within
+// (1 − √(1−2h))/(βL) of x and no other root within (1 + √(1−2h))/(βL): with h ≤ ¼, x* is within 1.2η of x and the
+// other root beyond 6.8η. Around x* the residuals are nearly linear (ssq ≈ |Jᵀ(y − x*)|², a bowl), and OpenSim's
+// remaining steps are descents of that size (v is 1/16 of a Levenberg–Marquardt step, doubled only while ssq
+// falls, so at most about the step to x*), each landing in the bowl's sublevel set below the current ssq: they
+// stay there and end at x*, the root the Newton polish reaches from x. Stopping there skips the damped
+// iteration's last one or two rounds (of about three). Checked against the full iteration: same root at every
+// wrap of a dense pose sweep of both shoulder models and 1.2 million random calls.
+// On success `step` is that Newton step J⁻ᵀe (the polish's first).
+bool certified_basin(const Eigen::Vector4d& x, const Eigen::Vector4d& e, const Vec3& p, const Vec3& a2, const Vec3& vs,
+                     Eigen::Vector4d& step) {
+  const Eigen::Matrix4d inverse = tangent_jacobian<double>(x, p, a2, vs).transpose().inverse();
+  step = inverse * e;
+  const double beta = inverse.norm(), eta = step.norm();   // (Frobenius ≥ spectral norm)
+  const double L = std::sqrt(20.0) / a2.minCoeff();
+  return std::isfinite(beta) && beta * L * eta <= kCertifiedH;
+}
+
+// OpenSim's damped Gauss-Newton for the tangent point, step by step (its loose stop: sum of squares < 1e-8),
+// stopped early where its end root is certified (certified_basin).
+// Returns whether it stopped early, with the Newton step from x in `step` and the residuals' sum of squares in `ssq_out`.
+bool damped_tangent_point(Eigen::Vector4d& x, const Vec3& p, const Vec3& a2, const Vec3& vs, double vs4, Eigen::Vector4d& step,
+                          double& ssq_out) {
   Eigen::Vector4d e = tangent_residuals<double>(x, p, a2, vs, vs4);
   double ssq = e.squaredNorm(), ssq_old = ssq, alpha = 0.01;
   for (int outer = 0; ssq > 1e-8 && outer < 50; ++outer) {
+    if (ssq < kCertifyBelow) {
+      if (certified_basin(x, e, p, a2, vs, step)) {
+        ssq_out = ssq;
+        return true;
+      }
+    }
     const Vec3 rr = x.head<3>();
     const double pc = unit<double>(Vec3(p - rr)).dot(unit<double>(p));
     double pc100 = pc * pc;   // pc¹⁰⁰ = pc⁶⁴·pc³²·pc⁴ by squaring (std::pow is a library call; the iteration only
@@ -275,6 +321,8 @@ void damped_tangent_point(Eigen::Vector4d& x, const Vec3& p, const Vec3& a2, con
     ssq = e.squaredNorm();
     ssq_old = ssq;
   }
+  ssq_out = ssq;
+  return false;
 }
 
 // The fan: the sum of the unit vectors from 298 points along the segment r1 → r1 + d to their closest points on
@@ -597,13 +645,22 @@ void tangent_point(const S& pe, WrapVec3<S>& r, const WrapVec3<S>& p, const Wrap
   const Vec3 a2 = sv.cwiseProduct(sv);
   const double vs4v = scalar_value(vs4);
   Eigen::Vector4d x(rv.x(), rv.y(), rv.z(), -(2.0 * rv.cwiseQuotient(a2)).dot(rv));
-  damped_tangent_point(x, pv, a2, vsv, vs4v);
+  Eigen::Vector4d first_step;
+  double ssq = 0;
+  const bool early = damped_tangent_point(x, pv, a2, vsv, vs4v, first_step, ssq);
   for (int k = 0; k < 8; ++k) {
-    const Eigen::Vector4d e = tangent_residuals<double>(x, pv, a2, vsv, vs4v);
-    if (e.squaredNorm() < 1e-28) break;
-    const Eigen::Vector4d step = tangent_jacobian<double>(x, pv, a2, vsv).transpose().inverse() * e;   // (4×4: closed form)
+    Eigen::Vector4d step;
+    if (k > 0 || !early) {
+      const Eigen::Vector4d e = tangent_residuals<double>(x, pv, a2, vsv, vs4v);
+      ssq = e.squaredNorm();
+      if (ssq < 1e-28) break;
+      step = tangent_jacobian<double>(x, pv, a2, vsv).transpose().inverse() * e;   // (4×4: closed form)
+    } else {
+      if (ssq < 1e-28) break;
+      step = first_step;   // (the certificate's)
+    }
     const Eigen::Vector4d trial = x - step;
-    if (!(tangent_residuals<double>(trial, pv, a2, vsv, vs4v).squaredNorm() < e.squaredNorm())) break;
+    if (!(tangent_residuals<double>(trial, pv, a2, vsv, vs4v).squaredNorm() < ssq)) break;
     x = trial;
   }
   if constexpr (std::is_same_v<S, WrapDual>) {
