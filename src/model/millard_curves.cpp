@@ -10,29 +10,45 @@ namespace cuffwatch::model {
 
 namespace {
 
-// Bernstein form with the powers multiplied out (no pow): exact at u = 0 and u = 1, so every curve passes
-// through its knots to the last bit.
-struct Basis {
-  double b5[6], b4[5];
-  explicit Basis(double u) {
-    const double t = 1 - u, u2 = u * u, u3 = u2 * u, u4 = u3 * u, t2 = t * t, t3 = t2 * t, t4 = t3 * t;
-    b4[0] = t4, b4[1] = 4 * t3 * u, b4[2] = 6 * t2 * u2, b4[3] = 4 * t * u3, b4[4] = u4;
-    b5[0] = t4 * t, b5[1] = 5 * t4 * u, b5[2] = 10 * t3 * u2, b5[3] = 10 * t2 * u3, b5[4] = 5 * t * u4, b5[5] = u4 * u;
+// The Bézier polynomial with control points p in power form about u = 0: coefficient j is C(5, j) Δʲp₀ (forward
+// differences). About u = 1 it is the reversed polygon's about w = 1 − u, so the signs alternate in u − 1.
+std::array<double, 6> power_form_at0(const std::array<double, 6>& p) {
+  static constexpr double binomial[6] = {1, 5, 10, 10, 5, 1};
+  std::array<double, 6> d = p, c{};
+  for (int j = 0; j < 6; ++j) {
+    c[static_cast<std::size_t>(j)] = binomial[j] * d[0];
+    for (int i = 0; i + j < 5; ++i) d[static_cast<std::size_t>(i)] = d[static_cast<std::size_t>(i) + 1] - d[static_cast<std::size_t>(i)];
   }
-  double value(const std::array<double, 6>& p) const {
-    double v = 0;
-    for (int i = 0; i < 6; ++i) v += b5[i] * p[i];
-    return v;
+  return c;
+}
+std::array<double, 6> power_form_at1(const std::array<double, 6>& p) {
+  std::array<double, 6> r{};
+  for (std::size_t i = 0; i < 6; ++i) r[i] = p[5 - i];
+  std::array<double, 6> c = power_form_at0(r);
+  for (std::size_t j = 1; j < 6; j += 2) c[j] = -c[j];
+  return c;
+}
+
+// Value and d/dt of Σ c[i] tⁱ (Horner, both at once).
+inline double horner(const std::array<double, 6>& c, double t, double& d) {
+  double v = c[5];
+  d = 0;
+  for (int i = 4; i >= 0; --i) {
+    d = d * t + v;
+    v = v * t + c[static_cast<std::size_t>(i)];
   }
-  // d/du of a quintic Bézier: 5 Σ B_{i,4}(u) (p_{i+1} − p_i).
-  double derivative(const std::array<double, 6>& p) const {
-    double v = 0;
-    for (int i = 0; i < 5; ++i) v += b4[i] * (p[i + 1] - p[i]);
-    return 5 * v;
-  }
-};
+  return v;
+}
 
 }  // namespace
+
+// x(u) and dx/du (y(u) and dy/du) from the power form nearer to u.
+inline double SmoothCurve::x_of(const Segment& s, double u, double& dxdu) {
+  return u <= 0.5 ? horner(s.x_at0, u, dxdu) : horner(s.x_at1, u - 1, dxdu);
+}
+inline double SmoothCurve::y_of(const Segment& s, double u, double& dydu) {
+  return u <= 0.5 ? horner(s.y_at0, u, dydu) : horner(s.y_at1, u - 1, dydu);
+}
 
 SmoothCurve::SmoothCurve(const std::vector<Knot>& k, double curviness)
     : SmoothCurve(k, std::vector<double>(k.empty() ? 0 : k.size() - 1, curviness)) {}
@@ -52,9 +68,16 @@ SmoothCurve::SmoothCurve(const std::vector<Knot>& k, const std::vector<double>& 
     Segment s;
     s.x = {a.x, a.x + c * (xc - a.x), a.x + c * (xc - a.x), b.x + c * (xc - b.x), b.x + c * (xc - b.x), b.x};
     s.y = {a.y, a.y + c * (yc - a.y), a.y + c * (yc - a.y), b.y + c * (yc - b.y), b.y + c * (yc - b.y), b.y};
+    s.x_at0 = power_form_at0(s.x), s.x_at1 = power_form_at1(s.x);
+    s.y_at0 = power_form_at0(s.y), s.y_at1 = power_form_at1(s.y);
     for (int j = 0; j <= kGuesses; ++j) {
+      const auto n = static_cast<std::size_t>(j);
       const double xj = s.x[0] + (s.x[5] - s.x[0]) * j / kGuesses;
-      s.u_at[static_cast<std::size_t>(j)] = solve_u(s, xj, static_cast<double>(j) / kGuesses);
+      s.u_at[n] = solve_u(s, xj, static_cast<double>(j) / kGuesses);
+      double dxdu;
+      x_of(s, s.u_at[n], dxdu);
+      // dx/du > 0 on a corner (its control polygon's x never decreases); a flat spot would only cost the guess.
+      s.dudx_at[n] = dxdu > 0 ? 1 / dxdu : 0;
     }
     segments_.push_back(s);
   }
@@ -71,10 +94,15 @@ const SmoothCurve::Segment& SmoothCurve::segment(double x) const {
 }
 
 double SmoothCurve::guess_u(const Segment& s, double x) {
-  const double t = std::clamp((x - s.x[0]) / (s.x[5] - s.x[0]), 0.0, 1.0) * kGuesses;
+  // Cubic Hermite interpolation of u(x) between the two samples around x (values and slopes).
+  const double w = s.x[5] - s.x[0];
+  const double t = std::clamp((x - s.x[0]) / w, 0.0, 1.0) * kGuesses;
   const int j = std::min(static_cast<int>(t), kGuesses - 1);
   const auto k = static_cast<std::size_t>(j);
-  return s.u_at[k] + (t - j) * (s.u_at[k + 1] - s.u_at[k]);
+  const double r = t - j, h = w / kGuesses, r1 = 1 - r;
+  const double u = (1 + 2 * r) * r1 * r1 * s.u_at[k] + r * r1 * r1 * h * s.dudx_at[k] + r * r * (3 - 2 * r) * s.u_at[k + 1] -
+                   r * r * r1 * h * s.dudx_at[k + 1];
+  return u > 0 ? (u < 1 ? u : 1.0) : 0.0;
 }
 
 double SmoothCurve::solve_u(const Segment& s, double x, double guess) {
@@ -85,11 +113,10 @@ double SmoothCurve::solve_u(const Segment& s, double x, double guess) {
   double lo = 0, hi = 1;
   double u = guess;
   for (int i = 0; i < 64; ++i) {
-    const Basis b(u);
-    const double f = b.value(s.x) - x;
+    double d;
+    const double f = x_of(s, u, d) - x;
     if (std::abs(f) <= tol) break;
     (f < 0 ? lo : hi) = u;
-    const double d = b.derivative(s.x);
     const double newton = d > 0 ? u - f / d : -1;
     if (!(newton > lo && newton < hi)) {
       u = 0.5 * (lo + hi);
@@ -107,7 +134,8 @@ double SmoothCurve::value(double x) const {
   if (x < x_min()) return y0_ + slope0_ * (x - x_min());
   if (x > x_max()) return y1_ + slope1_ * (x - x_max());
   const Segment& s = segment(x);
-  return Basis(solve_u(s, x, guess_u(s, x))).value(s.y);
+  double dydu;
+  return y_of(s, solve_u(s, x, guess_u(s, x)), dydu);
 }
 
 double SmoothCurve::derivative(double x) const {
@@ -120,9 +148,12 @@ double SmoothCurve::value(double x, double& dydx) const {
   if (x < x_min()) return dydx = slope0_, y0_ + slope0_ * (x - x_min());
   if (x > x_max()) return dydx = slope1_, y1_ + slope1_ * (x - x_max());
   const Segment& s = segment(x);
-  const Basis b(solve_u(s, x, guess_u(s, x)));
-  dydx = b.derivative(s.y) / b.derivative(s.x);
-  return b.value(s.y);
+  const double u = solve_u(s, x, guess_u(s, x));
+  double dxdu, dydu;
+  x_of(s, u, dxdu);
+  const double y = y_of(s, u, dydu);
+  dydx = dydu / dxdu;
+  return y;
 }
 
 SmoothCurve active_force_length_curve(const ActiveForceLengthParams& p) {

@@ -47,35 +47,130 @@ double fiber_length_for_tendon(const MillardMuscle& m, double l_mt, double l_t) 
   return l_pen;
 }
 
-// One point of the equilibrium iteration: position-level quantities, the residual and its slope.
-struct Trial {
-  double l, phi, lt, fm, ft, err, slope;
+// What every trial of one equilibrium shares: the muscle, the clamped activation, the path length, and the
+// pennation limits (computed once, not per trial).
+struct Problem {
+  const MillardMuscle& m;
+  double a, l_mt, tol;
+  bool pennate;           // pennation_angle_at_optimal > eps (else φ = 0)
+  double l_pen, sin_max;  // below l_pen, or where h/l reaches sin(φ_max), φ = φ_max
 };
 
-Trial evaluate(const MillardMuscle& m, double a, double l_mt, double l) {
+Problem problem(const MillardMuscle& m, double l_mt, double activation) {
+  return {m,
+          std::clamp(activation, m.minimum_activation, 1.0),
+          l_mt,
+          std::max(1e-8 * m.max_isometric_force, 10 * kSignificantReal),
+          m.pennation_angle_at_optimal > kEps,
+          pennation_min_fiber_length(m),
+          std::sin(m.maximum_pennation_angle)};
+}
+
+// One point of the equilibrium iteration: position-level quantities, the residual and its slope. The pennation
+// angle is kept as its sine and cosine (sin φ = h/l, cos φ = √(1 − sin²φ): no trigonometry per trial); φ itself
+// only for the answer (angle()).
+struct Trial {
+  double l, sin_phi, cos_phi, lt, fm, ft, err, slope;
+  bool at_max_pennation;
+};
+
+double angle(const Problem& p, const Trial& t) {
+  if (!p.pennate) return 0.0;
+  return t.at_max_pennation ? p.m.maximum_pennation_angle : std::asin(t.sin_phi);
+}
+
+Trial evaluate(const Problem& p, double l) {
+  const MillardMuscle& m = p.m;
   const double f_iso = m.max_isometric_force, l_opt = m.optimal_fiber_length, l_ts = m.tendon_slack_length, h = m.parallelogram_height;
   Trial t{};
   t.l = l;
-  t.phi = pennation_angle(m, l);
-  const double c = std::cos(t.phi), s = std::sin(t.phi);
-  t.lt = l_mt - l * c;
+  // pennation_angle(m, l), as sine and cosine.
+  bool phi_below_max = m.maximum_pennation_angle > 0;   // φ = 0 < φ_max
+  if (!p.pennate) {
+    t.sin_phi = 0, t.cos_phi = 1;
+  } else if (l > p.l_pen && h / l < p.sin_max) {
+    t.sin_phi = h / l, t.cos_phi = std::sqrt(1 - t.sin_phi * t.sin_phi);
+    phi_below_max = true;
+  } else {
+    t.at_max_pennation = true;
+    t.sin_phi = p.sin_max, t.cos_phi = std::cos(m.maximum_pennation_angle);
+    phi_below_max = false;
+  }
+  const double c = t.cos_phi, s = t.sin_phi;
+  t.lt = p.l_mt - l * c;
   double dfal, dfpe, dfse;
   const double fal = m.active_force_length.value(l / l_opt, dfal);
   const double fpe = m.fiber_force_length.value(l / l_opt, dfpe);
   const double fse = m.tendon_force_length.value(t.lt / l_ts, dfse);
   // Fibre velocity 0: f_V = 1 and no damping force.
-  t.fm = f_iso * (a * fal + fpe);
+  t.fm = f_iso * (p.a * fal + fpe);
   t.ft = f_iso * fse;
   t.err = t.fm * c - t.ft;
   // d(err)/dl with the pennation angle following l (OpenSim's partials: calcFiberStiffness,
   // calc_DFiberForceAT_DFiberLength, calc_DTendonForce_DFiberLength).
   double dphi = 0;
-  if (h > 0 && t.phi < m.maximum_pennation_angle) dphi = (-(h / l) / l) / std::sqrt(1 - (h / l) * (h / l));
-  const double dfm = f_iso * (a * dfal + dfpe) / l_opt;
+  if (h > 0 && phi_below_max) dphi = (-(h / l) / l) / std::sqrt(1 - (h / l) * (h / l));
+  const double dfm = f_iso * (p.a * dfal + dfpe) / l_opt;
   const double dfm_along = dfm * c - t.fm * s * dphi;
   const double dft = dfse * (f_iso / l_ts) * (l * s * dphi - c);
   t.slope = dfm_along - dft;
   return t;
+}
+
+// OpenSim's estimateMuscleFiberState with a static solution from fibre length l_start: Newton on the residual,
+// each step halved until the residual shrinks, the fibre clamped at its minimum length, 200 iterations,
+// 1e-8·F_iso; then polished to rounding.
+MuscleEquilibrium solve(const Problem& p, double l_start) {
+  const MillardMuscle& m = p.m;
+  const double l_min = m.min_fiber_length, tol = p.tol;
+  Trial t = evaluate(p, std::max(l_start, l_min));
+  int iter = 0;
+  while (std::abs(t.err) > tol && iter < 200) {
+    const Trial prev = t;
+    double h = 1;
+    do {
+      const double delta = -h * prev.err / prev.slope;
+      double l;
+      if (std::abs(delta) > kSignificantReal) {
+        l = prev.l + delta;
+      } else {
+        // Stalled: approach from the other side, as OpenSim does.
+        l = prev.l - (delta >= 0 ? 1 : -1) * kSqrtEps;
+        h = 0;
+      }
+      t = evaluate(p, std::max(l, l_min));
+      if (h <= kSqrtEps) break;
+      h *= 0.5;
+    } while (std::abs(t.err) >= std::abs(prev.err));
+    ++iter;
+  }
+  MuscleEquilibrium out;
+  out.iterations = iter;
+  if (std::abs(t.err) <= tol && t.l > l_min) {
+    // OpenSim stops at 1e-8·F_iso. A few more plain Newton steps from its answer (quadratic convergence, kept
+    // only while the residual shrinks) bring the residual to rounding: same root, strain no longer set by the
+    // tolerance.
+    for (int k = 0; k < 4 && std::abs(t.err) > 1e-13 * m.max_isometric_force && t.slope != 0; ++k) {
+      const Trial next = evaluate(p, std::max(t.l - t.err / t.slope, l_min));
+      if (!(std::abs(next.err) < std::abs(t.err))) break;
+      t = next;
+    }
+  }
+  if (t.l <= l_min) {
+    // The fibre at its minimum length (converged there, or pushed there by the iteration: OpenSim's
+    // Warning_FiberAtLowerBound). The tendon takes the rest of the path; it is slack.
+    if (t.l != l_min) t = evaluate(p, l_min);
+    out.at_lower_bound = true;
+  } else if (std::abs(t.err) > tol) {
+    out.converged = false;   // OpenSim: MuscleCannotEquilibrate
+  }
+  out.fiber_length = t.l;
+  out.pennation = angle(p, t);
+  out.tendon_length = t.lt;
+  out.tendon_strain = t.lt / m.tendon_slack_length - 1;
+  out.tendon_force = t.ft;
+  out.residual = t.err;
+  return out;
 }
 
 }  // namespace
@@ -173,59 +268,7 @@ MillardMuscle MillardMuscle::from(const Muscle& mu, Types types) {
 }
 
 MuscleEquilibrium static_equilibrium(const MillardMuscle& m, double l_mt, double activation) {
-  // OpenSim's estimateMuscleFiberState with a static solution: Newton on the residual, each step halved
-  // until the residual shrinks, the fibre clamped at its minimum length, 200 iterations, 1e-8·F_iso.
-  const double a = std::clamp(activation, m.minimum_activation, 1.0);
-  const double l_min = m.min_fiber_length;
-  const double tol = std::max(1e-8 * m.max_isometric_force, 10 * kSignificantReal);
-  Trial t = evaluate(m, a, l_mt, std::max(fiber_length_for_tendon(m, l_mt, 1.01 * m.tendon_slack_length), l_min));
-  int iter = 0;
-  while (std::abs(t.err) > tol && iter < 200) {
-    const Trial prev = t;
-    double h = 1;
-    do {
-      const double delta = -h * prev.err / prev.slope;
-      double l;
-      if (std::abs(delta) > kSignificantReal) {
-        l = prev.l + delta;
-      } else {
-        // Stalled: approach from the other side, as OpenSim does.
-        l = prev.l - (delta >= 0 ? 1 : -1) * kSqrtEps;
-        h = 0;
-      }
-      t = evaluate(m, a, l_mt, std::max(l, l_min));
-      if (h <= kSqrtEps) break;
-      h *= 0.5;
-    } while (std::abs(t.err) >= std::abs(prev.err));
-    ++iter;
-  }
-  MuscleEquilibrium out;
-  out.iterations = iter;
-  if (std::abs(t.err) <= tol && t.l > l_min) {
-    // OpenSim stops at 1e-8·F_iso. A few more plain Newton steps from its answer (quadratic convergence, kept
-    // only while the residual shrinks) bring the residual to rounding: same root, strain no longer set by the
-    // tolerance.
-    for (int k = 0; k < 4 && std::abs(t.err) > 1e-13 * m.max_isometric_force && t.slope != 0; ++k) {
-      const Trial next = evaluate(m, a, l_mt, std::max(t.l - t.err / t.slope, l_min));
-      if (!(std::abs(next.err) < std::abs(t.err))) break;
-      t = next;
-    }
-  }
-  if (t.l <= l_min) {
-    // The fibre at its minimum length (converged there, or pushed there by the iteration: OpenSim's
-    // Warning_FiberAtLowerBound). The tendon takes the rest of the path; it is slack.
-    t = evaluate(m, a, l_mt, l_min);
-    out.at_lower_bound = true;
-  } else if (std::abs(t.err) > tol) {
-    out.converged = false;   // OpenSim: MuscleCannotEquilibrate
-  }
-  out.fiber_length = t.l;
-  out.pennation = t.phi;
-  out.tendon_length = t.lt;
-  out.tendon_strain = t.lt / m.tendon_slack_length - 1;
-  out.tendon_force = t.ft;
-  out.residual = t.err;
-  return out;
+  return solve(problem(m, l_mt, activation), fiber_length_for_tendon(m, l_mt, 1.01 * m.tendon_slack_length));
 }
 
 RigidTendonForce rigid_tendon_force(const MillardMuscle& m, double l_mt, double v_mt) {

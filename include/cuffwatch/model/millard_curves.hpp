@@ -26,16 +26,23 @@ class SmoothCurve {
   std::vector<double> knots() const;            // x of every knot, ends included: where segments join
 
  private:
-  // A quintic Bézier segment: control points of x(u) and y(u), and u sampled at evenly spaced x so that the
-  // inversion starts near its root (2.5–3 evaluations of x(u) per call instead of 4–6 from the chord).
+  // A quintic Bézier segment: control points of x(u) and y(u); the same polynomials in power form (Horner: a
+  // third of the Bernstein form's work); and u with du/dx sampled at evenly spaced x, so that a cubic Hermite guess lands within ~1e-9 of
+  // the root and one Newton step finishes the inversion (it took 2.5–3 evaluations of x(u) from a linear guess).
   static constexpr int kGuesses = 16;
   struct Segment {
     std::array<double, 6> x, y;
-    std::array<double, kGuesses + 1> u_at;   // u at x = x0 + k (x5 − x0) / kGuesses
+    // Power form about u = 0 for u ≤ ½ and about u = 1 beyond: exact at both ends (the knots), and |u − centre| ≤ ½.
+    std::array<double, 6> x_at0, y_at0;         // x(u) = Σ x_at0[i] uⁱ
+    std::array<double, 6> x_at1, y_at1;         // x(u) = Σ x_at1[i] (u − 1)ⁱ
+    std::array<double, kGuesses + 1> u_at;       // u at x = x0 + k (x5 − x0) / kGuesses
+    std::array<double, kGuesses + 1> dudx_at;    // du/dx there
   };
   const Segment& segment(double x) const;
   static double solve_u(const Segment& s, double x, double guess);
   static double guess_u(const Segment& s, double x);
+  static double x_of(const Segment& s, double u, double& dxdu);
+  static double y_of(const Segment& s, double u, double& dydu);
   std::vector<Segment> segments_;
   std::vector<double> knot_x_;
   double y0_, slope0_, y1_, slope1_;
