@@ -325,6 +325,30 @@ bool damped_tangent_point(Eigen::Vector4d& x, const Vec3& p, const Vec3& a2, con
   return false;
 }
 
+// The two tangent points from p in the plane vs·r + vs₄ = 0 in closed form: the tangent plane at r passes through p
+// exactly when r lies on p's polar plane r·(p/a²) = 1, so they are where the line of the two planes meets the
+// surface (a quadratic). Moves x to the one nearer its r (the root the iteration was heading for) when that is
+// unambiguous — nearer by a factor of four or more — so the Newton polish starts at rounding level; returns false,
+// leaving x, otherwise (no real pair, or the two too close to tell apart) and the polish starts from x itself.
+bool nearest_tangent_root(Eigen::Vector4d& x, const Vec3& p, const Vec3& a2, const Vec3& vs, double vs4) {
+  const Vec3 m = p.cwiseQuotient(a2), w = vs.cross(m);
+  const double vv = vs.squaredNorm(), vm = vs.dot(m), mm = m.squaredNorm(), det = vv * mm - vm * vm;
+  if (!(det > 0)) return false;
+  const double alpha = (-vs4 * mm - vm) / det, beta = (vv + vs4 * vm) / det;   // r0 = α·vs + β·m on both planes
+  const Vec3 r0 = alpha * vs + beta * m;
+  const Vec3 wa = w.cwiseQuotient(a2);
+  const double A = wa.dot(w), B = 2 * wa.dot(r0), C = r0.cwiseQuotient(a2).dot(r0) - 1, disc = B * B - 4 * A * C;
+  if (!(disc > 0) || !(A > 0)) return false;
+  const double q = -0.5 * (B + (B >= 0 ? 1.0 : -1.0) * std::sqrt(disc));   // (no cancellation)
+  const double t1 = q / A, t2 = C / q;
+  const Vec3 r1 = r0 + t1 * w, r2 = r0 + t2 * w, r = x.head<3>();
+  const double d1 = (r - r1).norm(), d2 = (r - r2).norm();
+  if (!(std::min(d1, d2) * 4 <= std::max(d1, d2)) || !std::isfinite(d1 + d2)) return false;
+  const Vec3& root = d1 < d2 ? r1 : r2;
+  x << root, -(2.0 * root.cwiseQuotient(a2)).dot(root);
+  return true;
+}
+
 // The fan: the sum of the unit vectors from 298 points along the segment r1 → r1 + d to their closest points on
 // the surface (a point whose Newton does not converge contributes from the origin, as in OpenSim).
 // Neighbouring samples are close, so each Newton starts from the previous samples' roots (solve_fan_roots); the
@@ -647,7 +671,10 @@ void tangent_point(const S& pe, WrapVec3<S>& r, const WrapVec3<S>& p, const Wrap
   Eigen::Vector4d x(rv.x(), rv.y(), rv.z(), -(2.0 * rv.cwiseQuotient(a2)).dot(rv));
   Eigen::Vector4d first_step;
   double ssq = 0;
-  const bool early = damped_tangent_point(x, pv, a2, vsv, vs4v, first_step, ssq);
+  const bool certified = damped_tangent_point(x, pv, a2, vsv, vs4v, first_step, ssq);
+  // Where the iteration's root is certified, x is within 1.2η of it and the other root beyond 6.8η: the nearer
+  // closed-form root is that root (elsewhere Newton from x decides, as before).
+  const bool early = certified && !nearest_tangent_root(x, pv, a2, vsv, vs4v);   // (moved: the certificate's step is stale)
   for (int k = 0; k < 8; ++k) {
     Eigen::Vector4d step;
     if (k > 0 || !early) {
