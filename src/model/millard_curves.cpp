@@ -73,7 +73,7 @@ SmoothCurve::SmoothCurve(const std::vector<Knot>& k, const std::vector<double>& 
     for (int j = 0; j <= kGuesses; ++j) {
       const auto n = static_cast<std::size_t>(j);
       const double xj = s.x[0] + (s.x[5] - s.x[0]) * j / kGuesses;
-      s.u_at[n] = solve_u(s, xj, static_cast<double>(j) / kGuesses);
+      s.u_at[n] = solve_u(s, xj, static_cast<double>(j) / kGuesses, nullptr);
       double dxdu;
       x_of(s, s.u_at[n], dxdu);
       // dx/du > 0 on a corner (its control polygon's x never decreases); a flat spot would only cost the guess.
@@ -105,17 +105,21 @@ double SmoothCurve::guess_u(const Segment& s, double x) {
   return u > 0 ? (u < 1 ? u : 1.0) : 0.0;
 }
 
-double SmoothCurve::solve_u(const Segment& s, double x, double guess) {
+double SmoothCurve::solve_u(const Segment& s, double x, double guess, double* dxdu) {
   // x(u) increases on a valid corner: Newton from the guess, kept inside a shrinking bracket (bisection
   // whenever a step would leave it), to a few ulps of x.
   constexpr double eps = std::numeric_limits<double>::epsilon();
   const double tol = 8 * eps * std::max(1.0, std::abs(x));
   double lo = 0, hi = 1;
   double u = guess;
+  if (dxdu) *dxdu = std::numeric_limits<double>::quiet_NaN();
   for (int i = 0; i < 64; ++i) {
     double d;
     const double f = x_of(s, u, d) - x;
-    if (std::abs(f) <= tol) break;
+    if (std::abs(f) <= tol) {
+      if (dxdu) *dxdu = d;   // at the u returned: the caller need not evaluate it again
+      break;
+    }
     (f < 0 ? lo : hi) = u;
     const double newton = d > 0 ? u - f / d : -1;
     if (!(newton > lo && newton < hi)) {
@@ -135,7 +139,7 @@ double SmoothCurve::value(double x) const {
   if (x > x_max()) return y1_ + slope1_ * (x - x_max());
   const Segment& s = segment(x);
   double dydu;
-  return y_of(s, solve_u(s, x, guess_u(s, x)), dydu);
+  return y_of(s, solve_u(s, x, guess_u(s, x), nullptr), dydu);
 }
 
 double SmoothCurve::derivative(double x) const {
@@ -148,9 +152,9 @@ double SmoothCurve::value(double x, double& dydx) const {
   if (x < x_min()) return dydx = slope0_, y0_ + slope0_ * (x - x_min());
   if (x > x_max()) return dydx = slope1_, y1_ + slope1_ * (x - x_max());
   const Segment& s = segment(x);
-  const double u = solve_u(s, x, guess_u(s, x));
   double dxdu, dydu;
-  x_of(s, u, dxdu);
+  const double u = solve_u(s, x, guess_u(s, x), &dxdu);
+  if (std::isnan(dxdu)) x_of(s, u, dxdu);
   const double y = y_of(s, u, dydu);
   dydx = dydu / dxdu;
   return y;
