@@ -57,18 +57,23 @@ DenseSocpWorkspace::DenseSocpWorkspace(const DenseSocpSizes& sz) : sizes_(sz), l
   const int m = m_orthant_max_ + m_cone_;
   o_kind_.setZero(m_orthant_max_), o_index_.setZero(m_orthant_max_);
   o_sign_.setZero(m_orthant_max_), o_h_.setZero(m_orthant_max_);
-  for (Vector* v : {&h_, &s_, &z_, &ds_, &dz_, &lambda_, &w_orth_, &tmp_m1_, &tmp_m2_, &tmp_m3_, &dsa_, &dza_, &x1z_, &x2z_, &rz_, &e3_, &cz_, &rz3_, &x1zs_, &x2zs_})
+  for (Vector* v : {&gdx_, &gdx_total_, &best_z_, &h_, &s_, &z_, &ds_, &dz_, &lambda_, &w_orth_, &w_orth_inv_, &tmp_m1_, &tmp_m2_, &tmp_m3_, &dsa_, &dza_, &x1z_, &x2z_, &rz_, &e3_, &cz_, &rz3_, &x1zs_, &x2zs_})
     v->setZero(m);
-  for (Vector* v : {&x_, &x1_, &x2_, &rx_, &dx_, &tmp_n_, &tmp_n2_, &hx_, &e1_, &cx_, &gtz_}) v->setZero(n);
-  for (Vector* v : {&y_, &y1_, &y2_, &ry_, &dy_, &e2_, &cy_}) v->setZero(p);
+  for (Vector* v : {&best_x_, &x_, &x1_, &x2_, &rx_, &dx_, &tmp_n_, &tmp_n2_, &hx_, &e1_, &cx_, &gtz_}) v->setZero(n);
+  for (Vector* v : {&best_y_, &y_, &y1_, &y2_, &ry_, &dy_, &e2_, &cy_}) v->setZero(p);
   row_w_.setZero(ni), tmp_in_.setZero(ni);
   for (Vector* v : {&rhs_, &sol_}) v->setZero(n + p);
-  M_.setZero(n, n), K_.setZero(n + p, n + p), aat_.setZero(p, p);
+  K_.setZero(n + p, n + p), k_diagonal_.setZero(n + p), aat_.setZero(p, p);
+  d_inv_.setZero(n), tmp_kkt_.setZero(n), wb_rhs_.setZero(n), t_rows_.setZero(ni + m_cone_), S_.setZero(ni + m_cone_, ni + m_cone_);
+  G_dense_.setZero(ni + m_cone_, n), B_.setZero(ni + m_cone_, n);
+  dense_in_.setZero(ni + m_cone_), dense_out_.setZero(ni + m_cone_);
+  int row = ni;
   for (int q : sz.cone_dims) {
     Cone c;
-    c.G.setZero(q, n), c.W.setZero(q, q), c.Winv.setZero(q, q), c.T.setZero(q, n);
+    c.dim = q, c.row = row;
     c.wbar.setZero(q), c.t1.setZero(q), c.t2.setZero(q);
     cones_.push_back(std::move(c));
+    row += q;
   }
   cone_offset_.assign(sz.cone_dims.size(), 0);
 }
@@ -82,6 +87,7 @@ struct DenseSocpSolverAccess {
   DenseSocpResult& r;
   const DenseSocpOptions& o;
   int n, p, ni, m_o = 0, m = 0;
+  int m_b = 0;      // the orthant's first m_b entries are bounds (of x), the rest sides of A_in's rows
   int degree = 0;   // orthant entries + cones: the rank of the cone's Jordan algebra, for μ = sᵀz / degree
 
   DenseSocpSolverAccess(const DenseSocpProblem& problem, DenseSocpWorkspace& ws, DenseSocpResult& res, const DenseSocpOptions& opt)
@@ -191,6 +197,10 @@ struct DenseSocpSolverAccess {
   // ---- the conic standard form: G x + s = h, s ∈ K = orthant × cones ----
 
   bool h_diagonal = false;   // RMR's H is diagonal: its products are then n multiplications
+  // H diagonal with a positive diagonal, no equality rows and fewer dense rows than variables: the reduced KKT
+  // matrix is then diagonal plus a low-rank Gram matrix, solved by Woodbury's identity (factor()).
+  bool woodbury_possible = false;
+  bool kkt_failed = false;   // a KKT solve's fallback factorisation failed (its direction is not to be used)
 
   // out = H v
   template <class Out>
@@ -207,6 +217,7 @@ struct DenseSocpSolverAccess {
           h_diagonal = false;
           break;
         }
+    woodbury_possible = h_diagonal && p == 0 && w.B_.rows() < n && (P.H.diagonal().array() > 0).all();
     m_o = 0;
     auto add = [&](int kind, int index, double sign, double h) {
       w.o_kind_[m_o] = kind, w.o_index_[m_o] = index, w.o_sign_[m_o] = sign, w.o_h_[m_o] = h;
@@ -216,19 +227,21 @@ struct DenseSocpSolverAccess {
       if (std::isfinite(P.lb[j])) add(0, j, -1, -P.lb[j]);
       if (std::isfinite(P.ub[j])) add(0, j, +1, P.ub[j]);
     }
+    m_b = m_o;
     for (int i = 0; i < ni; ++i) {
       if (std::isfinite(P.l_A[i])) add(1, i, -1, -P.l_A[i]);
       if (std::isfinite(P.u_A[i])) add(1, i, +1, P.u_A[i]);
     }
     m = m_o;
     w.h_.head(m_o) = w.o_h_.head(m_o);
+    if (ni > 0) w.G_dense_.topRows(ni) = P.A_in;
     for (std::size_t k = 0; k < w.cones_.size(); ++k) {
       const SecondOrderCone& c = P.cones[k];
       auto& wc = w.cones_[k];
       const int q = c.dim();
       w.cone_offset_[k] = m;
-      wc.G.row(0) = -c.e.transpose();
-      wc.G.bottomRows(q - 1) = -c.C;
+      w.G_dense_.row(wc.row) = -c.e.transpose();
+      w.G_dense_.middleRows(wc.row + 1, q - 1) = -c.C;
       w.h_[m] = c.f;
       w.h_.segment(m + 1, q - 1) = c.d;
       m += q;
@@ -236,27 +249,43 @@ struct DenseSocpSolverAccess {
     degree = m_o + static_cast<int>(w.cones_.size());
   }
 
+  // The dense rows (A_in's, then the cones'), as plain loops over contiguous rows: at these sizes (a few rows of
+  // n ≈ 25) Eigen's general matrix–vector kernels cost more in dispatch than in arithmetic.
+  // out_r = G_dense_.row(r) · v
+  void dense_mul(const Vector& v, Vector& out) {
+    const Eigen::Index rows = w.G_dense_.rows();
+    const double* vp = v.data();
+    for (Eigen::Index ri = 0; ri < rows; ++ri) {
+      const double* g = w.G_dense_.data() + ri * n;
+      double acc = 0;
+      for (int j = 0; j < n; ++j) acc += g[j] * vp[j];
+      out[ri] = acc;
+    }
+  }
+  // out += G_denseᵀ c
+  void dense_t_mul_add(const Vector& c, Vector& out) {
+    const Eigen::Index rows = w.G_dense_.rows();
+    double* op = out.data();
+    for (Eigen::Index ri = 0; ri < rows; ++ri) {
+      const double* g = w.G_dense_.data() + ri * n;
+      const double a = c[ri];
+      for (int j = 0; j < n; ++j) op[j] += a * g[j];
+    }
+  }
   // out = G v
   void G_mul(const Vector& v, Vector& out) {
-    if (ni > 0) w.tmp_in_.noalias() = P.A_in * v;
-    for (int k = 0; k < m_o; ++k) out[k] = w.o_sign_[k] * (w.o_kind_[k] == 0 ? v[w.o_index_[k]] : w.tmp_in_[w.o_index_[k]]);
-    for (std::size_t k = 0; k < w.cones_.size(); ++k) {
-      auto& wc = w.cones_[k];
-      out.segment(w.cone_offset_[k], wc.G.rows()).noalias() = wc.G * v;
-    }
+    dense_mul(v, w.dense_out_);
+    for (int k = 0; k < m_b; ++k) out[k] = w.o_sign_[k] * v[w.o_index_[k]];
+    for (int k = m_b; k < m_o; ++k) out[k] = w.o_sign_[k] * w.dense_out_[w.o_index_[k]];
+    for (int i = ni, k = m_o; i < w.dense_out_.size(); ++i, ++k) out[k] = w.dense_out_[i];
   }
   // out += Gᵀ u
   void Gt_mul_add(const Vector& u, Vector& out) {
-    if (ni > 0) w.row_w_.setZero();
-    for (int k = 0; k < m_o; ++k) {
-      if (w.o_kind_[k] == 0) out[w.o_index_[k]] += w.o_sign_[k] * u[k];
-      else w.row_w_[w.o_index_[k]] += w.o_sign_[k] * u[k];
-    }
-    if (ni > 0) out.noalias() += P.A_in.transpose() * w.row_w_;
-    for (std::size_t k = 0; k < w.cones_.size(); ++k) {
-      auto& wc = w.cones_[k];
-      out.noalias() += wc.G.transpose() * u.segment(w.cone_offset_[k], wc.G.rows());
-    }
+    w.dense_in_.head(ni).setZero();
+    for (int k = 0; k < m_b; ++k) out[w.o_index_[k]] += w.o_sign_[k] * u[k];
+    for (int k = m_b; k < m_o; ++k) w.dense_in_[w.o_index_[k]] += w.o_sign_[k] * u[k];
+    for (int i = ni, k = m_o; i < w.dense_in_.size(); ++i, ++k) w.dense_in_[i] = u[k];
+    dense_t_mul_add(w.dense_in_, out);
   }
 
   // ---- cone algebra (orthant: elementwise; second-order cones: Jordan product with e = (1, 0, …)) ----
@@ -293,7 +322,7 @@ struct DenseSocpSolverAccess {
     for (int k = 0; k < m_o; ++k)
       if (dv[k] < 0) alpha = std::min(alpha, -v[k] / dv[k]);
     for (std::size_t k = 0; k < w.cones_.size(); ++k) {
-      const int off = w.cone_offset_[k], q = static_cast<int>(w.cones_[k].G.rows());
+      const int off = w.cone_offset_[k], q = w.cones_[k].dim;
       alpha = std::min(alpha, soc_max_step(v.segment(off, q), dv.segment(off, q), alpha));
     }
     return alpha;
@@ -303,11 +332,12 @@ struct DenseSocpSolverAccess {
     for (int k = 0; k < m_o; ++k) {
       if (!(w.s_[k] > 0 && w.z_[k] > 0)) return false;
       w.w_orth_[k] = std::sqrt(w.s_[k] / w.z_[k]);
-      w.lambda_[k] = std::sqrt(w.s_[k] * w.z_[k]);
+      w.w_orth_inv_[k] = 1 / w.w_orth_[k];   // W⁻¹ is applied far more often than W: products, not quotients
+      w.lambda_[k] = w.w_orth_[k] * w.z_[k];   // √(s z), without a second square root
     }
     for (std::size_t k = 0; k < w.cones_.size(); ++k) {
       auto& wc = w.cones_[k];
-      const int off = w.cone_offset_[k], q = static_cast<int>(wc.G.rows());
+      const int off = w.cone_offset_[k], q = wc.dim;
       auto s = w.s_.segment(off, q);
       auto z = w.z_.segment(off, q);
       const double sr = soc_residual(s), zr = soc_residual(z);
@@ -320,38 +350,41 @@ struct DenseSocpSolverAccess {
       wc.wbar.tail(q - 1) = (wc.t1.tail(q - 1) - wc.t2.tail(q - 1)) / (2 * gamma);
       wc.wbar[0] = std::sqrt(1 + wc.wbar.tail(q - 1).squaredNorm());
       // W = η [w̄0, w̄1ᵀ; w̄1, I + w̄1w̄1ᵀ/(1 + w̄0)] (so W² = η²(2w̄w̄ᵀ − J)); W⁻¹ the same with −w̄1 and 1/η.
-      const double eta = std::sqrt(ss / zs), w0 = wc.wbar[0];
-      auto w1 = wc.wbar.tail(q - 1);
-      wc.W(0, 0) = eta * w0;
-      wc.W.row(0).tail(q - 1) = eta * w1.transpose();
-      wc.W.col(0).tail(q - 1) = eta * w1;
-      wc.W.bottomRightCorner(q - 1, q - 1).noalias() = (eta / (1 + w0)) * w1 * w1.transpose();
-      wc.W.bottomRightCorner(q - 1, q - 1).diagonal().array() += eta;
-      wc.Winv = wc.W / (eta * eta);
-      wc.Winv.row(0).tail(q - 1) *= -1;
-      wc.Winv.col(0).tail(q - 1) *= -1;
-      w.lambda_.segment(off, q).noalias() = wc.W * z;
+      wc.eta = std::sqrt(ss / zs);
+      apply_cone_W(wc, z.data(), w.lambda_.data() + off, false);
     }
     return true;
   }
   void identity_scaling() {
-    w.w_orth_.head(m_o).setOnes();
-    for (auto& wc : w.cones_) wc.W.setIdentity(), wc.Winv.setIdentity();
+    w.w_orth_.head(m_o).setOnes(), w.w_orth_inv_.head(m_o).setOnes();
+    for (auto& wc : w.cones_) wc.eta = 1, wc.wbar.setZero(), wc.wbar[0] = 1;
+  }
+  // out = W v (inverse: W⁻¹ v) on one cone, in closed form (O(dim)): with d = w̄1ᵀv1,
+  // W v = η [w̄0 v0 + d; v1 + (v0 + d/(1 + w̄0)) w̄1], W⁻¹v = [w̄0 v0 − d; v1 + (−v0 + d/(1 + w̄0)) w̄1] / η.
+  // out may be v itself.
+  static void apply_cone_W(const DenseSocpWorkspace::Cone& wc, const double* v, double* out, bool inverse) {
+    const int q = wc.dim;
+    const double* wb = wc.wbar.data();
+    double d = 0;
+    for (int i = 1; i < q; ++i) d += wb[i] * v[i];
+    const double v0 = v[0], sg = inverse ? -1.0 : 1.0, e = inverse ? 1 / wc.eta : wc.eta;
+    const double c = sg * v0 + d / (1 + wb[0]);
+    for (int i = 1; i < q; ++i) out[i] = e * (v[i] + c * wb[i]);
+    out[0] = e * (wb[0] * v0 + sg * d);
   }
   void apply_W(const Vector& v, Vector& out, bool inverse) {
-    if (inverse) out.head(m_o) = v.head(m_o).cwiseQuotient(w.w_orth_.head(m_o));
+    if (inverse) out.head(m_o) = v.head(m_o).cwiseProduct(w.w_orth_inv_.head(m_o));
     else out.head(m_o) = v.head(m_o).cwiseProduct(w.w_orth_.head(m_o));
     for (std::size_t k = 0; k < w.cones_.size(); ++k) {
-      auto& wc = w.cones_[k];
-      const int off = w.cone_offset_[k], q = static_cast<int>(wc.G.rows());
-      out.segment(off, q).noalias() = (inverse ? wc.Winv : wc.W) * v.segment(off, q);
+      const int off = w.cone_offset_[k];
+      apply_cone_W(w.cones_[k], v.data() + off, out.data() + off, inverse);
     }
   }
   // out = u ∘ v
   void jordan_product(const Vector& u, const Vector& v, Vector& out) {
     for (int k = 0; k < m_o; ++k) out[k] = u[k] * v[k];
     for (std::size_t k = 0; k < w.cones_.size(); ++k) {
-      const int off = w.cone_offset_[k], q = static_cast<int>(w.cones_[k].G.rows());
+      const int off = w.cone_offset_[k], q = w.cones_[k].dim;
       auto uu = u.segment(off, q), vv = v.segment(off, q);
       auto oo = out.segment(off, q);
       const double first = uu.dot(vv);
@@ -363,7 +396,7 @@ struct DenseSocpSolverAccess {
   void jordan_divide(const Vector& lambda, const Vector& d, Vector& out) {
     for (int k = 0; k < m_o; ++k) out[k] = d[k] / lambda[k];
     for (std::size_t k = 0; k < w.cones_.size(); ++k) {
-      const int off = w.cone_offset_[k], q = static_cast<int>(w.cones_[k].G.rows());
+      const int off = w.cone_offset_[k], q = w.cones_[k].dim;
       auto l = lambda.segment(off, q), dd = d.segment(off, q);
       auto oo = out.segment(off, q);
       const double x0 = (l[0] * dd[0] - l.tail(q - 1).dot(dd.tail(q - 1))) / soc_residual(l);
@@ -381,7 +414,7 @@ struct DenseSocpSolverAccess {
     double a = -std::numeric_limits<double>::infinity();
     for (int k = 0; k < m_o; ++k) a = std::max(a, -v[k]);
     for (std::size_t k = 0; k < w.cones_.size(); ++k) {
-      const int off = w.cone_offset_[k], q = static_cast<int>(w.cones_[k].G.rows());
+      const int off = w.cone_offset_[k], q = w.cones_[k].dim;
       a = std::max(a, v.segment(off + 1, q - 1).norm() - v[off]);
     }
     return a;
@@ -389,38 +422,186 @@ struct DenseSocpSolverAccess {
 
   // ---- the reduced KKT system [H + GᵀW⁻²G, A_eqᵀ; A_eq, 0], regularised, LDLᵀ ----
 
+  // M = H + GᵀW⁻²G = H + (the bounds' W⁻², diagonal) + BᵀB, B the dense rows scaled: √(W⁻² of row i) a_i
+  // (summed over its finite sides) and the cones' Ĝ_k = W⁻¹G_k. Factorised by Woodbury's identity when
+  // possible, else K_ = M (+ regularisation) itself.
   bool factor() {
-    w.M_ = P.H;
     if (ni > 0) w.row_w_.setZero();
-    for (int k = 0; k < m_o; ++k) {
-      const double d = 1 / (w.w_orth_[k] * w.w_orth_[k]);
-      if (w.o_kind_[k] == 0) w.M_(w.o_index_[k], w.o_index_[k]) += d;
-      else w.row_w_[w.o_index_[k]] += d;
+    for (int k = m_b; k < m_o; ++k) w.row_w_[w.o_index_[k]] += w.w_orth_inv_[k] * w.w_orth_inv_[k];
+    for (int i = 0; i < ni; ++i) w.B_.row(i) = std::sqrt(w.row_w_[i]) * w.G_dense_.row(i);
+    for (const auto& wc : w.cones_) {
+      // Ĝ = W⁻¹G by columns, in closed form: with d = w̄1ᵀG1 (a row), Ĝ0 = (w̄0 G0 − d)/η, Ĝi = (Gi + (−G0 + d/(1 + w̄0)) w̄1,i)/η.
+      const int q = wc.dim;
+      const double* wb = wc.wbar.data();
+      const double e = 1 / wc.eta;
+      auto G0 = w.G_dense_.row(wc.row);
+      auto dd = w.tmp_n2_.transpose();
+      dd.setZero();
+      for (int i = 1; i < q; ++i) dd += wb[i] * w.G_dense_.row(wc.row + i);
+      w.B_.row(wc.row) = e * (wb[0] * G0 - dd);
+      w.tmp_n_.transpose() = dd / (1 + wb[0]) - G0;
+      for (int i = 1; i < q; ++i) w.B_.row(wc.row + i) = e * (w.G_dense_.row(wc.row + i) + wb[i] * w.tmp_n_.transpose());
     }
-    for (int i = 0; i < ni; ++i) {
-      if (w.row_w_[i] == 0) continue;
-      w.tmp_n_ = P.A_in.row(i).transpose();
-      w.tmp_n2_ = w.row_w_[i] * w.tmp_n_;
-      w.M_.noalias() += w.tmp_n2_ * w.tmp_n_.transpose();
+    const Eigen::Index rows = w.B_.rows();
+    w.woodbury_ = false;
+    if (woodbury_possible) {
+      w.k_diagonal_.head(n) = P.H.diagonal();
+      for (int k = 0; k < m_b; ++k) w.k_diagonal_[w.o_index_[k]] += w.w_orth_inv_[k] * w.w_orth_inv_[k];
+      // M = D + BᵀB with D diagonal and positive and B a few rows (RMR: 3 acceleration rows and the cone's 3):
+      // M⁻¹ = D⁻¹ − D⁻¹Bᵀ S⁻¹ B D⁻¹, S = I + B D⁻¹ Bᵀ (rows × rows, ≥ I: its Cholesky factor cannot fail
+      // for want of definiteness). Only S is factorised; a solve is O(n·rows) instead of O(n²).
+      auto D = w.k_diagonal_.head(n);
+      double dmax = 0;
+      for (int j = 0; j < n; ++j) dmax = std::max(dmax, D[j] + w.B_.col(j).squaredNorm());   // M's diagonal
+      const double eps = std::numeric_limits<double>::epsilon();
+      const double delta = o.regularization + eps * eps * dmax;
+      w.d_inv_ = (D.array() + delta).inverse().matrix();
+      auto& S = w.S_;
+      for (Eigen::Index a = 0; a < rows; ++a)
+        for (Eigen::Index b = 0; b <= a; ++b) {
+          double acc = a == b ? 1.0 : 0.0;
+          for (int j = 0; j < n; ++j) acc += w.B_(a, j) * w.d_inv_[j] * w.B_(b, j);
+          S(a, b) = S(b, a) = acc;
+        }
+      // S's Cholesky factor in place (lower triangle; a few rows, plain loops: Eigen's dispatch costs more here).
+      bool ok = std::isfinite(w.d_inv_.sum());
+      for (Eigen::Index j = 0; j < rows && ok; ++j) {
+        double d = S(j, j);
+        for (Eigen::Index k = 0; k < j; ++k) d -= S(j, k) * S(j, k);
+        ok = d > 0 && std::isfinite(d);
+        if (!ok) break;
+        S(j, j) = std::sqrt(d);
+        for (Eigen::Index i = j + 1; i < rows; ++i) {
+          double a = S(i, j);
+          for (Eigen::Index k = 0; k < j; ++k) a -= S(i, k) * S(j, k);
+          S(i, j) = a / S(j, j);
+        }
+      }
+      if (ok) {
+        w.woodbury_ = true;
+        return true;
+      }
     }
-    for (auto& wc : w.cones_) {
-      wc.T.noalias() = wc.Winv * wc.G;   // Ĝ_k
-      w.M_.noalias() += wc.T.transpose() * wc.T;
+    return factor_dense();
+  }
+
+  // The factorisation of K_ itself (after factor() built B): the lower triangle of M, then Cholesky (num_eq = 0)
+  // or LDLᵀ. Also the fallback when Woodbury's solves do not refine (solve_kkt).
+  bool factor_dense() {
+    auto& K = w.K_;
+    const Eigen::Index rows = w.B_.rows();
+    w.woodbury_ = false;
+    if (h_diagonal) {
+      for (int j = 0; j < n; ++j) K.col(j).segment(j, n - j).setZero();
+      K.topLeftCorner(n, n).diagonal() = P.H.diagonal();
+    } else {
+      for (int j = 0; j < n; ++j) K.col(j).segment(j, n - j) = P.H.col(j).segment(j, n - j);
+    }
+    for (int k = 0; k < m_b; ++k) K(w.o_index_[k], w.o_index_[k]) += w.w_orth_inv_[k] * w.w_orth_inv_[k];
+    // (Eigen's segment expressions: vectorised, where the plain loops of these few-entry columns were not.)
+    for (int j = 0; j < n; ++j) {
+      auto kc = K.col(j).segment(j, n - j);
+      for (Eigen::Index ri = 0; ri < rows; ++ri) {
+        const double bj = w.B_(ri, j);
+        if (bj != 0) kc += bj * w.B_.row(ri).segment(j, n - j).transpose();
+      }
     }
     // Clarabel's static regularisation: a constant plus ε² times the largest diagonal entry (a multiple of the
     // largest entry would perturb the free directions as much as W⁻² grows on the active ones).
     const double eps = std::numeric_limits<double>::epsilon();
-    const double delta = o.regularization + eps * eps * w.M_.diagonal().cwiseAbs().maxCoeff();
-    w.K_.topLeftCorner(n, n) = w.M_;
-    w.K_.topLeftCorner(n, n).diagonal().array() += delta;
-    if (p > 0) {
+    const double delta = o.regularization + eps * eps * K.topLeftCorner(n, n).diagonal().cwiseAbs().maxCoeff();
+    K.topLeftCorner(n, n).diagonal().array() += delta;
+    if (p == 0) {
+      // Symmetric positive definite: a Cholesky factor, in place (the cheapest factorisation; LDLᵀ if it fails).
+      // Its strict upper triangle and diagonal kept for the fallback.
+      w.K_.topLeftCorner(n, n).triangularView<Eigen::StrictlyUpper>() = w.K_.topLeftCorner(n, n).transpose();
+      w.k_diagonal_ = w.K_.diagonal();
+      w.cholesky_ = cholesky_in_place();
+      if (w.cholesky_) return true;
+      w.K_.topLeftCorner(n, n).triangularView<Eigen::StrictlyLower>() = w.K_.topLeftCorner(n, n).transpose();
+      w.K_.diagonal() = w.k_diagonal_;
+    } else {
       w.K_.topRightCorner(n, p) = P.A_eq.transpose();
       w.K_.bottomLeftCorner(p, n) = P.A_eq;
       w.K_.bottomRightCorner(p, p).setZero();
       w.K_.bottomRightCorner(p, p).diagonal().setConstant(-std::max(delta, 1e-14));
+      w.K_.topLeftCorner(n, n).triangularView<Eigen::StrictlyUpper>() = w.K_.topLeftCorner(n, n).transpose();
     }
     w.ldlt_.compute(w.K_);
     return w.ldlt_.info() == Eigen::Success;
+  }
+
+  // K_'s lower triangle (n × n) → its Cholesky factor L (K = LLᵀ), column by column (left-looking, contiguous
+  // columns), and Lᵀ into the strict upper triangle, so that both triangular solves run down contiguous columns.
+  // False on a pivot that is not positive or finite (the strict upper triangle is then untouched).
+  bool cholesky_in_place() {
+    auto& K = w.K_;
+    for (int j = 0; j < n; ++j) {
+      auto cj = K.col(j).segment(j, n - j);
+      for (int k = 0; k < j; ++k) {
+        const double l = K(j, k);
+        if (l != 0) cj -= l * K.col(k).segment(j, n - j);
+      }
+      if (!(cj[0] > 0) || !std::isfinite(cj[0])) return false;
+      const double d = std::sqrt(cj[0]);
+      cj.tail(n - j - 1) *= 1 / d;
+      cj[0] = d;
+    }
+    K.topLeftCorner(n, n).triangularView<Eigen::StrictlyUpper>() = K.topLeftCorner(n, n).transpose();
+    return true;
+  }
+  // v ← D⁻¹v − D⁻¹Bᵀ S⁻¹ B D⁻¹v
+  void woodbury_solve_in_place(Vector& v) {
+    v.array() *= w.d_inv_.array();
+    const Eigen::Index rows = w.B_.rows();
+    for (Eigen::Index a = 0; a < rows; ++a) w.t_rows_[a] = w.B_.row(a).dot(v.transpose());
+    const auto& S = w.S_;   // its Cholesky factor L: t ← L⁻ᵀL⁻¹t
+    double* t = w.t_rows_.data();
+    for (Eigen::Index i = 0; i < rows; ++i) {
+      double a = t[i];
+      for (Eigen::Index k = 0; k < i; ++k) a -= S(i, k) * t[k];
+      t[i] = a / S(i, i);
+    }
+    for (Eigen::Index i = rows - 1; i >= 0; --i) {
+      double a = t[i];
+      for (Eigen::Index k = i + 1; k < rows; ++k) a -= S(k, i) * t[k];
+      t[i] = a / S(i, i);
+    }
+    w.tmp_kkt_.setZero();
+    for (Eigen::Index a = 0; a < rows; ++a) w.tmp_kkt_ += w.t_rows_[a] * w.B_.row(a).transpose();
+    v -= w.d_inv_.cwiseProduct(w.tmp_kkt_);
+  }
+  // v ← K⁻¹ v with the factorisation of factor().
+  void kkt_solve_in_place(Vector& v) {
+    if (w.woodbury_) {
+      // Woodbury's solve, then refined once against K = D + BᵀB itself (O(n·rows) too): the subtraction in
+      // the identity costs digits that K's Cholesky factor keeps, and this gets them back.
+      w.wb_rhs_ = v;
+      woodbury_solve_in_place(v);
+      const Eigen::Index rows = w.B_.rows();
+      for (Eigen::Index a = 0; a < rows; ++a) w.t_rows_[a] = w.B_.row(a).dot(v.transpose());
+      w.tmp_kkt_.setZero();
+      for (Eigen::Index a = 0; a < rows; ++a) w.tmp_kkt_ += w.t_rows_[a] * w.B_.row(a).transpose();
+      w.wb_rhs_ -= v.cwiseQuotient(w.d_inv_) + w.tmp_kkt_;   // the residual
+      woodbury_solve_in_place(w.wb_rhs_);
+      v += w.wb_rhs_;
+      return;
+    }
+    if (!w.cholesky_) {
+      w.ldlt_.solveInPlace(v);
+      return;
+    }
+    const auto& K = w.K_;
+    for (int j = 0; j < n; ++j) {   // L y = v, by L's columns
+      const double yj = v[j] / K(j, j);
+      v[j] = yj;
+      v.segment(j + 1, n - j - 1) -= yj * K.col(j).segment(j + 1, n - j - 1);
+    }
+    for (int j = n - 1; j >= 0; --j) {   // Lᵀ x = y, by Lᵀ's columns (the upper triangle)
+      const double xj = v[j] / K(j, j);
+      v[j] = xj;
+      v.head(j) -= xj * K.col(j).head(j);
+    }
   }
 
   // The KKT system K [dx; dy; dz] = [r1; r2; r3], K = [H, A_eqᵀ, Gᵀ; A_eq, 0, 0; G, 0, −W²], is solved in the
@@ -435,19 +616,20 @@ struct DenseSocpSolverAccess {
     w.rhs_.head(n) += w.gtz_;
     if (p > 0) w.rhs_.tail(p) = r2;
     w.sol_ = w.rhs_;
-    w.ldlt_.solveInPlace(w.sol_);
+    kkt_solve_in_place(w.sol_);
     dx = w.sol_.head(n);
     if (p > 0) dy = w.sol_.tail(p);
     G_mul(dx, w.tmp_m3_);
-    apply_W(w.tmp_m3_, dz_scaled, true);
-    dz_scaled.head(m) -= r3_scaled.head(m);
+    apply_W(w.tmp_m3_, w.gdx_, true);   // Ĝ dx, kept for the refinement's residual
+    dz_scaled.head(m) = w.gdx_.head(m) - r3_scaled.head(m);
   }
 
   // With iterative refinement against K itself (in the scaled form): the regularisation and the elimination
   // each cost digits that the refinement recovers (as ECOS and Clarabel do). dz = W⁻¹ẑ on return, ẑ in dz_scaled.
-  void solve_kkt(const Vector& r1, const Vector& r2, const Vector& r3, Vector& dx, Vector& dy, Vector& dz, Vector& dz_scaled) {
+  bool solve_kkt(const Vector& r1, const Vector& r2, const Vector& r3, Vector& dx, Vector& dy, Vector& dz, Vector& dz_scaled) {
     apply_W(r3, w.rz3_, true);   // W⁻¹ r3
     reduced_solve(r1, r2, w.rz3_, dx, dy, dz_scaled);
+    w.gdx_total_.head(m) = w.gdx_.head(m);   // Ĝ dx of the current dx: the sum of the passes' Ĝ corrections
     const double scale = 1 + std::max(r1.cwiseAbs().maxCoeff(), m > 0 ? w.rz3_.head(m).cwiseAbs().maxCoeff() : 0.0);
     for (int it = 0; it < o.refinement_steps; ++it) {
       // e = r − K d: e1 = r1 − H dx − A_eqᵀdy − Ĝᵀẑ, e2 = r2 − A_eq dx, ê3 = W⁻¹r3 − Ĝ dx + ẑ
@@ -461,18 +643,25 @@ struct DenseSocpSolverAccess {
       w.gtz_.setZero();
       Gt_mul_add(w.tmp_m3_, w.gtz_);
       w.e1_ -= w.gtz_;
-      G_mul(dx, w.tmp_m3_);
-      apply_W(w.tmp_m3_, w.e3_, true);
-      w.e3_.head(m) = w.rz3_.head(m) - w.e3_.head(m) + dz_scaled.head(m);
+      w.e3_.head(m) = w.rz3_.head(m) - w.gdx_total_.head(m) + dz_scaled.head(m);
       const double err = std::max({w.e1_.cwiseAbs().maxCoeff(), p > 0 ? w.e2_.cwiseAbs().maxCoeff() : 0.0,
                                    m > 0 ? w.e3_.head(m).cwiseAbs().maxCoeff() : 0.0});
       if (!(err > 1e-15 * scale)) break;
+      // Woodbury's solve can lose digits (D's entries spanning many decades, at extreme frames) where K's own
+      // factor would not: if one correction did not bring the residual near rounding, K_ is factorised and the
+      // solve redone (for the rest of this iteration).
+      if (it >= 1 && w.woodbury_ && err > 1e-13 * scale) {
+        if (!factor_dense()) return !(kkt_failed = true);
+        return solve_kkt(r1, r2, r3, dx, dy, dz, dz_scaled);
+      }
       reduced_solve(w.e1_, w.e2_, w.e3_, w.cx_, w.cy_, w.cz_);
       dx += w.cx_;
       if (p > 0) dy += w.cy_;
       dz_scaled.head(m) += w.cz_.head(m);
+      w.gdx_total_.head(m) += w.gdx_.head(m);
     }
     apply_W(dz_scaled, dz, true);
+    return true;
   }
 
   // ---- initial points ----
@@ -482,12 +671,12 @@ struct DenseSocpSolverAccess {
     if (!factor()) return false;
     // Primal: min ½xᵀHx + ½‖Gx − h‖² s.t. A_eq x = b_eq, s = h − Gx; dual: the least-squares multipliers of −g.
     w.rx_.setZero();
-    solve_kkt(w.rx_, P.b_eq, w.h_, w.x_, w.y_, w.tmp_m1_, w.tmp_m2_);
+    if (!solve_kkt(w.rx_, P.b_eq, w.h_, w.x_, w.y_, w.tmp_m1_, w.tmp_m2_)) return false;
     w.s_.head(m) = -w.tmp_m1_.head(m);
     w.rx_ = -P.g;
     w.ry_.setZero();
     w.rz_.head(m).setZero();
-    solve_kkt(w.rx_, w.ry_, w.rz_, w.dx_, w.y_, w.z_, w.tmp_m2_);
+    if (!solve_kkt(w.rx_, w.ry_, w.rz_, w.dx_, w.y_, w.z_, w.tmp_m2_)) return false;
     // Shift both into the interior (ECOS's rule): by 1 + how far they are outside, if they are.
     if (const double a = outside(w.s_); a >= 0) add_identity(w.s_, 1 + a);
     if (const double a = outside(w.z_); a >= 0) add_identity(w.z_, 1 + a);
@@ -506,7 +695,7 @@ struct DenseSocpSolverAccess {
       w.z_[k] = w.o_kind_[k] == 0 ? (up ? prev.z_upper[i] : prev.z_lower[i]) : std::max(up ? prev.lambda_in[i] : -prev.lambda_in[i], 0.0);
     }
     for (std::size_t k = 0, src = 0; k < w.cones_.size(); ++k) {
-      const int q = static_cast<int>(w.cones_[k].G.rows());
+      const int q = w.cones_[k].dim;
       w.z_.segment(w.cone_offset_[k], q) = prev.u_cones.segment(src, q);
       src += q;
     }
@@ -515,7 +704,7 @@ struct DenseSocpSolverAccess {
     const double pz = o.warm_start_push * std::max(1.0, w.z_.head(m).cwiseAbs().maxCoeff());
     for (int k = 0; k < m_o; ++k) w.s_[k] = std::max(w.s_[k], ps), w.z_[k] = std::max(w.z_[k], pz);
     for (std::size_t k = 0; k < w.cones_.size(); ++k) {
-      const int off = w.cone_offset_[k], q = static_cast<int>(w.cones_[k].G.rows());
+      const int off = w.cone_offset_[k], q = w.cones_[k].dim;
       w.s_[off] = std::max(w.s_[off], w.s_.segment(off + 1, q - 1).norm() + ps);
       w.z_[off] = std::max(w.z_[off], w.z_.segment(off + 1, q - 1).norm() + pz);
     }
@@ -543,7 +732,7 @@ struct DenseSocpSolverAccess {
       else r.lambda_in[i] += w.o_sign_[k] * z;
     }
     for (std::size_t k = 0, dst = 0; k < w.cones_.size(); ++k) {
-      const int q = static_cast<int>(w.cones_[k].G.rows());
+      const int q = w.cones_[k].dim;
       r.u_cones.segment(dst, q) = w.z_.segment(w.cone_offset_[k], q) * scale;
       dst += q;
     }
@@ -588,11 +777,21 @@ struct DenseSocpSolverAccess {
     const double g_norm = P.g.cwiseAbs().maxCoeff();
     int stalls = 0;
     bool acceptable = false;   // the current iterate meets the acceptable tolerances
+    // The best iterate so far that met them (by its largest relative measure), kept in the workspace: near a
+    // cone's boundary a step after such a point can throw the iterates far off again (the dual residual from
+    // 1e-14 to 1e-7 on one of the test's random problems) before the trouble shows.
+    bool have_best = false;
+    double best_measure = std::numeric_limits<double>::infinity(), best_pres = 0, best_dres = 0, best_gap = 0, best_tau = 1;
     // Numerical trouble (a cone's scaling losing its digits near the boundary) after the iterate already met
     // the acceptable tolerances ends the solve as `acceptable` rather than numerical_error.
     auto trouble = [&](const char* message) {
+      if (have_best) {   // back to the best acceptable iterate (the current one, if it is the best)
+        w.x_ = w.best_x_, w.y_ = w.best_y_, w.z_.head(m) = w.best_z_.head(m), w.tau_ = best_tau;
+        write_solution(1 / w.tau_, 1 / w.tau_);
+        r.primal_residual = best_pres, r.dual_residual = best_dres, r.gap = best_gap;
+        return finish(DenseSocpStatus::acceptable, "stopped at the acceptable tolerances: numerical trouble before the tight ones");
+      }
       write_solution(1 / w.tau_, 1 / w.tau_);
-      if (acceptable) return finish(DenseSocpStatus::acceptable, "stopped at the acceptable tolerances: numerical trouble before the tight ones");
       return finish(DenseSocpStatus::numerical_error, message);
     };
     Vector& x = w.x_;
@@ -634,6 +833,14 @@ struct DenseSocpSolverAccess {
       r.primal_residual = pres, r.dual_residual = dres, r.gap = gap;
       acceptable = pres <= o.acceptable_feasibility && dres <= o.acceptable_feasibility &&
                    (gap_measure <= o.acceptable_gap || gap_measure <= o.acceptable_gap * std::max(1.0, std::min(std::abs(pobj), std::abs(dobj))));
+      if (acceptable) {
+        const double measure = std::max({pres / o.acceptable_feasibility, dres / o.acceptable_feasibility,
+                                         gap_measure / (o.acceptable_gap * std::max(1.0, std::min(std::abs(pobj), std::abs(dobj))))});
+        if (measure < best_measure) {
+          have_best = true, best_measure = measure, best_pres = pres, best_dres = dres, best_gap = gap, best_tau = tau;
+          w.best_x_ = x, w.best_y_ = w.y_, w.best_z_.head(m) = z.head(m);
+        }
+      }
       if (pres <= o.tolerance_feasibility && dres <= o.tolerance_feasibility &&
           (gap_measure <= o.tolerance_gap_abs || gap_measure <= o.tolerance_gap_rel * std::max(1.0, std::min(std::abs(pobj), std::abs(dobj))))) {
         write_solution(1 / tau, 1 / tau);
@@ -677,7 +884,8 @@ struct DenseSocpSolverAccess {
       if (!update_scaling() || !factor()) return trouble("the KKT factorisation failed (iterate left the cone interior or the matrix is singular)");
       // The direction that the τ column of the embedding contributes: K [x1; y1; z1] = [−g; b; h].
       w.tmp_n_ = -P.g;
-      solve_kkt(w.tmp_n_, P.b_eq, w.h_, w.x1_, w.y1_, w.x1z_, w.x1zs_);
+      kkt_failed = false;
+      if (!solve_kkt(w.tmp_n_, P.b_eq, w.h_, w.x1_, w.y1_, w.x1z_, w.x1zs_)) return trouble("the KKT factorisation failed (iterate left the cone interior or the matrix is singular)");
       // c = g + 2Hx/τ: the derivative of the quadratic term xᵀHx/τ in the τ row.
       auto c_dot = [&](const Vector& dx) { return P.g.dot(dx) + 2 * w.hx_.dot(dx) / tau; };
       // The τ row's pivot −κ/τ − ξᵀHξ + cᵀx1 + bᵀy1 + hᵀz1 equals −κ/τ − ‖x1 − ξ‖²_H − ‖W z1‖² (substituting the
@@ -728,6 +936,7 @@ struct DenseSocpSolverAccess {
       add_identity(w.dsa_, -sigma * mu);
       const double dk_comb = tau * kappa + dtau * dkappa - sigma * mu;
       direction(1 - sigma, w.dsa_, dk_comb);
+      if (kkt_failed) return trouble("the KKT factorisation failed (iterate left the cone interior or the matrix is singular)");
       const double alpha = o.step_fraction * step_length(1.0 / o.step_fraction);
       const double a = std::min(alpha, 1.0);
       if (!(a > o.min_step)) {

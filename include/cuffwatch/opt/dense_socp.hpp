@@ -141,14 +141,27 @@ class DenseSocpWorkspace {
   int m_orthant_ = 0;
 
   Vector h_, s_, z_, ds_, dz_, lambda_, w_orth_, tmp_m1_, tmp_m2_, tmp_m3_, dsa_, dza_, x1z_, x2z_, rz_;
+  Vector w_orth_inv_, gdx_, gdx_total_;   // 1 / the orthant's scaling; Ĝ dx of one pass of a KKT solve, and of its sum
+  Vector best_x_, best_y_, best_z_;   // the best iterate meeting the acceptable tolerances (x, y, z; its τ in the solve)
   Vector x_, y_, x1_, y1_, x2_, y2_, rx_, ry_, dx_, dy_, tmp_n_, tmp_n2_, row_w_, tmp_in_, rhs_, sol_, hx_;
   Vector e1_, e2_, e3_, cx_, cy_, cz_, gtz_, rz3_, x1zs_, x2zs_;   // iterative refinement: residuals and corrections
-  Eigen::MatrixXd M_, K_;   // P + GᵀW⁻²G (n × n); the regularised reduced KKT matrix (n + num_eq)
+  Vector dense_in_, dense_out_;   // the dense rows' products: A_in v then the cones' G v; their coefficients in Gᵀu
+  using RowMatrix = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+  // The dense rows of G, row-major (each row's products are contiguous): A_in's rows, then every cone's
+  // G_k = −[e_kᵀ; C_k]. B_: the rows whose Gram matrix BᵀB is their part of H + GᵀW⁻²G (√(row weight) a_i, W⁻¹G_k).
+  RowMatrix G_dense_, B_;
+  Eigen::MatrixXd K_;       // the regularised reduced KKT matrix (n + num_eq), lower triangle; its Cholesky factor when num_eq = 0
+  Vector k_diagonal_;       // K_'s diagonal before the Cholesky factorisation (for the LDLᵀ fallback)
+  Vector d_inv_, t_rows_, tmp_kkt_, wb_rhs_;   // Woodbury's solve: 1 / (M's diagonal part + regularisation); S⁻¹B D⁻¹v; Bᵀ of it; its refinement
+  Eigen::MatrixXd S_;                 // Woodbury's I + B D⁻¹ Bᵀ (rows of B × rows of B), then its Cholesky factor
+  bool woodbury_ = false;   // the factorisation is Woodbury's (factor()); else Cholesky or LDLᵀ of K_
+  bool cholesky_ = false;   // K_ holds a Cholesky factor (num_eq = 0 and it succeeded); otherwise ldlt_ is used
   Eigen::LDLT<Eigen::MatrixXd> ldlt_;
   Eigen::MatrixXd aat_;                    // A_eq A_eqᵀ, for the consistency check of the equalities
   Eigen::LDLT<Eigen::MatrixXd> ldlt_eq_;
   struct Cone {
-    Eigen::MatrixXd G, W, Winv, T;   // G = −[eᵀ; C] (dim × n); NT scaling and its inverse; Ĝ = W⁻¹G
+    int dim = 0, row = 0;   // its size; its first row in G_dense_
+    double eta = 1;         // NT scaling W = η [w̄0, w̄1ᵀ; w̄1, I + w̄1w̄1ᵀ/(1 + w̄0)], applied in closed form
     Vector wbar, t1, t2;
   };
   std::vector<Cone> cones_;
