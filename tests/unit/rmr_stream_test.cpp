@@ -85,6 +85,7 @@ TEST(RmrStream, ChainsActivationBoundsAndMatchesTheFrameSolver) {
   rmr::FrameSolver solver(rmr, options.solver);
   rmr::FrameSolution sol(rmr);
   VectorXd previous;
+  int frames_at_step_bound = 0;
   const double dt = 0.005;   // 200 Hz
   for (int k = 0; k < 60; ++k) {
     const double t = 2.0 + dt * k;
@@ -93,19 +94,30 @@ TEST(RmrStream, ChainsActivationBoundsAndMatchesTheFrameSolver) {
     rmr::build_frame(rmr, data, q, qd, qdd, {}, previous, dt, options.frame, frame);
     solver.solve(frame, sol);
     ASSERT_TRUE(f.ok()) << f.solution.message;
-    EXPECT_LE((f.solution.x - sol.x).cwiseAbs().maxCoeff(), 1e-12) << "frame " << k;
+    // At the solver's resolution, not at rounding: the stream's time step is t − t_prev, equal to 0.005 only to
+    // rounding, so the two solve problems a bit apart and the solver resolves x to its tolerances (gap 1e-10,
+    // feasibility 1e-9), not to 1e-12. Still a sharp check: where a time-step bound binds (frames 1–4 here), a
+    // time step 0.1 % off moves x by about 9e-7, and bounds from the frame before the previous one by about 8e-4.
+    EXPECT_LE((f.solution.x - sol.x).cwiseAbs().maxCoeff(), 1e-9) << "frame " << k;
     if (k > 0) {
       // Every activation within the activation-dynamics bounds from the previous frame (seed-002a eq. 2.5).
+      bool at_step_bound = false;   // a bound that depends on the time step (not the floor a_min)
       for (int i = 0; i < rmr.num_muscles(); ++i) {
         const rmr::ActivationBounds b = rmr::activation_bounds(previous[i], dt, 0.01, 0.04, 0.01);
-        EXPECT_GE(f.solution.activations[i], b.lower - 1e-9) << "frame " << k << " muscle " << i;
-        EXPECT_LE(f.solution.activations[i], b.upper + 1e-9) << "frame " << k << " muscle " << i;
+        const double a = f.solution.activations[i];
+        EXPECT_GE(a, b.lower - 1e-9) << "frame " << k << " muscle " << i;
+        EXPECT_LE(a, b.upper + 1e-9) << "frame " << k << " muscle " << i;
+        const double a_min = rmr.muscles()[static_cast<std::size_t>(i)].minimum_activation;
+        at_step_bound = at_step_bound || a > b.upper - 1e-7 || (b.lower > a_min + 1e-12 && a < b.lower + 1e-7);
       }
+      frames_at_step_bound += at_step_bound;
     }
     previous = sol.activations;
     EXPECT_GT(f.compute_seconds, 0.0);
     EXPECT_GE(f.compute_seconds, f.build_seconds);
   }
+  // The agreement above tests the time step and the chained bounds only where such a bound binds.
+  EXPECT_GT(frames_at_step_bound, 0);
   EXPECT_NEAR(stream.last().input_rate_hz, 200.0, 1e-6);   // frames 5 ms apart
   EXPECT_GT(stream.last().sustainable_rate_hz, 0.0);
 }
