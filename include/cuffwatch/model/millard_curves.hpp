@@ -29,7 +29,9 @@ class SmoothCurve {
   // A quintic Bézier segment: control points of x(u) and y(u); the same polynomials in power form (Horner: a
   // third of the Bernstein form's work); and u with du/dx sampled at evenly spaced x, so that a cubic Hermite guess lands within ~1e-9 of
   // the root and one Newton step finishes the inversion (it took 2.5–3 evaluations of x(u) from a linear guess).
-  static constexpr int kGuesses = 16;
+  // 64 samples (1.7 KB per segment): measured 0.6 µs less for live strain's 8 equilibria than 16, the same results
+  // to 8e-11 relative (docs/performance.md, "Strain").
+  static constexpr int kGuesses = 64;
   struct Segment {
     std::array<double, 6> x, y;
     // Power form about u = 0 for u ≤ ½ and about u = 1 beyond: exact at both ends (the knots), and |u − centre| ≤ ½.
