@@ -260,30 +260,20 @@ Eigen::Matrix<S, 4, 4> tangent_jacobian(const Eigen::Matrix<S, 4, 1>& x, const W
 // stay there and end at x*, the root the Newton polish reaches from x. Stopping there skips the damped
 // iteration's last one or two rounds (of about three). Checked against the full iteration: same root at every
 // wrap of a dense pose sweep of both shoulder models and 1.2 million random calls.
-// On success `step` is that Newton step J⁻ᵀe (the polish's first).
-bool certified_basin(const Eigen::Vector4d& x, const Eigen::Vector4d& e, const Vec3& p, const Vec3& a2, const Vec3& vs,
-                     Eigen::Vector4d& step) {
+bool certified_basin(const Eigen::Vector4d& x, const Eigen::Vector4d& e, const Vec3& p, const Vec3& a2, const Vec3& vs) {
   const Eigen::Matrix4d inverse = tangent_jacobian<double>(x, p, a2, vs).transpose().inverse();
-  step = inverse * e;
-  const double beta = inverse.norm(), eta = step.norm();   // (Frobenius ≥ spectral norm)
+  const double beta = inverse.norm(), eta = (inverse * e).norm();   // (Frobenius ≥ spectral norm)
   const double L = std::sqrt(20.0) / a2.minCoeff();
   return std::isfinite(beta) && beta * L * eta <= kCertifiedH;
 }
 
 // OpenSim's damped Gauss-Newton for the tangent point, step by step (its loose stop: sum of squares < 1e-8),
-// stopped early where its end root is certified (certified_basin).
-// Returns whether it stopped early, with the Newton step from x in `step` and the residuals' sum of squares in `ssq_out`.
-bool damped_tangent_point(Eigen::Vector4d& x, const Vec3& p, const Vec3& a2, const Vec3& vs, double vs4, Eigen::Vector4d& step,
-                          double& ssq_out) {
+// stopped early where its end root is certified (certified_basin). Returns whether it stopped early.
+bool damped_tangent_point(Eigen::Vector4d& x, const Vec3& p, const Vec3& a2, const Vec3& vs, double vs4) {
   Eigen::Vector4d e = tangent_residuals<double>(x, p, a2, vs, vs4);
   double ssq = e.squaredNorm(), ssq_old = ssq, alpha = 0.01;
   for (int outer = 0; ssq > 1e-8 && outer < 50; ++outer) {
-    if (ssq < kCertifyBelow) {
-      if (certified_basin(x, e, p, a2, vs, step)) {
-        ssq_out = ssq;
-        return true;
-      }
-    }
+    if (ssq < kCertifyBelow && certified_basin(x, e, p, a2, vs)) return true;
     const Vec3 rr = x.head<3>();
     const double pc = unit<double>(Vec3(p - rr)).dot(unit<double>(p));
     double pc100 = pc * pc;   // pc¹⁰⁰ = pc⁶⁴·pc³²·pc⁴ by squaring (std::pow is a library call; the iteration only
@@ -321,7 +311,6 @@ bool damped_tangent_point(Eigen::Vector4d& x, const Vec3& p, const Vec3& a2, con
     ssq = e.squaredNorm();
     ssq_old = ssq;
   }
-  ssq_out = ssq;
   return false;
 }
 
@@ -669,25 +658,15 @@ void tangent_point(const S& pe, WrapVec3<S>& r, const WrapVec3<S>& p, const Wrap
   const Vec3 a2 = sv.cwiseProduct(sv);
   const double vs4v = scalar_value(vs4);
   Eigen::Vector4d x(rv.x(), rv.y(), rv.z(), -(2.0 * rv.cwiseQuotient(a2)).dot(rv));
-  Eigen::Vector4d first_step;
-  double ssq = 0;
-  const bool certified = damped_tangent_point(x, pv, a2, vsv, vs4v, first_step, ssq);
   // Where the iteration's root is certified, x is within 1.2η of it and the other root beyond 6.8η: the nearer
   // closed-form root is that root (elsewhere Newton from x decides, as before).
-  const bool early = certified && !nearest_tangent_root(x, pv, a2, vsv, vs4v);   // (moved: the certificate's step is stale)
+  if (damped_tangent_point(x, pv, a2, vsv, vs4v)) nearest_tangent_root(x, pv, a2, vsv, vs4v);
   for (int k = 0; k < 8; ++k) {
-    Eigen::Vector4d step;
-    if (k > 0 || !early) {
-      const Eigen::Vector4d e = tangent_residuals<double>(x, pv, a2, vsv, vs4v);
-      ssq = e.squaredNorm();
-      if (ssq < 1e-28) break;
-      step = tangent_jacobian<double>(x, pv, a2, vsv).transpose().inverse() * e;   // (4×4: closed form)
-    } else {
-      if (ssq < 1e-28) break;
-      step = first_step;   // (the certificate's)
-    }
+    const Eigen::Vector4d e = tangent_residuals<double>(x, pv, a2, vsv, vs4v);
+    if (e.squaredNorm() < 1e-28) break;
+    const Eigen::Vector4d step = tangent_jacobian<double>(x, pv, a2, vsv).transpose().inverse() * e;   // (4×4: closed form)
     const Eigen::Vector4d trial = x - step;
-    if (!(tangent_residuals<double>(trial, pv, a2, vsv, vs4v).squaredNorm() < ssq)) break;
+    if (!(tangent_residuals<double>(trial, pv, a2, vsv, vs4v).squaredNorm() < e.squaredNorm())) break;
     x = trial;
   }
   if constexpr (std::is_same_v<S, WrapDual>) {
