@@ -211,14 +211,37 @@ int build_path(const Model& model, const Data& data, const GeometryPath& path, c
   const int passes = wraps < 2 ? 1 : 8;
   double last = std::numeric_limits<double>::infinity();
   const int points = static_cast<int>(path.points.size());
+  // A wrap is a pure function of the nodes it sees, and those change only when another wrap's tangent points do.
+  // So a wrap whose neighbours have not changed since it was last solved keeps its nodes (and, with derivatives,
+  // its Jacobians and arc gradient, which only it writes): the same numbers, without its second solve. This is
+  // what a path with one active wrap among several spends its confirming pass on (an ellipsoid's fan each time).
+  // Stamps: when each wrap's nodes last changed, and when each was last solved (kept for the first 16 wraps).
+  constexpr int kStamped = 16;
+  std::array<int, kStamped> changed_at{}, solved_at{};
+  solved_at.fill(-1);
+  int clock = 0;
+  const auto unchanged_since_solved = [&](int wi) {
+    if (wi >= kStamped || solved_at[static_cast<std::size_t>(wi)] < 0) return false;
+    for (int j = 0; j < wraps; ++j)
+      if (j != wi && (j >= kStamped || changed_at[static_cast<std::size_t>(j)] > solved_at[static_cast<std::size_t>(wi)])) return false;
+    return true;
+  };
 
   for (int pass = 0; pass < passes; ++pass) {
     for (int i = 0; i < wraps; ++i) {
       const int wi = swapped && i < 2 ? 1 - i : i;
       const PathWrap& pw = path.wraps[static_cast<std::size_t>(wi)];
       const WrapObject& wo = model.wrap_objects[static_cast<std::size_t>(pw.wrap_object)];
+      if (pass > 0 && unchanged_since_solved(wi)) continue;   // (the first-pass rule reads codes from pass 0 only)
       if (i < 2) result[static_cast<std::size_t>(i)] = WrapCode::no_wrap;
+      const std::size_t before = nodes.size();
       remove_wrap_nodes(nodes, wi);
+      const bool had_nodes = nodes.size() != before;
+      ++clock;
+      if (wi < kStamped) {
+        solved_at[static_cast<std::size_t>(wi)] = clock;
+        if (had_nodes) changed_at[static_cast<std::size_t>(wi)] = clock;   // a wrap that stays off changes nothing
+      }
       if (!wo.active) continue;
       // The range names path points (1-based, inactive ones included); -1 means the whole path.
       const int first = pw.range_begin < 1 ? 0 : pw.range_begin - 1;
@@ -282,6 +305,7 @@ int build_path(const Model& model, const Data& data, const GeometryPath& path, c
                            nodes[static_cast<std::size_t>(best_after + 1)], q, t1, t2, wi, *columns);
       }
       nodes.insert(nodes.begin() + best_after + 1, {t1, t2});
+      if (wi < kStamped) changed_at[static_cast<std::size_t>(wi)] = clock;
     }
     const double length = path_nodes_length(nodes);
     if (std::abs(length - last) < 0.0005) return pass + 1;
@@ -289,7 +313,9 @@ int build_path(const Model& model, const Data& data, const GeometryPath& path, c
     // OpenSim's first-pass rule: if the first wrap missed and the second started inside its object, swap them.
     if (pass == 0 && wraps > 1 && result[0] == WrapCode::no_wrap && result[1] == WrapCode::inside_radius) {
       swapped = true;
+      const std::size_t before = nodes.size();
       remove_wrap_nodes(nodes, 0);
+      if (nodes.size() != before) changed_at[0] = ++clock;
     }
   }
   return passes;
