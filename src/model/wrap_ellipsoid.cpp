@@ -529,50 +529,52 @@ struct FanGroup {
   return sum;
 }
 
-// The same sum, with Σ ∂unit/∂q in `all` and Σ τ·∂unit/∂q in `toward_r2`. Per sample, with e = u/n,
-// P = (I − eeᵀ)/n and ∂c/∂q = diag(α) − v·∂tᵀ (α = a²/(t+a²), v = a²q/(t+a²)², ∂t/∂q = −G_q/G_t = v/Σgᵢ²/(t+aᵢ²)
-// by the implicit function theorem, g = aq/(t+a²)): ∂e/∂q = P·(∂c/∂q − I) = P·diag(α − 1) − (P·v)·∂tᵀ; a sample
-// whose Newton failed (c at the origin) has ∂c/∂q = 0 (its reciprocals are 0, so α = 0 and v = 0).
+// The same sum, with Σ ∂unit/∂q in `all` and Σ τ·∂unit/∂q in `toward_r2`. Per sample, with e = u/n (u = c − q),
+// α = a²/(t+a²), v = a²q/(t+a²)² and H = Σgᵢ²/(t+aᵢ²) (g = aq/(t+a²)): the implicit function theorem gives
+// ∂t/∂q = −G_q/G_t = v/H, so ∂c/∂q = diag(α) − v·vᵀ/H, and ∂e/∂q = (I − eeᵀ)(∂c/∂q − I)/n. c moves on the surface,
+// whose normal e is, so eᵀ·∂c/∂q = 0 and
+//   ∂e/∂q = (diag(α − 1) + e·eᵀ − v·vᵀ/H) / n,
+// symmetric (it is minus the Hessian of the distance to the surface): six sums instead of nine, no projection.
+// A sample whose Newton failed (c at the origin) has ∂c/∂q = 0: its reciprocals are 0, so α = 0 and v = 0, and
+// the formula gives (eeᵀ − I)/n, its projection exactly.
 [[gnu::target_clones("avx2", "default")]] Vec3 fan_unit_sum_with_jacobians(const Vec3& sv, const Vec3& r1, const Vec3& d,
                                                                           const FanRoots& roots, Mat3& all, Mat3& toward_r2) {
   const double a2[3] = {sv[0] * sv[0], sv[1] * sv[1], sv[2] * sv[2]};
-  D4 acc[3], acc_all[3][3], acc_tau[3][3];
-  for (int i = 0; i < 3; ++i) {
-    acc[i] = splat(0.0);
-    for (int j = 0; j < 3; ++j) acc_all[i][j] = acc_tau[i][j] = splat(0.0);
-  }
+  constexpr int kUpper = 6;   // (0,0) (1,1) (2,2) (0,1) (0,2) (1,2)
+  constexpr int kRow[kUpper] = {0, 1, 2, 0, 0, 1}, kCol[kUpper] = {0, 1, 2, 1, 2, 2};
+  D4 acc[3], acc_all[kUpper], acc_tau[kUpper];
+  for (int i = 0; i < 3; ++i) acc[i] = splat(0.0);
+  for (int m = 0; m < kUpper; ++m) acc_all[m] = acc_tau[m] = splat(0.0);
   for (int k = 0; k < kFanPadded; k += 4) {
     const FanGroup g = fan_group(a2, r1, d, roots, k);
     const D4 tau = load4(&kFanTau[static_cast<std::size_t>(k)]), solved = load4(&roots.solved[static_cast<std::size_t>(k)]);
-    D4 e[3], alpha_1[3], v[3], g2inv = splat(0.0), ev = splat(0.0);
+    D4 e[3], en[3], v[3], vn[3], diag[3], H = splat(0.0);
     for (int i = 0; i < 3; ++i) {
       e[i] = g.u[i] * g.inv_n;
-      alpha_1[i] = a2[i] * g.inv[i] - 1;
+      en[i] = e[i] * g.inv_n;
+      diag[i] = (a2[i] * g.inv[i] - 1) * g.inv_n;
       v[i] = a2[i] * g.q[i] * g.inv[i] * g.inv[i];
       const D4 gi = sv[i] * g.q[i] * g.inv[i];
-      g2inv += gi * gi * g.inv[i];
+      H += gi * gi * g.inv[i];
       acc[i] += e[i];
     }
-    for (int i = 0; i < 3; ++i) ev += e[i] * v[i];
-    const D4 inv_g2inv = 1 / (g2inv + (1 - solved));   // (unsolved: g2inv = 0 and v = 0)
-    D4 pv[3], dt[3];
-    for (int i = 0; i < 3; ++i) pv[i] = (v[i] - e[i] * ev) * g.inv_n, dt[i] = v[i] * inv_g2inv;
-    // ∂e/∂q = diag(scale) − e·(e∘scale)ᵀ − pv·dtᵀ (scale = α − 1 over n): the identity's part only on the diagonal.
-    for (int j = 0; j < 3; ++j) {
-      const D4 scale = g.inv_n * alpha_1[j], es = e[j] * scale;
-      for (int i = 0; i < 3; ++i) {
-        D4 de = -(e[i] * es) - pv[i] * dt[j];
-        if (i == j) de += scale;
-        acc_all[i][j] += de;
-        acc_tau[i][j] += tau * de;
-      }
+    const D4 v_scale = g.inv_n / (H + (1 - solved));   // (unsolved: H = 0 and v = 0)
+    for (int i = 0; i < 3; ++i) vn[i] = v[i] * v_scale;
+    for (int m = 0; m < kUpper; ++m) {
+      const int i = kRow[m], j = kCol[m];
+      D4 de = e[i] * en[j] - v[i] * vn[j];
+      if (i == j) de += diag[i];
+      acc_all[m] += de;
+      acc_tau[m] += tau * de;
     }
   }
   Vec3 sum;
   auto total = [](const D4& x) { return (x[0] + x[1]) + (x[2] + x[3]); };
-  for (int i = 0; i < 3; ++i) {
-    sum[i] = total(acc[i]);
-    for (int j = 0; j < 3; ++j) all(i, j) = total(acc_all[i][j]), toward_r2(i, j) = total(acc_tau[i][j]);
+  for (int i = 0; i < 3; ++i) sum[i] = total(acc[i]);
+  for (int m = 0; m < kUpper; ++m) {
+    const int i = kRow[m], j = kCol[m];
+    all(i, j) = all(j, i) = total(acc_all[m]);
+    toward_r2(i, j) = toward_r2(j, i) = total(acc_tau[m]);
   }
   return sum;
 }
