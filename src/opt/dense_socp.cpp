@@ -57,6 +57,7 @@ DenseSocpWorkspace::DenseSocpWorkspace(const DenseSocpSizes& sz) : sizes_(sz), l
   const int m = m_orthant_max_ + m_cone_;
   o_kind_.setZero(m_orthant_max_), o_index_.setZero(m_orthant_max_);
   o_sign_.setZero(m_orthant_max_), o_h_.setZero(m_orthant_max_);
+  lower_slot_.setConstant(n, -1), upper_slot_.setConstant(n, -1);
   for (Vector* v : {&gdx_, &gdx_total_, &best_z_, &h_, &s_, &z_, &ds_, &dz_, &lambda_, &w_orth_, &w_orth_inv_, &tmp_m1_, &tmp_m2_, &tmp_m3_, &dsa_, &dza_, &x1z_, &x2z_, &rz_, &e3_, &cz_, &rz3_, &x1zs_, &x2zs_})
     v->setZero(m);
   for (Vector* v : {&best_x_, &x_, &x1_, &x2_, &rx_, &dx_, &tmp_n_, &tmp_n2_, &hx_, &e1_, &cx_, &gtz_}) v->setZero(n);
@@ -64,8 +65,8 @@ DenseSocpWorkspace::DenseSocpWorkspace(const DenseSocpSizes& sz) : sizes_(sz), l
   row_w_.setZero(ni), tmp_in_.setZero(ni);
   for (Vector* v : {&rhs_, &sol_}) v->setZero(n + p);
   K_.setZero(n + p, n + p), k_diagonal_.setZero(n + p), aat_.setZero(p, p);
-  d_inv_.setZero(n), tmp_kkt_.setZero(n), wb_rhs_.setZero(n), t_rows_.setZero(ni + m_cone_), S_.setZero(ni + m_cone_, ni + m_cone_);
-  G_dense_.setZero(ni + m_cone_, n), B_.setZero(ni + m_cone_, n);
+  d_inv_.setZero(n), wb_rhs_.setZero(n), t_rows_.setZero(ni + m_cone_), S_.setZero(ni + m_cone_, ni + m_cone_);
+  G_dense_.setZero(ni + m_cone_, n), B_.setZero(ni + m_cone_, n), V_.setZero(ni + m_cone_, n);
   dense_in_.setZero(ni + m_cone_), dense_out_.setZero(ni + m_cone_);
   int row = ni;
   for (int q : sz.cone_dims) {
@@ -224,8 +225,9 @@ struct DenseSocpSolverAccess {
       ++m_o;
     };
     for (int j = 0; j < n; ++j) {
-      if (std::isfinite(P.lb[j])) add(0, j, -1, -P.lb[j]);
-      if (std::isfinite(P.ub[j])) add(0, j, +1, P.ub[j]);
+      w.lower_slot_[j] = w.upper_slot_[j] = -1;
+      if (std::isfinite(P.lb[j])) w.lower_slot_[j] = m_o, add(0, j, -1, -P.lb[j]);
+      if (std::isfinite(P.ub[j])) w.upper_slot_[j] = m_o, add(0, j, +1, P.ub[j]);
     }
     m_b = m_o;
     for (int i = 0; i < ni; ++i) {
@@ -249,42 +251,79 @@ struct DenseSocpSolverAccess {
     degree = m_o + static_cast<int>(w.cones_.size());
   }
 
+  // Row a of a row-major matrix as a column vector (contiguous: Eigen's vectorised kernels, no transposes)
+  Eigen::Map<const Vector> row_of(const DenseSocpWorkspace::RowMatrix& M, Eigen::Index a) const { return {M.data() + a * M.cols(), M.cols()}; }
+
   // The dense rows (A_in's, then the cones'), as plain loops over contiguous rows: at these sizes (a few rows of
-  // n ≈ 25) Eigen's general matrix–vector kernels cost more in dispatch than in arithmetic.
+  // n ≈ 25) Eigen's general matrix–vector kernels cost more in dispatch than in arithmetic. Two rows at a time
+  // (two independent chains of additions), each summed in order (so as a single row's loop would).
   // out_r = G_dense_.row(r) · v
   void dense_mul(const Vector& v, Vector& out) {
     const Eigen::Index rows = w.G_dense_.rows();
     const double* vp = v.data();
-    for (Eigen::Index ri = 0; ri < rows; ++ri) {
+    Eigen::Index ri = 0;
+    for (; ri + 1 < rows; ri += 2) {
+      const double* g0 = w.G_dense_.data() + ri * n;
+      const double* g1 = g0 + n;
+      double a0 = 0, a1 = 0;
+      for (int j = 0; j < n; ++j) a0 += g0[j] * vp[j], a1 += g1[j] * vp[j];
+      out[ri] = a0, out[ri + 1] = a1;
+    }
+    if (ri < rows) {
       const double* g = w.G_dense_.data() + ri * n;
       double acc = 0;
       for (int j = 0; j < n; ++j) acc += g[j] * vp[j];
       out[ri] = acc;
     }
   }
-  // out += G_denseᵀ c
+  // out += G_denseᵀ c, row after row (Eigen's elementwise axpy: vectorised, where the plain loop was not)
   void dense_t_mul_add(const Vector& c, Vector& out) {
     const Eigen::Index rows = w.G_dense_.rows();
-    double* op = out.data();
-    for (Eigen::Index ri = 0; ri < rows; ++ri) {
-      const double* g = w.G_dense_.data() + ri * n;
-      const double a = c[ri];
-      for (int j = 0; j < n; ++j) op[j] += a * g[j];
-    }
+    Eigen::Map<Vector> op(out.data(), n);
+    for (Eigen::Index ri = 0; ri < rows; ++ri) op += c[ri] * Eigen::Map<const Vector>(w.G_dense_.data() + ri * n, n);
   }
-  // out = G v
+  // out = G v, or (scaled) Ĝ v = W⁻¹G v — W⁻¹ applied in the same pass, with the same arithmetic as apply_W
+  template <bool scaled = false>
   void G_mul(const Vector& v, Vector& out) {
     dense_mul(v, w.dense_out_);
-    for (int k = 0; k < m_b; ++k) out[k] = w.o_sign_[k] * v[w.o_index_[k]];
-    for (int k = m_b; k < m_o; ++k) out[k] = w.o_sign_[k] * w.dense_out_[w.o_index_[k]];
+    const double* wi = w.w_orth_inv_.data();
+    for (int k = 0; k < m_b; ++k) {
+      const double a = w.o_sign_[k] * v[w.o_index_[k]];
+      out[k] = scaled ? a * wi[k] : a;
+    }
+    for (int k = m_b; k < m_o; ++k) {
+      const double a = w.o_sign_[k] * w.dense_out_[w.o_index_[k]];
+      out[k] = scaled ? a * wi[k] : a;
+    }
     for (int i = ni, k = m_o; i < w.dense_out_.size(); ++i, ++k) out[k] = w.dense_out_[i];
+    if (scaled)
+      for (std::size_t k = 0; k < w.cones_.size(); ++k) {
+        double* oc = out.data() + w.cone_offset_[k];
+        apply_cone_W(w.cones_[k], oc, oc, true);
+      }
   }
-  // out += Gᵀ u
+  // out += Gᵀ u, or (scaled) out += Ĝᵀ u = Gᵀ W⁻¹ u (W symmetric)
+  template <bool scaled = false>
   void Gt_mul_add(const Vector& u, Vector& out) {
+    const double* wi = w.w_orth_inv_.data();
+    const auto at = [&](int k) { return scaled ? u[k] * wi[k] : u[k]; };
     w.dense_in_.head(ni).setZero();
-    for (int k = 0; k < m_b; ++k) out[w.o_index_[k]] += w.o_sign_[k] * u[k];
-    for (int k = m_b; k < m_o; ++k) w.dense_in_[w.o_index_[k]] += w.o_sign_[k] * u[k];
-    for (int i = ni, k = m_o; i < w.dense_in_.size(); ++i, ++k) w.dense_in_[i] = u[k];
+    // The bounds by variable (a gather: scattering into out[j] twice in a row chained each add to the last store)
+    for (int j = 0; j < n; ++j) {
+      double a = out[j];
+      if (const int k = w.lower_slot_[j]; k >= 0) a -= at(k);
+      if (const int k = w.upper_slot_[j]; k >= 0) a += at(k);
+      out[j] = a;
+    }
+    for (int k = m_b; k < m_o; ++k) w.dense_in_[w.o_index_[k]] += w.o_sign_[k] * at(k);
+    if (scaled) {
+      for (std::size_t k = 0; k < w.cones_.size(); ++k) {
+        const auto& wc = w.cones_[k];
+        apply_cone_W(wc, u.data() + w.cone_offset_[k], w.dense_in_.data() + wc.row, true);
+      }
+    } else {
+      for (int i = ni, k = m_o; i < w.dense_in_.size(); ++i, ++k) w.dense_in_[i] = u[k];
+    }
     dense_t_mul_add(w.dense_in_, out);
   }
 
@@ -451,18 +490,17 @@ struct DenseSocpSolverAccess {
       // M⁻¹ = D⁻¹ − D⁻¹Bᵀ S⁻¹ B D⁻¹, S = I + B D⁻¹ Bᵀ (rows × rows, ≥ I: its Cholesky factor cannot fail
       // for want of definiteness). Only S is factorised; a solve is O(n·rows) instead of O(n²).
       auto D = w.k_diagonal_.head(n);
-      double dmax = 0;
-      for (int j = 0; j < n; ++j) dmax = std::max(dmax, D[j] + w.B_.col(j).squaredNorm());   // M's diagonal
+      w.tmp_n_ = D;   // M's diagonal, D + Σ_rows B_a², for the regularisation's scale
+      for (Eigen::Index a = 0; a < rows; ++a) w.tmp_n_ += row_of(w.B_, a).cwiseAbs2();
       const double eps = std::numeric_limits<double>::epsilon();
-      const double delta = o.regularization + eps * eps * dmax;
-      w.d_inv_ = (D.array() + delta).inverse().matrix();
+      const double delta = o.regularization + eps * eps * w.tmp_n_.maxCoeff();
+      D.array() += delta;   // k_diagonal_ keeps D + δ for the refinement in kkt_solve_in_place
+      w.d_inv_ = D.cwiseInverse();
+      // V_ ← B D⁻¹ (L⁻¹ of it below) and S = I + (B D⁻¹) Bᵀ, row by row (contiguous rows)
+      for (Eigen::Index a = 0; a < rows; ++a) w.V_.row(a) = w.B_.row(a).cwiseProduct(w.d_inv_.transpose());
       auto& S = w.S_;
       for (Eigen::Index a = 0; a < rows; ++a)
-        for (Eigen::Index b = 0; b <= a; ++b) {
-          double acc = a == b ? 1.0 : 0.0;
-          for (int j = 0; j < n; ++j) acc += w.B_(a, j) * w.d_inv_[j] * w.B_(b, j);
-          S(a, b) = S(b, a) = acc;
-        }
+        for (Eigen::Index b = 0; b <= a; ++b) S(a, b) = S(b, a) = (a == b ? 1.0 : 0.0) + row_of(w.V_, a).dot(row_of(w.B_, b));
       // S's Cholesky factor in place (lower triangle; a few rows, plain loops: Eigen's dispatch costs more here).
       bool ok = std::isfinite(w.d_inv_.sum());
       for (Eigen::Index j = 0; j < rows && ok; ++j) {
@@ -478,6 +516,13 @@ struct DenseSocpSolverAccess {
         }
       }
       if (ok) {
+        // V = L⁻¹B D⁻¹ (S = LLᵀ), by forward substitution over B's rows: then every solve of this iteration
+        // is two passes over V (woodbury_solve_in_place) with no triangular solve (a chain of divisions) in it.
+        for (Eigen::Index i = 0; i < rows; ++i) {
+          auto vi = w.V_.row(i);
+          for (Eigen::Index k = 0; k < i; ++k) vi -= S(i, k) * w.V_.row(k);
+          vi *= 1 / S(i, i);
+        }
         w.woodbury_ = true;
         return true;
       }
@@ -550,26 +595,12 @@ struct DenseSocpSolverAccess {
     K.topLeftCorner(n, n).triangularView<Eigen::StrictlyUpper>() = K.topLeftCorner(n, n).transpose();
     return true;
   }
-  // v ← D⁻¹v − D⁻¹Bᵀ S⁻¹ B D⁻¹v
+  // v ← D⁻¹v − D⁻¹Bᵀ S⁻¹ B D⁻¹v = D⁻¹v − Vᵀ(V v), V = L⁻¹B D⁻¹ (factor()): two passes over V's few rows
   void woodbury_solve_in_place(Vector& v) {
+    const Eigen::Index rows = w.V_.rows();
+    for (Eigen::Index a = 0; a < rows; ++a) w.t_rows_[a] = row_of(w.V_, a).dot(v);
     v.array() *= w.d_inv_.array();
-    const Eigen::Index rows = w.B_.rows();
-    for (Eigen::Index a = 0; a < rows; ++a) w.t_rows_[a] = w.B_.row(a).dot(v.transpose());
-    const auto& S = w.S_;   // its Cholesky factor L: t ← L⁻ᵀL⁻¹t
-    double* t = w.t_rows_.data();
-    for (Eigen::Index i = 0; i < rows; ++i) {
-      double a = t[i];
-      for (Eigen::Index k = 0; k < i; ++k) a -= S(i, k) * t[k];
-      t[i] = a / S(i, i);
-    }
-    for (Eigen::Index i = rows - 1; i >= 0; --i) {
-      double a = t[i];
-      for (Eigen::Index k = i + 1; k < rows; ++k) a -= S(k, i) * t[k];
-      t[i] = a / S(i, i);
-    }
-    w.tmp_kkt_.setZero();
-    for (Eigen::Index a = 0; a < rows; ++a) w.tmp_kkt_ += w.t_rows_[a] * w.B_.row(a).transpose();
-    v -= w.d_inv_.cwiseProduct(w.tmp_kkt_);
+    for (Eigen::Index a = 0; a < rows; ++a) v -= w.t_rows_[a] * row_of(w.V_, a);
   }
   // v ← K⁻¹ v with the factorisation of factor().
   void kkt_solve_in_place(Vector& v) {
@@ -579,10 +610,9 @@ struct DenseSocpSolverAccess {
       w.wb_rhs_ = v;
       woodbury_solve_in_place(v);
       const Eigen::Index rows = w.B_.rows();
-      for (Eigen::Index a = 0; a < rows; ++a) w.t_rows_[a] = w.B_.row(a).dot(v.transpose());
-      w.tmp_kkt_.setZero();
-      for (Eigen::Index a = 0; a < rows; ++a) w.tmp_kkt_ += w.t_rows_[a] * w.B_.row(a).transpose();
-      w.wb_rhs_ -= v.cwiseQuotient(w.d_inv_) + w.tmp_kkt_;   // the residual
+      for (Eigen::Index a = 0; a < rows; ++a) w.t_rows_[a] = row_of(w.B_, a).dot(v);
+      w.wb_rhs_ -= w.k_diagonal_.head(n).cwiseProduct(v);   // the residual: minus (D + δ)v, minus BᵀBv
+      for (Eigen::Index a = 0; a < rows; ++a) w.wb_rhs_ -= w.t_rows_[a] * row_of(w.B_, a);
       woodbury_solve_in_place(w.wb_rhs_);
       v += w.wb_rhs_;
       return;
@@ -609,18 +639,16 @@ struct DenseSocpSolverAccess {
   // Ĝ dx − ẑ = W⁻¹r3, so ẑ = Ĝ dx − W⁻¹r3 and [H + ĜᵀĜ, A_eqᵀ; A_eq, 0] [dx; dy] = [r1 + ĜᵀW⁻¹r3; r2]. Never
   // forming W² or W⁻² keeps the digits that a cone near its boundary (W badly conditioned) would cost.
   void reduced_solve(const Vector& r1, const Vector& r2, const Vector& r3_scaled, Vector& dx, Vector& dy, Vector& dz_scaled) {
-    apply_W(r3_scaled, w.tmp_m3_, true);   // W⁻¹ (W⁻¹ r3): Ĝᵀ u = Gᵀ W⁻¹ u
     w.rhs_.head(n) = r1;
     w.gtz_.setZero();
-    Gt_mul_add(w.tmp_m3_, w.gtz_);
+    Gt_mul_add<true>(r3_scaled, w.gtz_);   // Ĝᵀ (W⁻¹ r3)
     w.rhs_.head(n) += w.gtz_;
     if (p > 0) w.rhs_.tail(p) = r2;
     w.sol_ = w.rhs_;
     kkt_solve_in_place(w.sol_);
     dx = w.sol_.head(n);
     if (p > 0) dy = w.sol_.tail(p);
-    G_mul(dx, w.tmp_m3_);
-    apply_W(w.tmp_m3_, w.gdx_, true);   // Ĝ dx, kept for the refinement's residual
+    G_mul<true>(dx, w.gdx_);   // Ĝ dx, kept for the refinement's residual
     dz_scaled.head(m) = w.gdx_.head(m) - r3_scaled.head(m);
   }
 
@@ -639,18 +667,19 @@ struct DenseSocpSolverAccess {
         w.e1_.noalias() -= P.A_eq.transpose() * dy;
         w.e2_.noalias() = r2 - P.A_eq * dx;
       }
-      apply_W(dz_scaled, w.tmp_m3_, true);
       w.gtz_.setZero();
-      Gt_mul_add(w.tmp_m3_, w.gtz_);
+      Gt_mul_add<true>(dz_scaled, w.gtz_);
       w.e1_ -= w.gtz_;
       w.e3_.head(m) = w.rz3_.head(m) - w.gdx_total_.head(m) + dz_scaled.head(m);
       const double err = std::max({w.e1_.cwiseAbs().maxCoeff(), p > 0 ? w.e2_.cwiseAbs().maxCoeff() : 0.0,
                                    m > 0 ? w.e3_.head(m).cwiseAbs().maxCoeff() : 0.0});
       if (!(err > 1e-15 * scale)) break;
       // Woodbury's solve can lose digits (D's entries spanning many decades, at extreme frames) where K's own
-      // factor would not: if one correction did not bring the residual near rounding, K_ is factorised and the
-      // solve redone (for the rest of this iteration).
-      if (it >= 1 && w.woodbury_ && err > 1e-13 * scale) {
+      // factor would not: if two corrections did not bring the residual near rounding, K_ is factorised and the
+      // solve redone (for the rest of this iteration). Two, not one: on the RMR bench's motion one correction
+      // left the residual above 1e-13 in 7 % of the iterations and a second brought every such solve below it;
+      // falling back there instead cost 3 µs of the frame's 35 at the median.
+      if (it >= 2 && w.woodbury_ && err > 1e-13 * scale) {
         if (!factor_dense()) return !(kkt_failed = true);
         return solve_kkt(r1, r2, r3, dx, dy, dz, dz_scaled);
       }

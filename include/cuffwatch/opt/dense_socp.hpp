@@ -138,6 +138,7 @@ class DenseSocpWorkspace {
   // 1 row), index into x or A_in, sign (+1 upper, −1 lower), right-hand side.
   Eigen::VectorXi o_kind_, o_index_;
   Vector o_sign_, o_h_;
+  Eigen::VectorXi lower_slot_, upper_slot_;   // per variable: the orthant entry of its lower / upper bound, or −1
   int m_orthant_ = 0;
 
   Vector h_, s_, z_, ds_, dz_, lambda_, w_orth_, tmp_m1_, tmp_m2_, tmp_m3_, dsa_, dza_, x1z_, x2z_, rz_;
@@ -149,10 +150,10 @@ class DenseSocpWorkspace {
   using RowMatrix = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
   // The dense rows of G, row-major (each row's products are contiguous): A_in's rows, then every cone's
   // G_k = −[e_kᵀ; C_k]. B_: the rows whose Gram matrix BᵀB is their part of H + GᵀW⁻²G (√(row weight) a_i, W⁻¹G_k).
-  RowMatrix G_dense_, B_;
+  RowMatrix G_dense_, B_, V_;   // V_: Woodbury's L⁻¹B D⁻¹ (S = LLᵀ), so that a solve is D⁻¹v − V_ᵀ(V_ v)
   Eigen::MatrixXd K_;       // the regularised reduced KKT matrix (n + num_eq), lower triangle; its Cholesky factor when num_eq = 0
-  Vector k_diagonal_;       // K_'s diagonal before the Cholesky factorisation (for the LDLᵀ fallback)
-  Vector d_inv_, t_rows_, tmp_kkt_, wb_rhs_;   // Woodbury's solve: 1 / (M's diagonal part + regularisation); S⁻¹B D⁻¹v; Bᵀ of it; its refinement
+  Vector k_diagonal_;       // K_'s diagonal before the Cholesky factorisation (for the LDLᵀ fallback); on Woodbury's path D + δ
+  Vector d_inv_, t_rows_, wb_rhs_;   // Woodbury's solve: 1 / (M's diagonal part D + regularisation δ); V_ v or B_ v; its refinement
   Eigen::MatrixXd S_;                 // Woodbury's I + B D⁻¹ Bᵀ (rows of B × rows of B), then its Cholesky factor
   bool woodbury_ = false;   // the factorisation is Woodbury's (factor()); else Cholesky or LDLᵀ of K_
   bool cholesky_ = false;   // K_ holds a Cholesky factor (num_eq = 0 and it succeeded); otherwise ldlt_ is used
