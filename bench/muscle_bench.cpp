@@ -1,6 +1,7 @@
 // Millard muscle hot paths: the 8 rotator-cuff static equilibria live strain solves every 5 ms tick (generic
-// model), and the 22 rigid-tendon force coefficients (A, P) static optimisation and RMR need per frame (scaled
-// model). Path lengths and speeds are computed outside the timed loop. Run: build/bench/muscle_bench
+// model; from OpenSim's cold start and from each muscle's table of starts), and the 22 rigid-tendon force
+// coefficients (A, P) static optimisation and RMR need per frame (scaled model). Path lengths and speeds are
+// computed outside the timed loop. Run: build/bench/muscle_bench
 #include <benchmark/benchmark.h>
 
 #include <map>
@@ -36,7 +37,9 @@ std::vector<Eigen::VectorXd> poses(const Model& m) {
   return out;
 }
 
-void BM_GenericRotatorCuff8StaticEquilibria(benchmark::State& state) {
+// With `table`, each solve starts from the muscle's EquilibriumStarts (as live strain and the maps solve), else
+// from OpenSim's cold start.
+void cuff_equilibria(benchmark::State& state, bool table) {
   const Model& m = shoulder("ThoracoscapularShoulderModel.osim");
   std::vector<MillardMuscle> muscles;
   std::vector<int> index;
@@ -45,6 +48,9 @@ void BM_GenericRotatorCuff8StaticEquilibria(benchmark::State& state) {
     index.push_back(m.muscle_index(n));
     muscles.push_back(MillardMuscle::from(m.muscles[static_cast<std::size_t>(index.back())]));
   }
+  std::vector<EquilibriumStarts> starts(muscles.size());
+  if (table)
+    for (std::size_t i = 0; i < muscles.size(); ++i) starts[i] = EquilibriumStarts(muscles[i]);
   Data d(m);
   std::vector<std::vector<double>> lengths;
   for (const auto& q : poses(m)) {
@@ -59,7 +65,8 @@ void BM_GenericRotatorCuff8StaticEquilibria(benchmark::State& state) {
     const auto& l = lengths[k++ % lengths.size()];
     double total = 0;
     for (std::size_t i = 0; i < muscles.size(); ++i) {
-      const MuscleEquilibrium eq = static_equilibrium(muscles[i], l[i], activation);
+      const MuscleEquilibrium eq =
+          table ? static_equilibrium(muscles[i], starts[i], l[i], activation) : static_equilibrium(muscles[i], l[i], activation);
       total += eq.tendon_strain;
       iterations += static_cast<std::size_t>(eq.iterations);
       ++calls;
@@ -68,8 +75,11 @@ void BM_GenericRotatorCuff8StaticEquilibria(benchmark::State& state) {
   }
   state.counters["newton_iterations_per_solve"] = calls ? static_cast<double>(iterations) / static_cast<double>(calls) : 0;
 }
+void BM_GenericRotatorCuff8StaticEquilibria(benchmark::State& state) { cuff_equilibria(state, false); }
+void BM_GenericRotatorCuff8StaticEquilibriaFromTable(benchmark::State& state) { cuff_equilibria(state, true); }
 // Activation in percent: 1 = the minimum (passive maps), 10 and 50 = active strain.
 BENCHMARK(BM_GenericRotatorCuff8StaticEquilibria)->Arg(1)->Arg(10)->Arg(50)->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_GenericRotatorCuff8StaticEquilibriaFromTable)->Arg(1)->Arg(10)->Arg(50)->Unit(benchmark::kMicrosecond);
 
 void BM_ScaledShoulder22RigidTendonCoefficients(benchmark::State& state) {
   const Model& m = shoulder("right_arm_GH_full_scaled_preservingMass_muscles.osim");

@@ -40,15 +40,63 @@ inline double horner(const std::array<double, 6>& c, double t, double& d) {
   return v;
 }
 
-}  // namespace
+// The same by Estrin's scheme: pairs first, then in t², so the chain of dependent multiply-adds is 3 long instead
+// of 5 (what a Newton iteration over the curves waits on). Equal to Horner's to a few ulps, not bit for bit.
+inline double estrin(const std::array<double, 6>& c, double t, double& d) {
+  const double t2 = t * t;
+  const double a0 = c[0] + c[1] * t, a1 = c[2] + c[3] * t, a2 = c[4] + c[5] * t;
+  const double b0 = c[1] + 2 * c[2] * t, b1 = 3 * c[3] + 4 * c[4] * t, b2 = 5 * c[5];
+  d = b0 + t2 * (b1 + t2 * b2);
+  return a0 + t2 * (a1 + t2 * a2);
+}
 
-// x(u) and dx/du (y(u) and dy/du) from the power form nearer to u.
-inline double SmoothCurve::x_of(const Segment& s, double u, double& dxdu) {
+// x(u) and dx/du (y(u) and dy/du) from the power form nearer to u, by either scheme. (Templates on the segment
+// type, which is SmoothCurve's private own.)
+template <bool kEstrin, class Segment>
+inline double x_at(const Segment& s, double u, double& dxdu) {
+  if constexpr (kEstrin) return u <= 0.5 ? estrin(s.x_at0, u, dxdu) : estrin(s.x_at1, u - 1, dxdu);
   return u <= 0.5 ? horner(s.x_at0, u, dxdu) : horner(s.x_at1, u - 1, dxdu);
 }
-inline double SmoothCurve::y_of(const Segment& s, double u, double& dydu) {
+template <bool kEstrin, class Segment>
+inline double y_at(const Segment& s, double u, double& dydu) {
+  if constexpr (kEstrin) return u <= 0.5 ? estrin(s.y_at0, u, dydu) : estrin(s.y_at1, u - 1, dydu);
   return u <= 0.5 ? horner(s.y_at0, u, dydu) : horner(s.y_at1, u - 1, dydu);
 }
+
+template <bool kEstrin, class Segment>
+double invert(const Segment& s, double x, double guess, double* dxdu) {
+  // x(u) increases on a valid corner: Newton from the guess, kept inside a shrinking bracket (bisection
+  // whenever a step would leave it), to a few ulps of x.
+  constexpr double eps = std::numeric_limits<double>::epsilon();
+  const double tol = 8 * eps * std::max(1.0, std::abs(x));
+  double lo = 0, hi = 1;
+  double u = guess;
+  if (dxdu) *dxdu = std::numeric_limits<double>::quiet_NaN();
+  for (int i = 0; i < 64; ++i) {
+    double d;
+    const double f = x_at<kEstrin>(s, u, d) - x;
+    if (std::abs(f) <= tol) {
+      if (dxdu) *dxdu = d;   // at the u returned: the caller need not evaluate it again
+      break;
+    }
+    (f < 0 ? lo : hi) = u;
+    const double newton = d > 0 ? u - f / d : -1;
+    if (!(newton > lo && newton < hi)) {
+      u = 0.5 * (lo + hi);
+      continue;
+    }
+    // A Newton step this small leaves an error of order its square: take it and stop (saves an evaluation).
+    const bool last = std::abs(newton - u) <= 1e-9;
+    u = newton;
+    if (last) break;
+  }
+  return u;
+}
+
+}  // namespace
+
+inline double SmoothCurve::x_of(const Segment& s, double u, double& dxdu) { return x_at<false>(s, u, dxdu); }
+inline double SmoothCurve::y_of(const Segment& s, double u, double& dydu) { return y_at<false>(s, u, dydu); }
 
 SmoothCurve::SmoothCurve(const std::vector<Knot>& k, double curviness)
     : SmoothCurve(k, std::vector<double>(k.empty() ? 0 : k.size() - 1, curviness)) {}
@@ -105,34 +153,7 @@ double SmoothCurve::guess_u(const Segment& s, double x) {
   return u > 0 ? (u < 1 ? u : 1.0) : 0.0;
 }
 
-double SmoothCurve::solve_u(const Segment& s, double x, double guess, double* dxdu) {
-  // x(u) increases on a valid corner: Newton from the guess, kept inside a shrinking bracket (bisection
-  // whenever a step would leave it), to a few ulps of x.
-  constexpr double eps = std::numeric_limits<double>::epsilon();
-  const double tol = 8 * eps * std::max(1.0, std::abs(x));
-  double lo = 0, hi = 1;
-  double u = guess;
-  if (dxdu) *dxdu = std::numeric_limits<double>::quiet_NaN();
-  for (int i = 0; i < 64; ++i) {
-    double d;
-    const double f = x_of(s, u, d) - x;
-    if (std::abs(f) <= tol) {
-      if (dxdu) *dxdu = d;   // at the u returned: the caller need not evaluate it again
-      break;
-    }
-    (f < 0 ? lo : hi) = u;
-    const double newton = d > 0 ? u - f / d : -1;
-    if (!(newton > lo && newton < hi)) {
-      u = 0.5 * (lo + hi);
-      continue;
-    }
-    // A Newton step this small leaves an error of order its square: take it and stop (saves an evaluation).
-    const bool last = std::abs(newton - u) <= 1e-9;
-    u = newton;
-    if (last) break;
-  }
-  return u;
-}
+double SmoothCurve::solve_u(const Segment& s, double x, double guess, double* dxdu) { return invert<false>(s, x, guess, dxdu); }
 
 double SmoothCurve::value(double x) const {
   if (x < x_min()) return y0_ + slope0_ * (x - x_min());
@@ -156,6 +177,18 @@ double SmoothCurve::value(double x, double& dydx) const {
   const double u = solve_u(s, x, guess_u(s, x), &dxdu);
   if (std::isnan(dxdu)) x_of(s, u, dxdu);
   const double y = y_of(s, u, dydu);
+  dydx = dydu / dxdu;
+  return y;
+}
+
+double SmoothCurve::value_estrin(double x, double& dydx) const {
+  if (x < x_min()) return dydx = slope0_, y0_ + slope0_ * (x - x_min());
+  if (x > x_max()) return dydx = slope1_, y1_ + slope1_ * (x - x_max());
+  const Segment& s = segment(x);
+  double dxdu, dydu;
+  const double u = invert<true>(s, x, guess_u(s, x), &dxdu);
+  if (std::isnan(dxdu)) x_at<true>(s, u, dxdu);
+  const double y = y_at<true>(s, u, dydu);
   dydx = dydu / dxdu;
   return y;
 }

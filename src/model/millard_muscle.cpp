@@ -79,6 +79,9 @@ double angle(const Problem& p, const Trial& t) {
   return t.at_max_pennation ? p.m.maximum_pennation_angle : std::asin(t.sin_phi);
 }
 
+// kEstrin: the curves by SmoothCurve::value_estrin (the table-started solves), else by value (OpenSim's cold start,
+// reproduced as before bit for bit).
+template <bool kEstrin = false>
 Trial evaluate(const Problem& p, double l) {
   const MillardMuscle& m = p.m;
   const double f_iso = m.max_isometric_force, l_opt = m.optimal_fiber_length, l_ts = m.tendon_slack_length, h = m.parallelogram_height;
@@ -99,9 +102,16 @@ Trial evaluate(const Problem& p, double l) {
   const double c = t.cos_phi, s = t.sin_phi;
   t.lt = p.l_mt - l * c;
   double dfal, dfpe, dfse;
-  const double fal = m.active_force_length.value(l / l_opt, dfal);
-  const double fpe = m.fiber_force_length.value(l / l_opt, dfpe);
-  const double fse = m.tendon_force_length.value(t.lt / l_ts, dfse);
+  double fal, fpe, fse;
+  if constexpr (kEstrin) {
+    fal = m.active_force_length.value_estrin(l / l_opt, dfal);
+    fpe = m.fiber_force_length.value_estrin(l / l_opt, dfpe);
+    fse = m.tendon_force_length.value_estrin(t.lt / l_ts, dfse);
+  } else {
+    fal = m.active_force_length.value(l / l_opt, dfal);
+    fpe = m.fiber_force_length.value(l / l_opt, dfpe);
+    fse = m.tendon_force_length.value(t.lt / l_ts, dfse);
+  }
   // Fibre velocity 0: f_V = 1 and no damping force.
   t.fm = f_iso * (p.a * fal + fpe);
   t.ft = f_iso * fse;
@@ -120,10 +130,11 @@ Trial evaluate(const Problem& p, double l) {
 // OpenSim's estimateMuscleFiberState with a static solution from fibre length l_start: Newton on the residual,
 // each step halved until the residual shrinks, the fibre clamped at its minimum length, 200 iterations,
 // 1e-8·F_iso; then polished to rounding.
-MuscleEquilibrium solve(const Problem& p, double l_start) {
+template <bool kEstrin = false>
+MuscleEquilibrium solve(const Problem& p, double l_start, double* last_slope = nullptr) {
   const MillardMuscle& m = p.m;
   const double l_min = m.min_fiber_length, tol = p.tol;
-  Trial t = evaluate(p, std::max(l_start, l_min));
+  Trial t = evaluate<kEstrin>(p, std::max(l_start, l_min));
   int iter = 0;
   while (std::abs(t.err) > tol && iter < 200) {
     const Trial prev = t;
@@ -138,7 +149,7 @@ MuscleEquilibrium solve(const Problem& p, double l_start) {
         l = prev.l - (delta >= 0 ? 1 : -1) * kSqrtEps;
         h = 0;
       }
-      t = evaluate(p, std::max(l, l_min));
+      t = evaluate<kEstrin>(p, std::max(l, l_min));
       if (h <= kSqrtEps) break;
       h *= 0.5;
     } while (std::abs(t.err) >= std::abs(prev.err));
@@ -151,7 +162,7 @@ MuscleEquilibrium solve(const Problem& p, double l_start) {
     // only while the residual shrinks) bring the residual to rounding: same root, strain no longer set by the
     // tolerance.
     for (int k = 0; k < 4 && std::abs(t.err) > 1e-13 * m.max_isometric_force && t.slope != 0; ++k) {
-      const Trial next = evaluate(p, std::max(t.l - t.err / t.slope, l_min));
+      const Trial next = evaluate<kEstrin>(p, std::max(t.l - t.err / t.slope, l_min));
       if (!(std::abs(next.err) < std::abs(t.err))) break;
       t = next;
     }
@@ -159,7 +170,7 @@ MuscleEquilibrium solve(const Problem& p, double l_start) {
   if (t.l <= l_min) {
     // The fibre at its minimum length (converged there, or pushed there by the iteration: OpenSim's
     // Warning_FiberAtLowerBound). The tendon takes the rest of the path; it is slack.
-    if (t.l != l_min) t = evaluate(p, l_min);
+    if (t.l != l_min) t = evaluate<kEstrin>(p, l_min);
     out.at_lower_bound = true;
   } else if (std::abs(t.err) > tol) {
     out.converged = false;   // OpenSim: MuscleCannotEquilibrate
@@ -170,8 +181,11 @@ MuscleEquilibrium solve(const Problem& p, double l_start) {
   out.tendon_strain = t.lt / m.tendon_slack_length - 1;
   out.tendon_force = t.ft;
   out.residual = t.err;
+  if (last_slope) *last_slope = t.slope;
   return out;
 }
+
+double cold_start(const MillardMuscle& m, double l_mt) { return fiber_length_for_tendon(m, l_mt, 1.01 * m.tendon_slack_length); }
 
 }  // namespace
 
@@ -268,7 +282,60 @@ MillardMuscle MillardMuscle::from(const Muscle& mu, Types types) {
 }
 
 MuscleEquilibrium static_equilibrium(const MillardMuscle& m, double l_mt, double activation) {
-  return solve(problem(m, l_mt, activation), fiber_length_for_tendon(m, l_mt, 1.01 * m.tendon_slack_length));
+  return solve(problem(m, l_mt, activation), cold_start(m, l_mt));
+}
+
+namespace {
+// The table: path lengths from where the tendon goes slack at the minimum fibre length (below it every solve ends
+// there) to l_TS + 2.5·l_opt (beyond the shoulder grid's longest cuff paths, ≤ l_TS + 1.9·l_opt), activations from
+// the minimum to 1, evenly. Bilinear starts land within ~2e-4 of the root; finer tables do not save a trial (one
+// Newton step and the polish remain until the start is within ~1e-8).
+constexpr int kStartLengths = 160, kStartActivations = 33;
+constexpr double kStartSpanOptimal = 2.5;
+// The largest strain ambiguity (pp) left by the polish's stopping rule at which a table start is accepted.
+constexpr double kMaxAmbiguityPp = 3e-12;
+}  // namespace
+
+EquilibriumStarts::EquilibriumStarts(const MillardMuscle& m) {
+  l0_ = m.tendon_slack_length + m.min_fiber_length * std::cos(pennation_angle(m, m.min_fiber_length));
+  const double l1 = m.tendon_slack_length + kStartSpanOptimal * m.optimal_fiber_length;
+  a0_ = m.minimum_activation;
+  if (!(l1 > l0_) || !(1 - a0_ > 1e-3)) return;   // no table: every solve starts cold
+  n_l_ = kStartLengths, n_a_ = kStartActivations;
+  const double dl = (l1 - l0_) / (n_l_ - 1), da = (1 - a0_) / (n_a_ - 1);
+  inv_dl_ = 1 / dl, inv_da_ = 1 / da;
+  root_.resize(static_cast<std::size_t>(n_l_) * static_cast<std::size_t>(n_a_));
+  for (int i = 0; i < n_l_; ++i)
+    for (int j = 0; j < n_a_; ++j) {
+      const MuscleEquilibrium eq = static_equilibrium(m, l0_ + dl * i, j + 1 == n_a_ ? 1.0 : a0_ + da * j);
+      root_[static_cast<std::size_t>(i * n_a_ + j)] =
+          eq.converged && !eq.at_lower_bound ? eq.fiber_length : std::numeric_limits<double>::quiet_NaN();
+    }
+}
+
+double EquilibriumStarts::start(double l_mt, double activation) const {
+  const double tl = (l_mt - l0_) * inv_dl_, ta = (activation - a0_) * inv_da_;
+  if (!(tl >= 0 && tl < n_l_ - 1 && ta >= 0)) return std::numeric_limits<double>::quiet_NaN();   // also: no table
+  const int i = static_cast<int>(tl), j = std::min(static_cast<int>(ta), n_a_ - 2);
+  const double fl = tl - i, fa = ta - j;
+  const double* r = &root_[static_cast<std::size_t>(i * n_a_ + j)];
+  // NaN at any of the four nodes makes the start NaN: such cells are solved cold.
+  return (1 - fl) * ((1 - fa) * r[0] + fa * r[1]) + fl * ((1 - fa) * r[n_a_] + fa * r[n_a_ + 1]);
+}
+
+MuscleEquilibrium static_equilibrium(const MillardMuscle& m, const EquilibriumStarts& starts, double l_mt, double activation) {
+  const Problem p = problem(m, l_mt, activation);
+  if (const double l_start = starts.start(l_mt, p.a); !std::isnan(l_start)) {
+    double slope = 0;
+    MuscleEquilibrium eq = solve<true>(p, l_start, &slope);
+    // Kept only where the two starts can differ by no more than the polish's residual floor, and that floor is
+    // worth ≤ 3e-12 pp: converged above the minimum fibre length (the cold start's flags there; checked against
+    // it over 1.28 M equilibria, docs/performance.md "Strain"), at a well-conditioned root.
+    if (eq.converged && !eq.at_lower_bound &&
+        100 * 1e-13 * m.max_isometric_force <= kMaxAmbiguityPp * std::abs(slope) * m.tendon_slack_length)
+      return eq;
+  }
+  return solve(p, cold_start(m, l_mt));
 }
 
 RigidTendonForce rigid_tendon_force(const MillardMuscle& m, double l_mt, double v_mt) {

@@ -15,6 +15,7 @@ LiveStrain::LiveStrain(const model::Model& m, std::span<const Element> elements)
   if (elements_.empty()) throw model::ModelError("live strain: no rotator-cuff element chosen");
   muscle_index_ = model_muscle_indices(m, elements_);
   for (int i : muscle_index_) muscles_.push_back(model::MillardMuscle::from(m.muscles[static_cast<std::size_t>(i)]));
+  for (const auto& mu : muscles_) starts_.emplace_back(mu);
   pe_ = m.coordinate_index("plane_elv"), se_ = m.coordinate_index("shoulder_elv"), ar_ = m.coordinate_index("axial_rot");
   if (pe_ < 0 || se_ < 0 || ar_ < 0)
     throw model::ModelError("model '" + m.name + "' (" + m.source_file +
@@ -31,7 +32,7 @@ void LiveStrain::set_pose(Workspace& ws, const Eigen::Vector3d& theta_rad) const
 }
 
 double LiveStrain::slot_strain(const Workspace& ws, std::size_t slot, double activation, int* unconverged) const {
-  const auto eq = model::static_equilibrium(muscles_[slot], ws.path_length[slot], activation);
+  const auto eq = model::static_equilibrium(muscles_[slot], starts_[slot], ws.path_length[slot], activation);
   if (!eq.converged && unconverged) ++*unconverged;
   // Slack: the fibre at its minimum length cannot shorten further, so the tendon carries no load (stored as 0).
   if (eq.at_lower_bound) return 0.0;

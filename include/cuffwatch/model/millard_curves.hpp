@@ -21,6 +21,10 @@ class SmoothCurve {
   double value(double x) const;
   double derivative(double x) const;
   double value(double x, double& dydx) const;   // both from one inversion of x(u): the equilibrium's inner loop
+  // As value(x, dydx) with the polynomials evaluated by Estrin's scheme instead of Horner's: a shorter chain of
+  // dependent operations (~15 % less time per call in a Newton iteration), the same values to a few ulps but not
+  // bit for bit (static_equilibrium keeps Horner's where it must reproduce OpenSim's cold-start path exactly).
+  double value_estrin(double x, double& dydx) const;
   double x_min() const { return segments_.front().x[0]; }
   double x_max() const { return segments_.back().x[5]; }
   std::vector<double> knots() const;            // x of every knot, ends included: where segments join

@@ -2,6 +2,8 @@
 // equilibrium that strain needs, and the rigid-tendon force, affine in activation, that static optimisation and RMR need.
 #pragma once
 
+#include <vector>
+
 #include "cuffwatch/model/millard_curves.hpp"
 #include "cuffwatch/model/model.hpp"
 
@@ -40,6 +42,33 @@ struct MuscleEquilibrium {
 
 // Static equilibrium at muscle-tendon length l_mt and activation (clamped to [minimum_activation, 1]).
 MuscleEquilibrium static_equilibrium(const MillardMuscle& m, double l_mt, double activation);
+
+// Fibre lengths to start static equilibria from, for a muscle solved many times (live strain, strain maps):
+// OpenSim's own roots (cold start) on a grid of path lengths × activations, built once per muscle (2,720 solves,
+// ~2 ms, 22 KB), interpolated bilinearly. From there the damped Newton needs ~3 trials instead of ~4.4. It is a
+// function of the muscle alone: no state is carried from one solve to the next.
+class EquilibriumStarts {
+ public:
+  EquilibriumStarts() = default;   // no table: every solve starts where OpenSim does
+  explicit EquilibriumStarts(const MillardMuscle& m);
+  // The interpolated root at (l_mt, activation already clamped), or NaN where the solve must start cold (a cell
+  // with a slack-tendon or unconverged node, or l_mt outside the table).
+  double start(double l_mt, double activation) const;
+
+ private:
+  int n_l_ = 0, n_a_ = 0;
+  double l0_ = 0, inv_dl_ = 0, a0_ = 0, inv_da_ = 0;
+  std::vector<double> root_;   // [l index][a index]
+};
+
+// The same equilibrium as static_equilibrium(m, l_mt, activation) — the same root, the same flags, the strain
+// within 3e-12 percentage points — started from `starts`. It falls back to OpenSim's cold start (the result is
+// then bit for bit the other overload's) where the table has no start, where the solve from it does not end
+// converged above the minimum fibre length, and where the root is too ill-conditioned for the two starts to
+// agree that closely (near slack: the polish stops at |residual| ≤ 1e-13·F_iso, which leaves the strain
+// uncertain by 100·1e-13·F_iso/(|d residual/dl|·l_TS) pp; accepted up to 3e-12). `iterations` counts the
+// Newton iterations from the start used (fewer from the table).
+MuscleEquilibrium static_equilibrium(const MillardMuscle& m, const EquilibriumStarts& starts, double l_mt, double activation);
 
 // The muscle with a rigid tendon (OpenSim's ignore_tendon_compliance) at path length l_mt and lengthening speed
 // v_mt: the force along the tendon is a·active + passive, as Millard2012EquilibriumMuscle computes it then —

@@ -61,6 +61,7 @@ class LiveStrain {
   std::vector<Element> elements_;
   std::vector<int> muscle_index_;
   std::vector<model::MillardMuscle> muscles_;
+  std::vector<model::EquilibriumStarts> starts_;   // per slot: where each equilibrium starts (a function of the muscle)
   int pe_ = -1, se_ = -1, ar_ = -1;
 };
 
