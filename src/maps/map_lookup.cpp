@@ -27,21 +27,24 @@ struct AxisPlace {
                  "activation");
 }
 
-// `inv` = 1.0 / a.step_deg, computed once at build (the same double ScalarMap computes per lookup).
-[[gnu::always_inline]] inline AxisPlace place(const common::PoseAxis& a, double inv, double x, bool& clamped) {
-  const double u = (x - a.start_deg) / a.step_deg;
-  const double top = a.count - 1;
-  if (u > 0 && u < top) {
+// The same rule as ScalarMap::sample's place() and the same double u, so the cell, the fraction t and `clamped`
+// agree bit for bit; 1/step and the cell offsets are precomputed at build (MapLookup::Axis). Branches, not
+// selects: the interior one is always predicted, and a select chain lengthens every lookup's path to its address.
+template <class Axis>
+[[gnu::always_inline]] inline AxisPlace place(const Axis& a, double x, bool& clamped) {
+  const double dx = x - a.start;
+  const double u = a.exact_inv ? dx * a.inv : dx / a.step;
+  if (u > 0 && u < a.top) [[likely]] {
     const int i = static_cast<int>(u);
-    return {i, u - i, inv};
+    return {i, u - i, a.inv};
   }
   if (std::isnan(u)) throw_nan_angle();
   if (u <= 0) {
     if (u < 0) clamped = true;
-    return {0, 0.0, u < 0 ? 0.0 : inv};
+    return {0, 0.0, u < 0 ? 0.0 : a.inv};
   }
-  if (u > top) clamped = true;
-  return {a.count - 2, 1.0, u > top ? 0.0 : inv};
+  if (u > a.top) clamped = true;
+  return {a.last_cell, 1.0, u > a.top ? 0.0 : a.inv};
 }
 
 // (1−t)·a + t·b, for a double or a pair of doubles (the two activation levels of a brick, computed at once).
@@ -77,14 +80,6 @@ template <class T, class Load>
   return r;
 }
 
-// Offsets (in floats) of node n and n + 1 along one axis: the brick (n / 2) times the brick stride, plus the
-// node's place inside the brick (n % 2) times its in-brick stride.
-[[gnu::always_inline]] inline void corner_offsets(int n, std::size_t brick_stride, std::size_t in_brick, std::size_t* o) {
-  o[0] = static_cast<std::size_t>(n >> 1) * brick_stride + static_cast<std::size_t>(n & 1) * in_brick;
-  const int m = n + 1;
-  o[1] = static_cast<std::size_t>(m >> 1) * brick_stride + static_cast<std::size_t>(m & 1) * in_brick;
-}
-
 constexpr std::size_t kHugePage = std::size_t{2} << 20;
 
 }  // namespace
@@ -110,15 +105,37 @@ MapLookup::MapLookup(const ScalarMap& map)
   planes_ = L >= 2 ? 2 : 1;
   const std::size_t slabs = L >= 2 ? L - 1 : 1;
   brick_floats_ = 8 * static_cast<std::size_t>(planes_);
-  const std::size_t nb_ar = (grid_.ar.count + 1) / 2, nb_pe = (grid_.pe.count + 1) / 2, nb_se = (grid_.se.count + 1) / 2;
+  // Bricks per axis: pairs of nodes, the last one padded on an odd axis.
+  const common::PoseAxis* pose_axes[3] = {&grid_.ar, &grid_.pe, &grid_.se};
+  std::size_t bricks[3];
+  for (int x = 0; x < 3; ++x) bricks[x] = static_cast<std::size_t>((pose_axes[x]->count + 1) / 2);
   s_bse_ = brick_floats_;
-  s_bpe_ = s_bse_ * nb_se;
-  s_bar_ = s_bpe_ * nb_pe;
-  s_slab_ = s_bar_ * nb_ar;
+  s_bpe_ = s_bse_ * bricks[2];
+  s_bar_ = s_bpe_ * bricks[1];
+  s_slab_ = s_bar_ * bricks[0];
   table_floats_ = s_slab_ * slabs;
   if (L >= 2) level_guess_scale_ = static_cast<double>(L - 1) / (levels_.back() - levels_.front());
-  // Divisions are the lookup's slowest instructions; these are the very doubles ScalarMap::sample divides out.
-  inv_step_[0] = 1.0 / grid_.ar.step_deg, inv_step_[1] = 1.0 / grid_.pe.step_deg, inv_step_[2] = 1.0 / grid_.se.step_deg;
+  // Divisions are the lookup's slowest instructions: 1/step is the very double ScalarMap::sample scales a gradient
+  // by, and when it is exact (step a power of two) x · (1/step) rounds to the same double as x / step.
+  const std::size_t brick_stride[3] = {s_bar_, s_bpe_, s_bse_};
+  const std::size_t in_brick[3] = {4 * static_cast<std::size_t>(planes_), 2 * static_cast<std::size_t>(planes_),
+                                   static_cast<std::size_t>(planes_)};
+  cell_offsets_.reserve(2 * static_cast<std::size_t>(grid_.ar.count + grid_.pe.count + grid_.se.count));
+  for (int x = 0; x < 3; ++x)
+    for (int c = 0; c + 1 < pose_axes[x]->count; ++c)
+      for (int n : {c, c + 1})
+        cell_offsets_.push_back(static_cast<std::size_t>(n >> 1) * brick_stride[x] + static_cast<std::size_t>(n & 1) * in_brick[x]);
+  const std::size_t* next = cell_offsets_.data();
+  for (int x = 0; x < 3; ++x) {
+    const common::PoseAxis& a = *pose_axes[x];
+    Axis& b = axes_[x];
+    b.start = a.start_deg, b.step = a.step_deg, b.inv = 1.0 / a.step_deg, b.top = a.count - 1;
+    int exponent = 0;
+    b.exact_inv = std::frexp(a.step_deg, &exponent) == 0.5;
+    b.last_cell = a.count - 2;
+    b.cell = next;
+    next += 2 * static_cast<std::size_t>(a.count - 1);
+  }
   for (std::size_t l = 0; l + 1 < levels_.size(); ++l) inv_spacing_.push_back(1.0 / (levels_[l + 1] - levels_[l]));
 
   // A table of tens of MB is spread over thousands of 4 KB pages, so random lookups also miss the TLB; 2 MB pages
@@ -146,24 +163,24 @@ MapLookup::MapLookup(const ScalarMap& map)
         }
 }
 
+template <bool TwoLevels>
 [[gnu::always_inline]] inline MapLookup::Place MapLookup::locate(double ar_deg, double pe_deg, double se_deg, double activation) const {
   Place p;
   p.clamped = false;
-  const AxisPlace a = place(grid_.ar, inv_step_[0], ar_deg, p.clamped);
-  const AxisPlace b = place(grid_.pe, inv_step_[1], pe_deg, p.clamped);
-  const AxisPlace c = place(grid_.se, inv_step_[2], se_deg, p.clamped);
+  const AxisPlace a = place(axes_[0], ar_deg, p.clamped);
+  const AxisPlace b = place(axes_[1], pe_deg, p.clamped);
+  const AxisPlace c = place(axes_[2], se_deg, p.clamped);
   p.ti = a.t, p.tj = b.t, p.tk = c.t, p.d_ar = a.d, p.d_pe = b.d, p.d_se = c.d;
-  const std::size_t in = static_cast<std::size_t>(planes_);
-  corner_offsets(a.i, s_bar_, 4 * in, p.o_ar);
-  corner_offsets(b.i, s_bpe_, 2 * in, p.o_pe);
-  corner_offsets(c.i, s_bse_, in, p.o_se);
+  p.o_ar[0] = axes_[0].cell[2 * a.i], p.o_ar[1] = axes_[0].cell[2 * a.i + 1];
+  p.o_pe[0] = axes_[1].cell[2 * b.i], p.o_pe[1] = axes_[1].cell[2 * b.i + 1];
+  p.o_se[0] = axes_[2].cell[2 * c.i], p.o_se[1] = axes_[2].cell[2 * c.i + 1];
   p.w = 0, p.dw = 0, p.two_levels = false;
   std::size_t l = 0;
-  if (is_active()) {
-    if (std::isnan(activation)) throw_no_activation(element_, levels_.size());
+  if (TwoLevels || is_active()) {
+    if (std::isnan(activation)) [[unlikely]] throw_no_activation(element_, levels_.size());
     const std::vector<double>& lv = levels_;
     const std::size_t L = lv.size();
-    if (L == 1) {
+    if (!TwoLevels && L == 1) {
       if (activation != lv[0]) p.clamped = true;
     } else {
       p.two_levels = true;
@@ -173,7 +190,7 @@ MapLookup::MapLookup(const ScalarMap& map)
       } else if (activation >= lv.back()) {
         if (activation > lv.back()) p.clamped = true;
         l = L - 2, p.w = 1, p.dw = activation > lv.back() ? 0.0 : inv_spacing_[l];
-      } else {
+      } else [[likely]] {
         // The l with lv[l] ≤ activation < lv[l + 1] (ScalarMap's upper_bound − 1), found from a guess that is
         // exact or one off on evenly spaced levels: a random activation then costs no mispredicted binary search.
         const double guess = (activation - lv.front()) * level_guess_scale_;
@@ -189,30 +206,33 @@ MapLookup::MapLookup(const ScalarMap& map)
   return p;
 }
 
+template <bool TwoLevels>
 [[gnu::always_inline]] inline MapSample MapLookup::interpolate(const Place& p) const {
-  MapSample s;
-  s.clamped = p.clamped;
-  if (!p.two_levels) {
+  if (!TwoLevels && !p.two_levels) {
     const Tri<double> t = trilinear<double>(p.slab, p.o_ar, p.o_pe, p.o_se, p.ti, p.tj, p.tk,
                                             [](const float* f) { return static_cast<double>(*f); });
-    s.value = t.v;
-    s.gradient = {t.g_ar * p.d_ar, t.g_pe * p.d_pe, t.g_se * p.d_se};
-    return s;
+    return {t.v, {t.g_ar * p.d_ar, t.g_pe * p.d_pe, t.g_se * p.d_se}, 0.0, p.clamped};
   }
   // Both levels at once: a corner's two levels are adjacent floats, widened to one pair of doubles.
   // One 8-byte load and one widening (cvtps2pd) per corner, rather than two scalar conversions and a shuffle.
   const Tri<Pair> t = trilinear<Pair>(p.slab, p.o_ar, p.o_pe, p.o_se, p.ti, p.tj, p.tk, [](const float* f) {
     return static_cast<Pair>(_mm_cvtps_pd(_mm_castpd_ps(_mm_load_sd(reinterpret_cast<const double*>(f)))));
   });
-  s.value = lerp(t.v[0], t.v[1], p.w);
-  s.gradient = {lerp(t.g_ar[0], t.g_ar[1], p.w) * p.d_ar, lerp(t.g_pe[0], t.g_pe[1], p.w) * p.d_pe,
-                lerp(t.g_se[0], t.g_se[1], p.w) * p.d_se};
-  s.d_activation = (t.v[1] - t.v[0]) * p.dw;
-  return s;
+  // The level interpolation two quantities per instruction, lanes (value, d/dAR) then (d/dPE, d/dSE): each
+  // lerp(level l's, level l + 1's, w), then scaled per degree (the value by 1.0, which is exact). The sample is
+  // built once at the end, so no field is stored twice.
+  const Pair lo_a = _mm_unpacklo_pd(t.v, t.g_ar), hi_a = _mm_unpackhi_pd(t.v, t.g_ar);
+  const Pair lo_b = _mm_unpacklo_pd(t.g_pe, t.g_se), hi_b = _mm_unpackhi_pd(t.g_pe, t.g_se);
+  const Pair a = lerp(lo_a, hi_a, p.w) * Pair{1.0, p.d_ar};
+  const Pair b = lerp(lo_b, hi_b, p.w) * Pair{p.d_pe, p.d_se};
+  return {a[0], {a[1], b[0], b[1]}, (t.v[1] - t.v[0]) * p.dw, p.clamped};
 }
 
+// An active map's lookups (two levels per brick) get their own straight path; passive and one-level ones the other.
 MapSample MapLookup::sample(double ar_deg, double pe_deg, double se_deg, double activation) const {
-  return interpolate(locate(ar_deg, pe_deg, se_deg, activation));
+  if (planes_ == 2) [[likely]]
+    return interpolate<true>(locate<true>(ar_deg, pe_deg, se_deg, activation));
+  return interpolate<false>(locate<false>(ar_deg, pe_deg, se_deg, activation));
 }
 
 void MapLookup::sample_many(std::span<const MapQuery> queries, std::span<MapSample> out) const {
@@ -220,6 +240,14 @@ void MapLookup::sample_many(std::span<const MapQuery> queries, std::span<MapSamp
     throw MapError("map lookup: " + std::to_string(queries.size()) + " queries but room for " +
                        std::to_string(out.size()) + " samples",
                    "out");
+  if (planes_ == 2)
+    sample_blocks<true>(queries, out);
+  else
+    sample_blocks<false>(queries, out);
+}
+
+template <bool TwoLevels>
+void MapLookup::sample_blocks(std::span<const MapQuery> queries, std::span<MapSample> out) const {
   // Blocks of queries: locate each and prefetch its 8 corner bricks (both levels share each brick's line), then
   // interpolate them, by which time the first block members' lines are (mostly) in.
   constexpr std::size_t kBlock = 32;
@@ -230,16 +258,16 @@ void MapLookup::sample_many(std::span<const MapQuery> queries, std::span<MapSamp
       const MapQuery& x = queries[first + q];
       Place& p = places[q];
       try {
-        p = locate(x.ar_deg, x.pe_deg, x.se_deg, x.activation);
+        p = locate<TwoLevels>(x.ar_deg, x.pe_deg, x.se_deg, x.activation);
       } catch (const MapError&) {   // keep the promise: every sample before the bad query is written
-        for (std::size_t r = 0; r < q; ++r) out[first + r] = interpolate(places[r]);
+        for (std::size_t r = 0; r < q; ++r) out[first + r] = interpolate<TwoLevels>(places[r]);
         throw;
       }
       for (int i = 0; i < 2; ++i)
         for (int j = 0; j < 2; ++j)
           for (int k = 0; k < 2; ++k) __builtin_prefetch(p.slab + p.o_ar[i] + p.o_pe[j] + p.o_se[k]);
     }
-    for (std::size_t q = 0; q < n; ++q) out[first + q] = interpolate(places[q]);
+    for (std::size_t q = 0; q < n; ++q) out[first + q] = interpolate<TwoLevels>(places[q]);
   }
 }
 

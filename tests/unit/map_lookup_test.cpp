@@ -140,6 +140,31 @@ TEST(MapLookup, StandardGridHundredLevelsRandomQueriesMatchScalarMap) {
         }
 }
 
+// On a map whose values are already float32 the copy rounds nothing, and its interpolation is ScalarMap::sample's
+// operation for operation (a power-of-two step's 1/step multiplies to the very u the division gives): every sample
+// equals ScalarMap's exactly, in the multiply path (the standard grid's 4° steps) and the division one (kOdd's).
+TEST(MapLookup, FloatValuedMapsGiveExactlyScalarMapsSamples) {
+  for (const PoseGrid& grid : {PoseGrid::standard(), kOdd}) {
+    ScalarMap m = random_map(grid, grid == kOdd ? kUneven : default_activation_levels(), 10);
+    for (double& v : m.values) v = static_cast<float>(v);
+    const MapLookup l(m);
+    std::mt19937_64 rng(11);
+    auto range = [](const PoseAxis& a) {
+      return std::uniform_real_distribution<double>(a.start_deg - 2 * a.step_deg, a.last_deg() + 2 * a.step_deg);
+    };
+    auto ar = range(grid.ar), pe = range(grid.pe), se = range(grid.se);
+    std::uniform_real_distribution<double> act(-0.05, 0.55);
+    for (int n = 0; n < 100000; ++n) {
+      const double q[4] = {ar(rng), pe(rng), se(rng), act(rng)};
+      const MapSample want = m.sample(q[0], q[1], q[2], q[3]), got = l.sample(q[0], q[1], q[2], q[3]);
+      ASSERT_EQ(got.value, want.value) << q[0] << " " << q[1] << " " << q[2] << " " << q[3];
+      ASSERT_EQ(got.gradient, want.gradient) << q[0] << " " << q[1] << " " << q[2] << " " << q[3];
+      ASSERT_EQ(got.d_activation, want.d_activation) << q[0] << " " << q[1] << " " << q[2] << " " << q[3];
+      ASSERT_EQ(got.clamped, want.clamped);
+    }
+  }
+}
+
 TEST(MapLookup, TableCostsAboutTheDoubleMapOnTheStandardActiveGrid) {
   // 99 level slabs × 24 × 23 × 18 bricks × 64 B (PE's 45 nodes pad to 46); the double map is 7,776,000 × 8 B.
   const MapLookup active(random_map(PoseGrid::standard(), default_activation_levels(), 6));
@@ -170,6 +195,21 @@ TEST(MapLookup, BatchedLookupEqualsSingleLookups) {
   std::vector<MapQuery> q(3);
   std::vector<MapSample> out(2);
   EXPECT_THROW(l.sample_many(q, out), MapError);
+}
+
+TEST(MapLookup, AMovedLookupAnswersAsBefore) {
+  const ScalarMap m = random_map(kOdd, kUneven, 12);
+  MapLookup first(m);
+  const MapSample before = first.sample(3.3, 1.7, 31.0, 0.07);
+  const MapLookup moved(std::move(first));
+  MapLookup assigned(random_map(kOdd, {}, 13));
+  assigned = MapLookup(m);
+  for (const MapLookup* l : {&moved, static_cast<const MapLookup*>(&assigned)}) {
+    const MapSample after = l->sample(3.3, 1.7, 31.0, 0.07);
+    EXPECT_EQ(after.value, before.value);
+    EXPECT_EQ(after.gradient, before.gradient);
+    EXPECT_EQ(after.d_activation, before.d_activation);
+  }
 }
 
 TEST(MapLookup, BadQueriesAreMapErrorsAsInScalarMap) {

@@ -66,15 +66,33 @@ class MapLookup {
   struct FreeTable {
     void operator()(float* p) const { std::free(p); }
   };
+  // One pose axis as a lookup walks it. u = (x − start) / step is ScalarMap's division; when 1/step is exact (a
+  // power-of-two step, as the standard grid's 4°) (x − start) · inv is the very same double, at a third of the
+  // latency. cell[2c], cell[2c + 1]: the offsets in floats, inside a level slab, of the nodes c and c + 1 as cell c
+  // reads them (their brick's, plus their place in the brick).
+  struct Axis {
+    double start = 0, step = 1, inv = 1, top = 1;   // top = count − 1, as a double
+    bool exact_inv = false;
+    int last_cell = 0;                              // count − 2
+    const std::size_t* cell = nullptr;              // 2 (count − 1) entries in cell_offsets_ (a moved vector
+                                                    // keeps its buffer, so a moved lookup's pointers stay valid)
+  };
 
+  // TwoLevels: the map is active with ≥ 2 levels (planes_ == 2), so the level search and the paired interpolation
+  // are the only path: one straight sequence of instructions for the common lookup.
+  template <bool TwoLevels>
   Place locate(double ar_deg, double pe_deg, double se_deg, double activation) const;
+  template <bool TwoLevels>
   MapSample interpolate(const Place& p) const;
+  template <bool TwoLevels>
+  void sample_blocks(std::span<const MapQuery> queries, std::span<MapSample> out) const;
 
   common::PoseGrid grid_;
   std::vector<double> levels_;
   std::string element_;                   // for error messages
   double level_guess_scale_ = 0;          // (L − 1) / (last − first level): first guess of a level search
-  double inv_step_[3] = {};               // 1 / step_deg of AR, PE, SE
+  Axis axes_[3];                          // AR, PE, SE
+  std::vector<std::size_t> cell_offsets_; // the three axes' cell offsets, one after the other
   std::vector<double> inv_spacing_;       // 1 / (level l+1 − level l)
   int planes_ = 1;                        // levels per brick: 2 on an active map with ≥ 2 levels, else 1
   std::size_t brick_floats_ = 8;          // 8 · planes_
