@@ -45,8 +45,9 @@ Response slice_response(const maps::MapSlice& slice, const SliceQuery& q, const 
 // The Gaussian fit of one slice (`slice`: the stored one, or a patient's scaled copy, of `fit`'s slice at q): its
 // K components on the normalised axes with the axes' scales, the offset, and its RMSE and max error (docs/api.md).
 Response fit_response(const maps::MapFit& fit, const maps::SliceFit& slice, const SliceQuery& q, const SliceLabelsExtra& labels);
-// An active set's fits cover some of its levels (strain::map_set_fit_levels): the fitted level nearest the slice
-// query's (ties to the lower), which `q` then names. Returns fit.at's level index (0 on a passive set).
+// The fit's level nearest the slice query's (ties to the lower), which `q` then names: an active set's fits cover
+// every level (strain::map_set_fit_levels), so this is the slice's own level; a fit of some levels would give the
+// nearest of those. Returns fit.at's level index (0 on a passive set).
 int nearest_fit_level(const maps::MapFit& fit, SliceQuery& q);
 // 409 for a fit that is not stored yet (strain::load_map_set_fit's "fits_pending"): the error with the set's fit
 // progress in error.fits {"status", "percent", "eta_s", …} (null when no job knows the set) and a Retry-After header (the fit's

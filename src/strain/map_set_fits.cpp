@@ -27,10 +27,18 @@ using Clock = std::chrono::steady_clock;
 
 constexpr const char* kFitsListing = "fits.json";
 constexpr const char* kFitsFormat = "cuffwatch.map_set_fits";
-constexpr int kFitsVersion = 1;
+// 2: every level of an active set is fitted (version 1 listed fits of at most 11 levels, which the fitted-level
+// check of load_map_set_fit now refuses): a version 1 listing reads as no fits, so its sets are fitted again.
+constexpr int kFitsVersion = 2;
 constexpr const char* kFitFileSuffix = ".fit.cwmap";
 // A warm fit worse than this against its neighbour's is checked against a greedy fit of the slice (see header).
 constexpr double kWarmWorseFactor = 1.5, kWarmWorseMarginPp = 0.02;
+// The solves of the level chains stop once an iteration improves the cost by less than this (relative): their
+// start is the neighbouring level's optimum, and the rest of the descent creeps along a flat valley of the
+// Gaussians' widths and the offset (62 iterations per solve on average at the set's 1e-8). On the standard active
+// TeresMinor map 1e-5 takes 38, 1.7 × less time for these solves, with the same max and mean RMSE (0.0497 /
+// 0.0234 pp); single slices up to 0.014 pp worse, others up to 0.003 pp better (an earlier stop hands on another start).
+constexpr double kLevelChainFunctionTolerance = 1e-5;
 
 
 // Every listed entry, whether or not its file checks out (the writer keeps them all; readers filter).
@@ -80,29 +88,23 @@ bool file_matches(const fs::path& dir, const MapSetFitEntry& e) {
 
 }  // namespace
 
-std::vector<std::size_t> map_set_fit_levels(const MapSetSpec& spec) {
-  const std::size_t L = spec.activation_levels.size();
+std::vector<std::size_t> fit_anchor_levels(std::size_t level_count) {
+  const std::size_t L = level_count;
   std::vector<std::size_t> out;
-  if (L <= kMaxFittedLevels) {
+  if (L <= kFitAnchorLevels) {
     for (std::size_t l = 0; l < L; ++l) out.push_back(l);
     return out;
   }
-  const std::size_t step = (L - 1 + kMaxFittedLevels - 2) / (kMaxFittedLevels - 1);
+  const std::size_t step = (L - 1 + kFitAnchorLevels - 2) / (kFitAnchorLevels - 1);
   for (std::size_t l = 0; l < L - 1; l += step) out.push_back(l);
   out.push_back(L - 1);
   return out;
 }
 
-maps::ScalarMap map_set_fit_input(const maps::ScalarMap& map, const MapSetSpec& spec) {
-  const auto levels = map_set_fit_levels(spec);
-  if (!spec.is_active() || levels.size() == map.level_count()) return map;
-  std::vector<double> lv;
-  for (std::size_t l : levels) lv.push_back(map.activation_levels[l]);
-  maps::ScalarMap sub(map.grid, std::move(lv), map.info);
-  const std::size_t L = map.level_count(), n = levels.size();
-  for (std::size_t p = 0; p < map.grid.size(); ++p)
-    for (std::size_t q = 0; q < n; ++q) sub.values[p * n + q] = map.values[p * L + levels[q]];
-  return sub;
+std::vector<std::size_t> map_set_fit_levels(const MapSetSpec& spec) {
+  std::vector<std::size_t> out(spec.activation_levels.size());
+  for (std::size_t l = 0; l < out.size(); ++l) out[l] = l;
+  return out;
 }
 
 maps::GaussianFitOptions map_set_fit_options() {
@@ -228,40 +230,85 @@ maps::MapFitRun fit_map_along_ar(const maps::ScalarMap& map, int K, const maps::
     o.progress(p);
   };
   std::atomic<std::size_t> solves{0};
-  // Two chains per level: upwards from AR index 0 and downwards from the last, each starting greedily; every
-  // slice then keeps the better of its two fits. One chain alone can carry a poor start a long way (on the
-  // passive cuff map: max RMSE 0.37 pp against 0.26 with both).
-  std::vector<std::vector<maps::SliceFit>> chains(2 * static_cast<std::size_t>(L), std::vector<maps::SliceFit>(static_cast<std::size_t>(A)));
+  const auto stop = [&] {
+    if (o.cancel && o.cancel->load()) cancelled.store(true);
+    return cancelled.load();
+  };
+  // One solve from a neighbour's converged fit (along AR or along the levels); checked against a greedy fit when
+  // clearly worse than that neighbour's.
+  maps::GaussianFitOptions level_fit = o.fit;
+  level_fit.function_tolerance = std::max(o.fit.function_tolerance, kLevelChainFunctionTolerance);
+  const auto warm_from = [&](const maps::MapSlice& s, const maps::SliceFit& prev, const maps::GaussianFitOptions& fo) {
+    maps::SliceFit warm = maps::refit_slice(s, prev, fo);
+    solves.fetch_add(1);
+    if (warm.rmse_pp > kWarmWorseFactor * prev.rmse_pp + kWarmWorseMarginPp) {
+      maps::SliceFit greedy = maps::fit_slice(s, K, o.fit);
+      if (greedy.rmse_pp < warm.rmse_pp) warm = std::move(greedy);
+    }
+    return warm;
+  };
+  const auto better = [](maps::SliceFit& a, maps::SliceFit& b) -> maps::SliceFit& { return b.rmse_pp < a.rmse_pp ? b : a; };   // a tie: a
+
+  // Phase 1, the anchor levels along AR: two chains per level, upwards from AR index 0 and downwards from the
+  // last, each starting greedily; every slice then keeps the better of its two fits. One chain alone can carry a
+  // poor start a long way (on the passive cuff map: max RMSE 0.37 pp against 0.26 with both).
+  const std::vector<std::size_t> anchors = fit_anchor_levels(static_cast<std::size_t>(L));
+  std::vector<std::vector<maps::SliceFit>> chains(2 * anchors.size(), std::vector<maps::SliceFit>(static_cast<std::size_t>(A)));
   common::run_parallel(chains.size(), run.threads, nullptr, [&](std::size_t t) {
-    const int l = static_cast<int>(t / 2);
+    const int l = static_cast<int>(anchors[t / 2]);
     const bool up = t % 2 == 0;
     std::vector<maps::SliceFit>& out = chains[t];
     for (int step = 0; step < A; ++step) {
-      if (cancelled.load() || (o.cancel && o.cancel->load())) return cancelled.store(true);
+      if (stop()) return;
       const int i = up ? step : A - 1 - step;
       const maps::MapSlice s = slice_at(i, l);
-      if (step == 0) {
-        out[static_cast<std::size_t>(i)] = maps::fit_slice(s, K, o.fit);
-      } else {
-        const maps::SliceFit& prev = out[static_cast<std::size_t>(up ? i - 1 : i + 1)];
-        maps::SliceFit warm = maps::refit_slice(s, prev, o.fit);
-        solves.fetch_add(1);
-        if (warm.rmse_pp > kWarmWorseFactor * prev.rmse_pp + kWarmWorseMarginPp) {
-          maps::SliceFit greedy = maps::fit_slice(s, K, o.fit);
-          if (greedy.rmse_pp < warm.rmse_pp) warm = std::move(greedy);
-        }
-        out[static_cast<std::size_t>(i)] = std::move(warm);
-      }
+      out[static_cast<std::size_t>(i)] =
+          step == 0 ? maps::fit_slice(s, K, o.fit) : warm_from(s, out[static_cast<std::size_t>(up ? i - 1 : i + 1)], o.fit);
       report();
     }
   });
   if (!cancelled.load())
-    for (int l = 0; l < L; ++l)
-      for (int i = 0; i < A; ++i) {
-        maps::SliceFit& a = chains[2 * static_cast<std::size_t>(l)][static_cast<std::size_t>(i)];
-        maps::SliceFit& b = chains[2 * static_cast<std::size_t>(l) + 1][static_cast<std::size_t>(i)];
-        fit.slices[static_cast<std::size_t>(i) * L + l] = std::move(b.rmse_pp < a.rmse_pp ? b : a);   // a tie: the upward one
-      }
+    for (std::size_t a = 0; a < anchors.size(); ++a)
+      for (int i = 0; i < A; ++i)
+        fit.slices[static_cast<std::size_t>(i) * L + anchors[a]] =
+            std::move(better(chains[2 * a][static_cast<std::size_t>(i)], chains[2 * a + 1][static_cast<std::size_t>(i)]));
+  chains.clear();
+
+  // Phase 2, the levels between two anchors along the levels: per AR slice and gap two chains, upwards from the
+  // lower anchor's fit and downwards from the upper one's, one solve per level from the level before (neighbouring
+  // levels differ little; no greedy start at all), stopping at kLevelChainFunctionTolerance; each slice keeps the
+  // better of its two fits (one chain alone: up to 0.015 pp worse on a slice of TeresMinor). Each chain reads
+  // only phase 1's fits and its own, so the result does not depend on the thread count either.
+  struct Gap {
+    int lo, hi;   // consecutive anchor levels, hi − lo > 1
+  };
+  std::vector<Gap> gaps;
+  for (std::size_t a = 0; a + 1 < anchors.size(); ++a)
+    if (anchors[a + 1] - anchors[a] > 1) gaps.push_back({static_cast<int>(anchors[a]), static_cast<int>(anchors[a + 1])});
+  const std::size_t per_gap = 2 * static_cast<std::size_t>(A);   // task t: gap t / per_gap, AR (t / 2) % A, up if t even
+  std::vector<std::vector<maps::SliceFit>> level_chains(cancelled.load() ? 0 : gaps.size() * per_gap);
+  common::run_parallel(level_chains.size(), run.threads, nullptr, [&](std::size_t t) {
+    const Gap g = gaps[t / per_gap];
+    const int i = static_cast<int>((t / 2) % static_cast<std::size_t>(A));
+    const bool up = t % 2 == 0;
+    std::vector<maps::SliceFit>& out = level_chains[t];
+    out.resize(static_cast<std::size_t>(g.hi - g.lo - 1));   // out[q]: level lo + 1 + q (up) or hi − 1 − q (down)
+    for (std::size_t q = 0; q < out.size(); ++q) {
+      if (stop()) return;
+      const int l = up ? g.lo + 1 + static_cast<int>(q) : g.hi - 1 - static_cast<int>(q);
+      out[q] = warm_from(slice_at(i, l), q == 0 ? fit.at(i, up ? g.lo : g.hi) : out[q - 1], level_fit);
+      report();
+    }
+  });
+  if (!cancelled.load())
+    for (std::size_t t = 0; t < level_chains.size(); t += 2) {
+      const Gap g = gaps[t / per_gap];
+      const int i = static_cast<int>((t / 2) % static_cast<std::size_t>(A));
+      const std::size_t m = static_cast<std::size_t>(g.hi - g.lo - 1);
+      for (std::size_t q = 0; q < m; ++q)
+        fit.slices[static_cast<std::size_t>(i) * L + static_cast<std::size_t>(g.lo + 1) + q] =
+            std::move(better(level_chains[t][q], level_chains[t + 1][m - 1 - q]));
+    }
   run.seconds = std::chrono::duration<double>(Clock::now() - start).count();
   run.solves = solves.load();
   if (cancelled.load()) {
@@ -304,7 +351,8 @@ MapSetFitOutcome fit_map_set(const MapSetCache& cache, const std::string& key, c
     if (options.cancel && options.cancel->load()) return out.cancelled = true, out.seconds = elapsed(), out;
     if (options.yield && options.yield()) return out.yielded = true, out.seconds = elapsed(), out;
     const auto map_start = Clock::now();
-    const maps::ScalarMap input = map_set_fit_input(*set.map(name), mf.spec);
+    const std::shared_ptr<const maps::ScalarMap> map = set.map(name);
+    const maps::ScalarMap& input = *map;
     maps::MapFitOptions fo;
     fo.fit = map_set_fit_options();
     fo.threads = options.threads;

@@ -6,6 +6,7 @@
 #include <gtest/gtest.h>
 
 #include <chrono>
+#include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <mutex>
@@ -13,6 +14,7 @@
 
 #include "cuffwatch/common/error.hpp"
 #include "cuffwatch/maps/map_file.hpp"
+#include "cuffwatch/maps/render.hpp"
 #include "cuffwatch/model/model_file.hpp"
 #include "cuffwatch/strain/map_build_jobs.hpp"
 #include "cuffwatch/strain/map_set_fits.hpp"
@@ -246,22 +248,75 @@ TEST(MapSetFits, ADamagedFitFileIsNotAFitAndIsMadeAgain) {
   EXPECT_NO_THROW(load_map_set_fit(cache, mf, "TeresMinor"));
 }
 
-TEST(MapSetFits, FitAlongArIsTheSameOnOneAndTwoThreadsAndMeetsItsLevels) {
+TEST(MapSetFits, AnchorLevelsAreTheOldFittedLevels) {
+  EXPECT_EQ(fit_anchor_levels(5), (std::vector<std::size_t>{0, 1, 2, 3, 4}));
+  EXPECT_EQ(fit_anchor_levels(kFitAnchorLevels).size(), kFitAnchorLevels);
+  EXPECT_EQ(fit_anchor_levels(12), (std::vector<std::size_t>{0, 2, 4, 6, 8, 10, 11}));
+  EXPECT_EQ(fit_anchor_levels(100), (std::vector<std::size_t>{0, 10, 20, 30, 40, 50, 60, 70, 80, 90, 99}));
+  MapSetSpec passive = spec_of({Element::teres_minor}, coarse_grid());
+  EXPECT_TRUE(map_set_fit_levels(passive).empty());
+}
+
+// Every level of an active set has its own stored fit (issue 5: "per AR slice and per activation level ... the
+// fit error per slice stored with it"), and the fit's answer at a level is that level's fit, not a blend of
+// fitted levels around it. 25 levels: 9 anchor levels fitted along AR, two levels between each pair of anchors
+// chained along the levels.
+TEST(MapSetFits, EveryLevelOfAnActiveSetHasItsFitTheSameOnOneAndTwoThreads) {
   TempDir dir;
   MapSetCache cache(dir.path());
   MapSetSpec spec = spec_of({Element::teres_minor}, coarse_grid());
-  spec.activation_levels = {0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95, 1.0};   // 12 > kMaxFittedLevels
-  EXPECT_EQ(map_set_fit_levels(spec), (std::vector<std::size_t>{0, 2, 4, 6, 8, 10, 11}));
+  for (int l = 0; l < 25; ++l) spec.activation_levels.push_back(0.025 * l);
+  const std::size_t L = spec.activation_levels.size();
+  std::vector<std::size_t> every(L);
+  for (std::size_t l = 0; l < L; ++l) every[l] = l;
+  EXPECT_EQ(map_set_fit_levels(spec), every);
+  const std::vector<std::size_t> anchors = fit_anchor_levels(L);
+  ASSERT_EQ(anchors, (std::vector<std::size_t>{0, 3, 6, 9, 12, 15, 18, 21, 24}));
   MapBuildJobs jobs(cache, two_threads());
   const std::string key = map_set_key(spec);
   jobs.start(generic(), spec);
-  ASSERT_EQ(jobs.wait_fits(key, 120s)->fits.status, "ready");
+  ASSERT_EQ(jobs.wait_fits(key, 300s)->fits.status, "ready");
   const MapSetManifest mf = *cache.find(key);
   const maps::MapFit stored = load_map_set_fit(cache, mf, "TeresMinor");
-  EXPECT_EQ(stored.activation_levels, (std::vector<double>{0.0, 0.2, 0.4, 0.6, 0.8, 0.95, 1.0}));
-  const maps::ScalarMap input = map_set_fit_input(*cache.load(key).map("TeresMinor"), spec);
+  const std::shared_ptr<const maps::ScalarMap> map = cache.load(key).map("TeresMinor");
+  EXPECT_EQ(stored.activation_levels, spec.activation_levels);
+  ASSERT_EQ(stored.slices.size(), static_cast<std::size_t>(spec.grid.ar.count) * L);
+
+  // Each slice's stored RMSE is its fit's error over that slice's nodes; the listing's figures are over them all.
+  double max_rmse = 0;
+  for (int i = 0; i < spec.grid.ar.count; ++i)
+    for (std::size_t l = 0; l < L; ++l) {
+      const maps::SliceFit& f = stored.at(i, static_cast<int>(l));
+      const maps::MapSlice s = maps::slice_of(*map, i, static_cast<int>(l));
+      double sum2 = 0;
+      for (int j = 0; j < s.pe_count; ++j)
+        for (int k = 0; k < s.se_count; ++k) sum2 += std::pow(f.value(s.pe_deg(j), s.se_deg(k)) - s.at(j, k), 2);
+      EXPECT_NEAR(f.rmse_pp, std::sqrt(sum2 / static_cast<double>(s.values.size())), 1e-12) << "AR " << i << ", level " << l;
+      EXPECT_EQ(f.g.size(), 3u);
+      max_rmse = std::max(max_rmse, f.rmse_pp);
+      // The fit asked at an AR node and at this level is this slice's fit, on and off the PE/SE nodes.
+      for (const auto& [pe, se] : {std::pair{s.pe_deg(2), s.se_deg(3)}, std::pair{s.pe_deg(4) + 7.0, s.se_deg(5) + 3.0}}) {
+        const maps::FitSample at = stored.evaluate(spec.grid.ar.node(i), pe, se, spec.activation_levels[l]);
+        EXPECT_NEAR(at.value, f.value(pe, se), 1e-9) << "AR " << i << ", level " << l;
+      }
+    }
+  EXPECT_EQ(read_map_set_fits(cache, key).entry("TeresMinor")->max_rmse, max_rmse);
+  EXPECT_EQ(stored.max_rmse_pp(), max_rmse);
+
   maps::MapFitOptions fo;
   fo.fit = map_set_fit_options();
   fo.threads = 1;
-  EXPECT_EQ(fit_map_along_ar(input, kMapSetFitK, fo).fit, stored) << "1 thread vs the job's 2";
+  EXPECT_EQ(fit_map_along_ar(*map, kMapSetFitK, fo).fit, stored) << "1 thread vs the job's 2";
+
+  // The anchor levels get exactly the fit a map of those levels alone gets (the fit sets had before every level
+  // was fitted), so no slice there is worse than it was.
+  std::vector<double> lv;
+  for (std::size_t l : anchors) lv.push_back(spec.activation_levels[l]);
+  maps::ScalarMap sub(map->grid, lv, map->info);
+  for (std::size_t p = 0; p < map->grid.size(); ++p)
+    for (std::size_t q = 0; q < anchors.size(); ++q) sub.values[p * anchors.size() + q] = map->values[p * L + anchors[q]];
+  const maps::MapFit alone = fit_map_along_ar(sub, kMapSetFitK, fo).fit;
+  for (int i = 0; i < spec.grid.ar.count; ++i)
+    for (std::size_t q = 0; q < anchors.size(); ++q)
+      EXPECT_EQ(stored.at(i, static_cast<int>(anchors[q])), alone.at(i, static_cast<int>(q))) << "AR " << i << ", anchor " << q;
 }

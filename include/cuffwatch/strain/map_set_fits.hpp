@@ -24,23 +24,23 @@ namespace cuffwatch::strain {
 // ≤ 0.3 pp per slice on the generic passive cuff map). Not part of the set's key: the maps do not depend on it.
 inline constexpr int kMapSetFitK = maps::kDefaultFitK;
 
-// An active set's fits cover at most this many of its levels: every level when there are at most
-// kMaxFittedLevels, else 0, s, 2s, … and the last, s = ⌈(L − 1) / (kMaxFittedLevels − 1)⌉ (the standard 100:
-// 0, 0.05, …, 0.45 and 0.495). Empty for a passive set.
-inline constexpr std::size_t kMaxFittedLevels = 11;
+// Every level of an active set is fitted: map_set_fit_levels is 0 … L − 1 (empty for a passive set), and a
+// map's fit file holds the map itself with its fit.
 std::vector<std::size_t> map_set_fit_levels(const MapSetSpec& spec);
-// What is fitted for a map of the set, and stored in its fit file: the map itself, or (active, fewer fitted
-// levels) a copy holding only the fitted levels.
-maps::ScalarMap map_set_fit_input(const maps::ScalarMap& map, const MapSetSpec& spec);
+// The levels fit_map_along_ar fits along AR (the others are chained along the levels from them): every level
+// when there are at most kFitAnchorLevels, else 0, s, 2s, … and the last, s = ⌈(L − 1) / (kFitAnchorLevels − 1)⌉
+// (the standard 100: 0, 0.05, …, 0.45 and 0.495 — the levels the sets' fits covered before every level was).
+inline constexpr std::size_t kFitAnchorLevels = 11;
+std::vector<std::size_t> fit_anchor_levels(std::size_t level_count);
 
 // One stored fit as fits.json lists it.
 struct MapSetFitEntry {
   std::string name;          // the map's vocabulary name
-  std::string file;          // "<name>.fit.cwmap" in the set's directory: the fitted map (map_set_fit_input) + fit
+  std::string file;          // "<name>.fit.cwmap" in the set's directory: the map with its fit
   std::uint64_t bytes = 0;   // that file's size
   std::string checksum;      // its trailing BLAKE2b-256, 64 hex digits
   int K = 0;
-  double max_rmse = 0, mean_rmse = 0, max_abs = 0;   // over its AR slices (and fitted levels), pp
+  double max_rmse = 0, mean_rmse = 0, max_abs = 0;   // over its AR slices (and levels), pp
   double seconds = 0;                                // the fit's wall time
 };
 // The fits a set has now: only entries whose file is there with the listed size and checksum.
@@ -54,22 +54,27 @@ struct MapSetFits {
 // <cache>/<key>/fits.json (absent = no fit yet) and the files it lists.
 MapSetFits read_map_set_fits(const MapSetCache& cache, const std::string& key);
 // Writes <name>.fit.cwmap (maps::write_map_file: checksummed, atomic) and then fits.json with the entry added
-// (common::write_file_atomically). maps::MapError when the fit is not of `fitted` (map_set_fit_input of one of
-// the set's maps) or not of kMapSetFitK components.
+// (common::write_file_atomically). maps::MapError when the fit is not of `fitted` (one of the set's maps) or not
+// of kMapSetFitK components.
 MapSetFitEntry store_map_set_fit(const MapSetCache& cache, const MapSetManifest& manifest, const maps::ScalarMap& fitted,
                                  const maps::MapFit& fit, double seconds);
-// The stored fit of one map, read and checked against the manifest (element, grid, model, fitted levels, K).
+// The stored fit of one map, read and checked against the manifest (element, grid, model, levels, K).
 // common::Error (conflict, code "fits_pending") when that map's fit is not stored yet; maps::MapError for a
 // damaged file.
 maps::MapFit load_map_set_fit(const MapSetCache& cache, const MapSetManifest& manifest, std::string_view name);
 
-// The fit of a whole map along AR: per level two chains, one upwards from the first AR slice and one downwards
-// from the last, each fitting its first slice greedily (maps::fit_slice) and every next one from its neighbour's
-// converged fit (maps::refit_slice: slices vary smoothly along AR, so one solve from there replaces the K greedy
-// solves); each slice keeps the better of its two fits. A warm fit clearly worse than its neighbour's (RMSE over
-// 1.5 × its neighbour's + 0.02 pp) is checked against a greedy fit of the slice and the better kept. The chains
-// run in parallel (`threads`); bit-identical whatever the thread count. Cancel: checked before each slice (then
-// `cancelled`, no slices).
+// The fit of a whole map, every AR slice and level, chained from neighbour to neighbour. At the anchor levels
+// (fit_anchor_levels; every level of a map with at most kFitAnchorLevels) along AR: per level two chains, one
+// upwards from the first AR slice and one downwards from the last, each fitting its first slice greedily
+// (maps::fit_slice) and every next one from its neighbour's converged fit (maps::refit_slice: slices vary
+// smoothly along AR, so one solve from there replaces the K greedy solves). Then the levels between two anchors
+// along the levels: per AR slice two chains, one up from the lower anchor's fit and one down from the upper one's,
+// one solve per level from the level before (neighbouring levels differ less than neighbouring AR slices),
+// stopped at a relative cost change of 1e-5 (the options' function tolerance when larger; MapFit::options are the
+// anchors'). Each slice keeps the better of its two fits; a warm fit clearly worse than its neighbour's (RMSE
+// over 1.5 × its neighbour's + 0.02 pp) is checked against a greedy fit of the slice and the better kept. So the
+// anchor levels get exactly the fit a map of those levels alone gets. The chains run in parallel (`threads`); bit-identical
+// whatever the thread count. Cancel: checked before each slice (then `cancelled`, no slices).
 maps::MapFitRun fit_map_along_ar(const maps::ScalarMap& map, int K, const maps::MapFitOptions& options);
 
 // The fitter options of a set's fits: maps::GaussianFitOptions' bounds, with tolerances of 1e-8 (relative cost
