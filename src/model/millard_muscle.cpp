@@ -288,8 +288,9 @@ MuscleEquilibrium static_equilibrium(const MillardMuscle& m, double l_mt, double
 namespace {
 // The table: path lengths from where the tendon goes slack at the minimum fibre length (below it every solve ends
 // there) to l_TS + 2.5·l_opt (beyond the shoulder grid's longest cuff paths, ≤ l_TS + 1.9·l_opt), activations from
-// the minimum to 1, evenly. Bilinear starts land within ~2e-4 of the root; finer tables do not save a trial (one
-// Newton step and the polish remain until the start is within ~1e-8).
+// the minimum to 1, evenly. Bilinear starts land within ~1e-4 of the root (17 activations left ~3.9 trials at low
+// activation, 33 ~3.0); finer tables do not save another trial (one Newton step and the polish remain until the
+// start is within ~1e-8).
 constexpr int kStartLengths = 160, kStartActivations = 33;
 constexpr double kStartSpanOptimal = 2.5;
 // The largest strain ambiguity (pp) left by the polish's stopping rule at which a table start is accepted.

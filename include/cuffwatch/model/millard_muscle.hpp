@@ -44,8 +44,8 @@ struct MuscleEquilibrium {
 MuscleEquilibrium static_equilibrium(const MillardMuscle& m, double l_mt, double activation);
 
 // Fibre lengths to start static equilibria from, for a muscle solved many times (live strain, strain maps):
-// OpenSim's own roots (cold start) on a grid of path lengths × activations, built once per muscle (2,720 solves,
-// ~2 ms, 22 KB), interpolated bilinearly. From there the damped Newton needs ~3 trials instead of ~4.4. It is a
+// OpenSim's own roots (cold start) on a grid of 160 path lengths × 33 activations, built once per muscle (5,280
+// solves, ~4–8 ms, 42 KB), interpolated bilinearly. From there the damped Newton needs ~3 trials instead of ~4.4. It is a
 // function of the muscle alone: no state is carried from one solve to the next.
 class EquilibriumStarts {
  public:
