@@ -8,18 +8,37 @@
 
 namespace cuffwatch::strain {
 
-LiveStrain::LiveStrain(const model::Model& m, std::span<const Element> elements) : model_(m) {
-  // Element order is fixed (not the caller's) so that results and aggregates never depend on how they were asked.
+namespace {
+
+// Element order is fixed (not the caller's) so that results and aggregates never depend on how they were asked.
+std::vector<Element> in_vocabulary_order(std::span<const Element> elements) {
+  std::vector<Element> out;
   for (Element e : all_elements)
-    if (std::find(elements.begin(), elements.end(), e) != elements.end()) elements_.push_back(e);
-  if (elements_.empty()) throw model::ModelError("live strain: no rotator-cuff element chosen");
-  muscle_index_ = model_muscle_indices(m, elements_);
-  for (int i : muscle_index_) muscles_.push_back(model::MillardMuscle::from(m.muscles[static_cast<std::size_t>(i)]));
-  for (const auto& mu : muscles_) starts_.emplace_back(mu);
-  pe_ = m.coordinate_index("plane_elv"), se_ = m.coordinate_index("shoulder_elv"), ar_ = m.coordinate_index("axial_rot");
-  if (pe_ < 0 || se_ < 0 || ar_ < 0)
+    if (std::find(elements.begin(), elements.end(), e) != elements.end()) out.push_back(e);
+  if (out.empty()) throw model::ModelError("live strain: no rotator-cuff element chosen");
+  return out;
+}
+
+void require_gh_coordinates(const model::Model& m) {
+  if (m.coordinate_index("plane_elv") < 0 || m.coordinate_index("shoulder_elv") < 0 || m.coordinate_index("axial_rot") < 0)
     throw model::ModelError("model '" + m.name + "' (" + m.source_file +
                             ") lacks a GlenoHumeral coordinate (plane_elv, shoulder_elv, axial_rot) that strain needs");
+}
+
+}  // namespace
+
+void LiveStrain::check_model(const model::Model& m, std::span<const Element> elements) {
+  for (int i : model_muscle_indices(m, in_vocabulary_order(elements))) (void)model::MillardMuscle::from(m.muscles[static_cast<std::size_t>(i)]);
+  require_gh_coordinates(m);
+}
+
+LiveStrain::LiveStrain(const model::Model& m, std::span<const Element> elements) : model_(m) {
+  elements_ = in_vocabulary_order(elements);
+  muscle_index_ = model_muscle_indices(m, elements_);
+  for (int i : muscle_index_) muscles_.push_back(model::MillardMuscle::from(m.muscles[static_cast<std::size_t>(i)]));
+  require_gh_coordinates(m);
+  for (const auto& mu : muscles_) starts_.emplace_back(mu);
+  pe_ = m.coordinate_index("plane_elv"), se_ = m.coordinate_index("shoulder_elv"), ar_ = m.coordinate_index("axial_rot");
 }
 
 LiveStrain::Workspace::Workspace(const LiveStrain& s) : data(s.model_), q(s.model_.default_coordinates()) {}

@@ -193,7 +193,7 @@ JobStatus MapBuildJobs::start(std::shared_ptr<const model::Model> model, MapSetS
   spec.validate();
   const std::string key = map_set_key(spec);
   if (!model) throw common::invalid_field("model", "map set build: no model given");
-  (void)LiveStrain(*model, spec.elements);   // the model has every element (ModelError naming it), before any job
+  LiveStrain::check_model(*model, spec.elements);   // the model has every element (ModelError naming it), before any job
 
   const auto active_job = [&]() -> std::shared_ptr<Job> {
     const auto it = jobs_.find(key);

@@ -34,6 +34,9 @@ class LiveStrain {
   // ModelError when the model lacks one of `elements`' muscles, the GlenoHumeral coordinates, or a muscle is not
   // a Millard2012EquilibriumMuscle.
   explicit LiveStrain(const model::Model& m, std::span<const Element> elements = all_elements);
+  // The constructor's checks alone (the same ModelError), without building the equilibria's start tables (tens of
+  // milliseconds): for a request that only needs to know the model can serve these elements.
+  static void check_model(const model::Model& m, std::span<const Element> elements = all_elements);
 
   struct Workspace {
     explicit Workspace(const LiveStrain& s);
