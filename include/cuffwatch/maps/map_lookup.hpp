@@ -67,7 +67,7 @@ class MapLookup {
     void operator()(float* p) const { std::free(p); }
   };
   // One pose axis as a lookup walks it. u = (x − start) / step is ScalarMap's division; when 1/step is exact (a
-  // power-of-two step, as the standard grid's 4°) (x − start) · inv is the very same double, at a third of the
+  // power-of-two step, as the standard grid's 4°) (x − start) · inv is the very same double, at a quarter of the
   // latency. cell[2c], cell[2c + 1]: the offsets in floats, inside a level slab, of the nodes c and c + 1 as cell c
   // reads them (their brick's, plus their place in the brick).
   struct Axis {
