@@ -427,12 +427,21 @@ inline D4 splat(double x) { return D4{x, x, x, x}; }
     // At the root every term of G is at most 1, so t ≥ aᵢ|qᵢ| − aᵢ² for each i: a bound > −min a² (q is off the
     // coordinate planes) where G ≥ 0, from which Newton climbs monotonically to the root.
     const D4 lo = max4(max4(sv[0] * abs4(qn[0]) - a2[0], sv[1] * abs4(qn[1]) - a2[1]), sv[2] * abs4(qn[2]) - a2[2]);
-    const D4 guess = known >= 4 ? 4 * h0 - 6 * h1 + 4 * h2 - h3
-                     : known == 3 ? 3 * h0 - 3 * h1 + h2
-                     : known == 2 ? 2 * h0 - h1
-                     : known == 1 ? h0
-                                  : lo;
-    D4 t = guess > lo ? guess : lo;   // (also when the guess is NaN)
+    // Each step waits for the last one's root, so what lies between h0 and the next Newton is the fan's critical
+    // path: once every lane is warm, a branch instead of the warm-up's selects, and only 4·h0 − older after h0.
+    D4 t;
+    if ((known[0] >= 4) & (known[1] >= 4) & (known[2] >= 4) & (known[3] >= 4)) [[likely]] {
+      const D4 older = 6 * h1 - 4 * h2 + h3;
+      const D4 guess = 4 * h0 - older;
+      t = guess > lo ? guess : lo;
+    } else {
+      const D4 guess = known >= 4 ? 4 * h0 - 6 * h1 + 4 * h2 - h3
+                       : known == 3 ? 3 * h0 - 3 * h1 + h2
+                       : known == 2 ? 2 * h0 - h1
+                       : known == 1 ? h0
+                                    : lo;
+      t = guess > lo ? guess : lo;   // (also when the guess is NaN)
+    }
     M4 done = M4{0, 0, 0, 0};
     // All lanes step until every lane's step is small (one more step at the root changes nothing).
     for (int it = 0; it < 60; ++it) {
@@ -441,9 +450,10 @@ inline D4 splat(double x) { return D4{x, x, x, x}; }
       // Aᵢ = aᵢqᵢpᵢ (= gᵢ·P), G·P² = ΣAᵢ² − P² and (−G'/2)·P³ = ΣAᵢ²pᵢ.
       const D4 p0 = s1 * s2, p1 = s0 * s2, p2 = s0 * s1, P = s0 * p0;
       const D4 A0 = sv[0] * qn[0] * p0, A1 = sv[1] * qn[1] * p1, A2 = sv[2] * qn[2] * p2;
-      const D4 GP2 = A0 * A0 + A1 * A1 + A2 * A2 - P * P;
+      // (Summed in pairs: the two halves of G·P² are ready together, one addition sooner.)
+      const D4 GP2 = (A0 * A0 + A1 * A1) + (A2 * A2 - P * P);
       const D4 HP3 = A0 * A0 * p0 + A1 * A1 * p1 + A2 * A2 * p2;
-      const D4 dt = -(GP2 * P) / (2 * HP3);
+      const D4 dt = -(GP2 * (0.5 * P)) / HP3;
       // An overshoot from the right is held at the midpoint between the bound and t (G is convex, so from
       // there on Newton climbs monotonically).
       const D4 next = t - dt, mid = 0.5 * (t + lo);
