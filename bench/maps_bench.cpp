@@ -94,13 +94,20 @@ BENCHMARK(BM_MapSampleActiveTrajectory)->Unit(benchmark::kNanosecond);
 
 // ---- MapLookup (the float32 bricked copy, include/cuffwatch/maps/map_lookup.hpp) on the same queries ----------
 
-// Built once for all MapLookup cases (the 4-D one takes about a second); 62 MB of map + 63 MB of lookup.
+// Built once for all MapLookup cases (the 4-D one takes about a second); 62 MB of map + 63 MB of lookup
+// (+ 236 MB for the overlapped layout's case).
 const ScalarMap& active_map() {
   static const ScalarMap m = smooth_map(default_activation_levels());
   return m;
 }
 const MapLookup& active_lookup() {
   static const MapLookup l(active_map());
+  return l;
+}
+
+// The same map with bricks overlapping along AR and PE (MapLookup::Layout::overlapped: 236 MB, 1.5 lines a lookup).
+const MapLookup& active_lookup_overlapped() {
+  static const MapLookup l(active_map(), MapLookup::Layout::overlapped);
   return l;
 }
 
@@ -129,6 +136,21 @@ void BM_MapLookupActive100Levels(benchmark::State& state) {
   state.counters["allocations"] = static_cast<double>(g_allocations.load() - before);
 }
 BENCHMARK(BM_MapLookupActive100Levels)->Unit(benchmark::kNanosecond);
+
+// BM_MapLookupActive100Levels's queries on the overlapped layout.
+void BM_MapLookupActive100LevelsOverlapped(benchmark::State& state) {
+  const MapLookup& l = active_lookup_overlapped();
+  const Queries q(4096);
+  std::size_t i = 0;
+  const long before = g_allocations.load();
+  for (auto _ : state) {
+    const MapSample s = l.sample(q.ar[i], q.pe[i], q.se[i], q.act[i]);
+    benchmark::DoNotOptimize(s);
+    i = (i + 1) & 4095;
+  }
+  state.counters["allocations"] = static_cast<double>(g_allocations.load() - before);
+}
+BENCHMARK(BM_MapLookupActive100LevelsOverlapped)->Unit(benchmark::kNanosecond);
 
 void BM_MapLookupActiveTrajectory(benchmark::State& state) {
   const MapLookup& l = active_lookup();

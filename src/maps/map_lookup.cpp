@@ -93,8 +93,8 @@ struct MapLookup::Place {
   bool clamped;
 };
 
-MapLookup::MapLookup(const ScalarMap& map)
-    : grid_(map.grid), levels_(map.activation_levels), element_(map.info.element) {
+MapLookup::MapLookup(const ScalarMap& map, Layout layout)
+    : layout_(layout), grid_(map.grid), levels_(map.activation_levels), element_(map.info.element) {
   map.validate("map lookup of " + map.info.element, true);
   for (std::size_t n = 0; n < map.values.size(); ++n)
     if (std::abs(map.values[n]) > static_cast<double>(std::numeric_limits<float>::max()))
@@ -105,10 +105,13 @@ MapLookup::MapLookup(const ScalarMap& map)
   planes_ = L >= 2 ? 2 : 1;
   const std::size_t slabs = L >= 2 ? L - 1 : 1;
   brick_floats_ = 8 * static_cast<std::size_t>(planes_);
-  // Bricks per axis: pairs of nodes, the last one padded on an odd axis.
+  // Bricks per axis: pairs of nodes (the last one padded on an odd axis), or, along an overlapped axis, one brick per
+  // cell (nodes c, c + 1: every node in two bricks), so that a cell never straddles two bricks along that axis.
   const common::PoseAxis* pose_axes[3] = {&grid_.ar, &grid_.pe, &grid_.se};
+  const bool overlapped[3] = {layout == Layout::overlapped, layout == Layout::overlapped, false};
   std::size_t bricks[3];
-  for (int x = 0; x < 3; ++x) bricks[x] = static_cast<std::size_t>((pose_axes[x]->count + 1) / 2);
+  for (int x = 0; x < 3; ++x)
+    bricks[x] = static_cast<std::size_t>(overlapped[x] ? pose_axes[x]->count - 1 : (pose_axes[x]->count + 1) / 2);
   s_bse_ = brick_floats_;
   s_bpe_ = s_bse_ * bricks[2];
   s_bar_ = s_bpe_ * bricks[1];
@@ -122,9 +125,16 @@ MapLookup::MapLookup(const ScalarMap& map)
                                    static_cast<std::size_t>(planes_)};
   cell_offsets_.reserve(2 * static_cast<std::size_t>(grid_.ar.count + grid_.pe.count + grid_.se.count));
   for (int x = 0; x < 3; ++x)
-    for (int c = 0; c + 1 < pose_axes[x]->count; ++c)
-      for (int n : {c, c + 1})
-        cell_offsets_.push_back(static_cast<std::size_t>(n >> 1) * brick_stride[x] + static_cast<std::size_t>(n & 1) * in_brick[x]);
+    for (int c = 0; c + 1 < pose_axes[x]->count; ++c) {
+      if (overlapped[x]) {   // cell c's own brick: node c first in it, c + 1 second
+        cell_offsets_.push_back(static_cast<std::size_t>(c) * brick_stride[x]);
+        cell_offsets_.push_back(static_cast<std::size_t>(c) * brick_stride[x] + in_brick[x]);
+      } else {
+        for (int n : {c, c + 1})
+          cell_offsets_.push_back(static_cast<std::size_t>(n >> 1) * brick_stride[x] +
+                                  static_cast<std::size_t>(n & 1) * in_brick[x]);
+      }
+    }
   const std::size_t* next = cell_offsets_.data();
   for (int x = 0; x < 3; ++x) {
     const common::PoseAxis& a = *pose_axes[x];
@@ -150,16 +160,23 @@ MapLookup::MapLookup(const ScalarMap& map)
   if (huge) ::madvise(raw, bytes, MADV_HUGEPAGE);   // advice only: without huge pages the lookup is just slower
   std::fill(raw, raw + bytes / sizeof(float), 0.0f);   // padding nodes of odd axes are never read, but defined
 
+  // Every brick's nodes; the nodes past an odd axis's last stay 0 (never read).
   const std::size_t n_pe = grid_.pe.count, n_se = grid_.se.count;
+  auto node_of = [&](int x, std::size_t brick, int d) { return static_cast<int>(overlapped[x] ? brick + d : 2 * brick + d); };
   for (std::size_t s = 0; s < slabs; ++s)
-    for (int i = 0; i < grid_.ar.count; ++i)
-      for (int j = 0; j < grid_.pe.count; ++j)
-        for (int k = 0; k < grid_.se.count; ++k) {
-          const std::size_t node = (static_cast<std::size_t>(i) * n_pe + j) * n_se + k;
-          float* brick = raw + s * s_slab_ + (i >> 1) * s_bar_ + (j >> 1) * s_bpe_ + (k >> 1) * s_bse_;
-          const std::size_t at = ((i & 1) * 4 + (j & 1) * 2 + (k & 1)) * planes_;
-          for (int p = 0; p < planes_; ++p)
-            brick[at + p] = static_cast<float>(map.values[node * L + s + p]);
+    for (std::size_t bi = 0; bi < bricks[0]; ++bi)
+      for (std::size_t bj = 0; bj < bricks[1]; ++bj)
+        for (std::size_t bk = 0; bk < bricks[2]; ++bk) {
+          float* brick = raw + s * s_slab_ + bi * s_bar_ + bj * s_bpe_ + bk * s_bse_;
+          for (int di = 0; di < 2; ++di)
+            for (int dj = 0; dj < 2; ++dj)
+              for (int dk = 0; dk < 2; ++dk) {
+                const int i = node_of(0, bi, di), j = node_of(1, bj, dj), k = node_of(2, bk, dk);
+                if (i >= grid_.ar.count || j >= grid_.pe.count || k >= grid_.se.count) continue;
+                const std::size_t node = (static_cast<std::size_t>(i) * n_pe + j) * n_se + k;
+                const std::size_t at = static_cast<std::size_t>(di * 4 + dj * 2 + dk) * planes_;
+                for (int p = 0; p < planes_; ++p) brick[at + p] = static_cast<float>(map.values[node * L + s + p]);
+              }
         }
 }
 

@@ -197,6 +197,41 @@ TEST(MapLookup, BatchedLookupEqualsSingleLookups) {
   EXPECT_THROW(l.sample_many(q, out), MapError);
 }
 
+// The overlapped layout stores the same floats in more bricks and reads each corner from the brick of its cell:
+// every sample, single or batched, equals the compact layout's, on active, passive and one-level maps.
+TEST(MapLookup, OverlappedLayoutGivesTheCompactLayoutsSamples) {
+  const ScalarMap maps[] = {random_map(PoseGrid::standard(), default_activation_levels(), 14), random_map(kOdd, kUneven, 15),
+                            random_map(kOdd, {}, 16), random_map(kOdd, {0.2}, 17)};
+  for (const ScalarMap& m : maps) {
+    const MapLookup compact(m), overlapped(m, MapLookup::Layout::overlapped);
+    EXPECT_EQ(overlapped.layout(), MapLookup::Layout::overlapped);
+    std::mt19937_64 rng(18);
+    auto range = [](const PoseAxis& a) {
+      return std::uniform_real_distribution<double>(a.start_deg - 2 * a.step_deg, a.last_deg() + 2 * a.step_deg);
+    };
+    auto ar = range(m.grid.ar), pe = range(m.grid.pe), se = range(m.grid.se);
+    std::uniform_real_distribution<double> act(-0.05, 0.55);
+    std::vector<MapQuery> q(50000);
+    for (MapQuery& x : q) x = {ar(rng), pe(rng), se(rng), act(rng)};
+    for (int i = 0; i < m.grid.ar.count; ++i)   // every node and face along AR and PE
+      for (int j = 0; j < m.grid.pe.count; ++j) q.push_back({m.grid.ar.node(i), m.grid.pe.node(j), se(rng), act(rng)});
+    std::vector<MapSample> a(q.size()), b(q.size());
+    compact.sample_many(q, a);
+    overlapped.sample_many(q, b);
+    for (std::size_t n = 0; n < q.size(); ++n) {
+      const MapSample one = overlapped.sample(q[n].ar_deg, q[n].pe_deg, q[n].se_deg, q[n].activation);
+      for (const MapSample* got : {static_cast<const MapSample*>(&b[n]), &one}) {
+        ASSERT_EQ(got->value, a[n].value) << n;
+        ASSERT_EQ(got->gradient, a[n].gradient) << n;
+        ASSERT_EQ(got->d_activation, a[n].d_activation) << n;
+        ASSERT_EQ(got->clamped, a[n].clamped) << n;
+      }
+    }
+  }
+  // One brick per AR × PE cell (47 × 44), SE still paired (18), 99 level slabs.
+  EXPECT_EQ(MapLookup(maps[0], MapLookup::Layout::overlapped).table_bytes(), std::size_t{99} * 47 * 44 * 18 * 64);
+}
+
 TEST(MapLookup, AMovedLookupAnswersAsBefore) {
   const ScalarMap m = random_map(kOdd, kUneven, 12);
   MapLookup first(m);

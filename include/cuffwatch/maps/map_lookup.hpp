@@ -40,7 +40,12 @@ class MapLookup {
 
   // Copies and re-lays out `map`; throws MapError if the map does not validate (every value finite) or holds a
   // value beyond float32's range. O(map size), allocates once; a big table asks the kernel for huge pages.
-  explicit MapLookup(const ScalarMap& map);
+  // compact: the layout above, about the double map's bytes. overlapped: the bricks also overlap along AR and PE
+  // (one brick per AR × PE cell, a node stored in up to four), so a cell straddles bricks only along SE: 1.5 lines
+  // per random lookup instead of 3.4, at 3.7× the bytes (236 MB for the standard grid × 100 levels; docs/maps.md).
+  // The very same samples either way.
+  enum class Layout { compact, overlapped };
+  explicit MapLookup(const ScalarMap& map, Layout layout = Layout::compact);
   MapLookup(MapLookup&&) noexcept = default;
   MapLookup& operator=(MapLookup&&) noexcept = default;
   MapLookup(const MapLookup&) = delete;   // tens of MB: copy the ScalarMap and build again, deliberately
@@ -58,6 +63,7 @@ class MapLookup {
   const common::PoseGrid& grid() const { return grid_; }
   const std::vector<double>& activation_levels() const { return levels_; }
   bool is_active() const { return !levels_.empty(); }
+  Layout layout() const { return layout_; }
   // Bytes of the lookup table (the copy's whole cost beyond a few hundred bytes of axes and levels).
   std::size_t table_bytes() const { return table_floats_ * sizeof(float); }
 
@@ -87,6 +93,7 @@ class MapLookup {
   template <bool TwoLevels>
   void sample_blocks(std::span<const MapQuery> queries, std::span<MapSample> out) const;
 
+  Layout layout_;
   common::PoseGrid grid_;
   std::vector<double> levels_;
   std::string element_;                   // for error messages
