@@ -123,8 +123,8 @@ void BM_MapLookupPassive(benchmark::State& state) {
 }
 BENCHMARK(BM_MapLookupPassive)->Unit(benchmark::kNanosecond);
 
-void BM_MapLookupActive100Levels(benchmark::State& state) {
-  const MapLookup& l = active_lookup();
+// Single random 4-D lookups, one at a time, cycling over 4096 queries.
+void random_active_lookups(benchmark::State& state, const MapLookup& l) {
   const Queries q(4096);
   std::size_t i = 0;
   const long before = g_allocations.load();
@@ -135,21 +135,12 @@ void BM_MapLookupActive100Levels(benchmark::State& state) {
   }
   state.counters["allocations"] = static_cast<double>(g_allocations.load() - before);
 }
+
+void BM_MapLookupActive100Levels(benchmark::State& state) { random_active_lookups(state, active_lookup()); }
 BENCHMARK(BM_MapLookupActive100Levels)->Unit(benchmark::kNanosecond);
 
 // BM_MapLookupActive100Levels's queries on the overlapped layout.
-void BM_MapLookupActive100LevelsOverlapped(benchmark::State& state) {
-  const MapLookup& l = active_lookup_overlapped();
-  const Queries q(4096);
-  std::size_t i = 0;
-  const long before = g_allocations.load();
-  for (auto _ : state) {
-    const MapSample s = l.sample(q.ar[i], q.pe[i], q.se[i], q.act[i]);
-    benchmark::DoNotOptimize(s);
-    i = (i + 1) & 4095;
-  }
-  state.counters["allocations"] = static_cast<double>(g_allocations.load() - before);
-}
+void BM_MapLookupActive100LevelsOverlapped(benchmark::State& state) { random_active_lookups(state, active_lookup_overlapped()); }
 BENCHMARK(BM_MapLookupActive100LevelsOverlapped)->Unit(benchmark::kNanosecond);
 
 void BM_MapLookupActiveTrajectory(benchmark::State& state) {
