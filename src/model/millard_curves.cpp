@@ -169,29 +169,21 @@ double SmoothCurve::derivative(double x) const {
   return dydx;
 }
 
-double SmoothCurve::value(double x, double& dydx) const {
+template <bool kEstrin>
+double SmoothCurve::evaluate(double x, double& dydx) const {
   if (x < x_min()) return dydx = slope0_, y0_ + slope0_ * (x - x_min());
   if (x > x_max()) return dydx = slope1_, y1_ + slope1_ * (x - x_max());
   const Segment& s = segment(x);
   double dxdu, dydu;
-  const double u = solve_u(s, x, guess_u(s, x), &dxdu);
-  if (std::isnan(dxdu)) x_of(s, u, dxdu);
-  const double y = y_of(s, u, dydu);
+  const double u = invert<kEstrin>(s, x, guess_u(s, x), &dxdu);
+  if (std::isnan(dxdu)) x_at<kEstrin>(s, u, dxdu);
+  const double y = y_at<kEstrin>(s, u, dydu);
   dydx = dydu / dxdu;
   return y;
 }
 
-double SmoothCurve::value_estrin(double x, double& dydx) const {
-  if (x < x_min()) return dydx = slope0_, y0_ + slope0_ * (x - x_min());
-  if (x > x_max()) return dydx = slope1_, y1_ + slope1_ * (x - x_max());
-  const Segment& s = segment(x);
-  double dxdu, dydu;
-  const double u = invert<true>(s, x, guess_u(s, x), &dxdu);
-  if (std::isnan(dxdu)) x_at<true>(s, u, dxdu);
-  const double y = y_at<true>(s, u, dydu);
-  dydx = dydu / dxdu;
-  return y;
-}
+double SmoothCurve::value(double x, double& dydx) const { return evaluate<false>(x, dydx); }
+double SmoothCurve::value_estrin(double x, double& dydx) const { return evaluate<true>(x, dydx); }
 
 SmoothCurve active_force_length_curve(const ActiveForceLengthParams& p) {
   const double x0 = p.min_norm_active_fiber_length, x1 = p.transition_norm_fiber_length, x2 = 1.0,

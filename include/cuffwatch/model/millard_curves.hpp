@@ -45,6 +45,8 @@ class SmoothCurve {
     std::array<double, kGuesses + 1> dudx_at;    // du/dx there
   };
   const Segment& segment(double x) const;
+  template <bool kEstrin>
+  double evaluate(double x, double& dydx) const;   // value (Horner) or value_estrin
   static double solve_u(const Segment& s, double x, double guess, double* dxdu);   // dx/du at the answer, or NaN
   static double guess_u(const Segment& s, double x);
   static double x_of(const Segment& s, double u, double& dxdu);
