@@ -54,17 +54,56 @@ Transform joint_transform(const Model&, const Joint& j, const Eigen::VectorXd& q
   return x;
 }
 
+namespace {
+
+void place_joint(const Model& model, Data& data, const Eigen::VectorXd& q, std::size_t i) {
+  const auto& j = model.joints[i];
+  data.joint_parent_frame[i] = data.body_pose[j.parent_body] * j.parent_offset;
+  data.joint_motion[i] = joint_transform(model, j, q);
+  const Transform ground_m = data.joint_parent_frame[i] * data.joint_motion[i];
+  data.joint_frame_inverse[i] = ground_m.inverse();
+  data.body_pose[j.child_body] = ground_m * j.child_offset.inverse();
+}
+
+bool drives(const Joint& j, std::span<const int> coordinates) {
+  auto in = [&](int c) { return c >= 0 && std::find(coordinates.begin(), coordinates.end(), c) != coordinates.end(); };
+  if (std::any_of(j.coordinates.begin(), j.coordinates.end(), in)) return true;
+  // A transform axis may be a function of a coordinate another joint owns.
+  for (const auto* axes : {&j.rotations, &j.translations})
+    for (const auto& a : *axes)
+      if (in(a.coordinate)) return true;
+  return false;
+}
+
+}  // namespace
+
+std::vector<int> joints_to_update(const Model& model, std::span<const int> coordinates, std::span<const int> bodies) {
+  const std::size_t n = model.joints.size();
+  std::vector<char> moved(n, 0), read(n, 0);
+  for (std::size_t i = 0; i < n; ++i) {   // parents come first, so a joint's parent joint is already decided
+    const auto& j = model.joints[i];
+    const int above = model.bodies[static_cast<std::size_t>(j.parent_body)].parent_joint;
+    moved[i] = drives(j, coordinates) || (above >= 0 && moved[static_cast<std::size_t>(above)]);
+  }
+  for (int b : bodies)
+    for (int ji = model.bodies.at(static_cast<std::size_t>(b)).parent_joint; ji >= 0;
+         ji = model.bodies[static_cast<std::size_t>(model.joints[static_cast<std::size_t>(ji)].parent_body)].parent_joint)
+      read[static_cast<std::size_t>(ji)] = 1;
+  std::vector<int> out;
+  for (std::size_t i = 0; i < n; ++i)
+    if (moved[i] && read[i]) out.push_back(static_cast<int>(i));
+  return out;
+}
+
 void forward_kinematics(const Model& model, Data& data, const Eigen::VectorXd& q) {
   ++data.kinematics_stamp;   // the point-Jacobian maps of the previous pose are stale
   data.body_pose[0] = Transform::Identity();
-  for (std::size_t i = 0; i < model.joints.size(); ++i) {
-    const auto& j = model.joints[i];
-    data.joint_parent_frame[i] = data.body_pose[j.parent_body] * j.parent_offset;
-    data.joint_motion[i] = joint_transform(model, j, q);
-    const Transform ground_m = data.joint_parent_frame[i] * data.joint_motion[i];
-    data.joint_frame_inverse[i] = ground_m.inverse();
-    data.body_pose[j.child_body] = ground_m * j.child_offset.inverse();
-  }
+  for (std::size_t i = 0; i < model.joints.size(); ++i) place_joint(model, data, q, i);
+}
+
+void update_kinematics(const Model& model, Data& data, const Eigen::VectorXd& q, std::span<const int> joints) {
+  ++data.kinematics_stamp;
+  for (int i : joints) place_joint(model, data, q, static_cast<std::size_t>(i));
 }
 
 namespace {

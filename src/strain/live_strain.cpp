@@ -39,13 +39,25 @@ LiveStrain::LiveStrain(const model::Model& m, std::span<const Element> elements)
   require_gh_coordinates(m);
   for (const auto& mu : muscles_) starts_.emplace_back(mu);
   pe_ = m.coordinate_index("plane_elv"), se_ = m.coordinate_index("shoulder_elv"), ar_ = m.coordinate_index("axial_rot");
+  // Only the glenohumeral coordinates move, and only the paths' bodies are read: per pose the kinematics redo the
+  // joints between those (the humerus's), not the girdle's, which hold their default pose (an eighth of the tick).
+  std::vector<int> bodies;
+  for (int i : muscle_index_) {
+    const auto& path = m.muscles[static_cast<std::size_t>(i)].path;
+    for (const auto& p : path.points) bodies.push_back(p.body);
+    for (const auto& w : path.wraps) bodies.push_back(m.wrap_objects.at(static_cast<std::size_t>(w.wrap_object)).body);
+  }
+  const int gh[] = {pe_, se_, ar_};
+  pose_joints_ = model::joints_to_update(m, gh, bodies);
 }
 
-LiveStrain::Workspace::Workspace(const LiveStrain& s) : data(s.model_), q(s.model_.default_coordinates()) {}
+LiveStrain::Workspace::Workspace(const LiveStrain& s) : data(s.model_), q(s.model_.default_coordinates()) {
+  model::forward_kinematics(s.model_, data, q);   // the girdle's poses, which set_pose leaves as they are
+}
 
 void LiveStrain::set_pose(Workspace& ws, const Eigen::Vector3d& theta_rad) const {
   ws.q[pe_] = theta_rad[0], ws.q[se_] = theta_rad[1], ws.q[ar_] = theta_rad[2];
-  model::forward_kinematics(model_, ws.data, ws.q);
+  model::update_kinematics(model_, ws.data, ws.q, pose_joints_);
   for (std::size_t s = 0; s < elements_.size(); ++s)
     ws.path_length[s] = model::path_length(model_, ws.data, model_.muscles[static_cast<std::size_t>(muscle_index_[s])].path, ws.q);
 }

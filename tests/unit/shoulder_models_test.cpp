@@ -140,3 +140,44 @@ TEST(ShoulderModels, PointDerivativesThroughScapulothoracicAndCustomJoints) {
   EXPECT_GE(checked, 3 * 17);
   EXPECT_LT(worst, 1e-6);
 }
+
+// Live strain moves only the glenohumeral coordinates and reads the scapula and humerus: the partial kinematics it
+// runs per pose (update_kinematics of joints_to_update) recompute the glenohumeral joint alone — not the girdle,
+// not the forearm — and put those bodies, and every rotator-cuff path length, exactly where the full
+// forward kinematics put them, bit for bit, pose after pose.
+TEST(ShoulderModels, PartialKinematicsEqualTheFullOnesBitForBit) {
+  const Model m = read_osim_file(kModels + "ThoracoscapularShoulderModel.osim");
+  const int gh[] = {m.coordinate_index("plane_elv"), m.coordinate_index("shoulder_elv"), m.coordinate_index("axial_rot")};
+  const int scapula = m.body_index("scapula"), humerus = m.body_index("humerus");
+  const int read[] = {scapula, humerus};
+  const auto joints = joints_to_update(m, gh, read);
+  ASSERT_EQ(joints.size(), 1u);
+  EXPECT_EQ(joints[0], m.bodies[static_cast<std::size_t>(humerus)].parent_joint);
+  // Reading a forearm body adds the joints below the humerus on its way, still none of the girdle's.
+  const int forearm[] = {m.body_index("radius")};
+  ASSERT_GE(forearm[0], 0);
+  const auto with_forearm = joints_to_update(m, gh, forearm);
+  EXPECT_GT(with_forearm.size(), 1u);
+  EXPECT_EQ(with_forearm.front(), joints[0]);
+  // Nothing moves what no chosen coordinate drives.
+  EXPECT_TRUE(joints_to_update(m, std::span<const int>(), read).empty());
+
+  Data partial(m), full(m);
+  Eigen::VectorXd q = m.default_coordinates();
+  forward_kinematics(m, partial, q);
+  int compared = 0;
+  for (double pe : {-20.0, 30.0, 95.0})
+    for (double se : {10.0, 70.0, 135.0})
+      for (double ar : {-80.0, 0.0, 60.0}) {
+        q[gh[0]] = pe * kDeg, q[gh[1]] = se * kDeg, q[gh[2]] = ar * kDeg;
+        update_kinematics(m, partial, q, joints);
+        forward_kinematics(m, full, q);
+        for (int b : read) EXPECT_TRUE(partial.body_pose[b].matrix() == full.body_pose[b].matrix()) << m.bodies[b].name;
+        for (const char* name : kCuff) {
+          const auto& path = m.muscles[static_cast<std::size_t>(m.muscle_index(name))].path;
+          EXPECT_EQ(path_length(m, partial, path, q), path_length(m, full, path, q)) << name << " at " << pe << "/" << se << "/" << ar;
+          ++compared;
+        }
+      }
+  EXPECT_EQ(compared, 27 * 8);
+}

@@ -2,6 +2,9 @@
 // through its active points and over its wrap surfaces, its length and the exact derivative of that length.
 #pragma once
 
+#include <span>
+#include <vector>
+
 #include <Eigen/Core>
 
 #include "cuffwatch/model/model.hpp"
@@ -10,6 +13,16 @@ namespace cuffwatch::model {
 
 // Body poses for coordinates q (radians/metres, one entry per model coordinate).
 void forward_kinematics(const Model& model, Data& data, const Eigen::VectorXd& q);
+
+// A partial forward kinematics, for callers that move a few coordinates and read a few bodies (live strain moves
+// the glenohumeral ones and reads the scapula and humerus): the joints to recompute when only `coordinates`
+// change and only the poses of `bodies` are read — the joints on the way from ground to those bodies at or below
+// a joint any of the coordinates drives — in model order.
+std::vector<int> joints_to_update(const Model& model, std::span<const int> coordinates, std::span<const int> bodies);
+// forward_kinematics of `joints` alone (from joints_to_update). `data` must hold forward_kinematics of coordinates
+// that differ from q only in those joints_to_update was given; afterwards the bodies it was given, and every body
+// above them, are at q (bit for bit as forward_kinematics(q) puts them), the others are left as they were.
+void update_kinematics(const Model& model, Data& data, const Eigen::VectorXd& q, std::span<const int> joints);
 
 // The joint's mobilizer transform F ← M for coordinates q.
 Transform joint_transform(const Model& model, const Joint& joint, const Eigen::VectorXd& q);

@@ -40,7 +40,7 @@ class LiveStrain {
 
   struct Workspace {
     explicit Workspace(const LiveStrain& s);
-    model::Data data;
+    model::Data data;                                  // poses of the bodies the elements' paths use (others stale)
     Eigen::VectorXd q;                                 // all coordinates: girdle at default, GH set per pose
     std::array<double, element_count> path_length{};   // per element slot (set_pose), metres
   };
@@ -66,6 +66,7 @@ class LiveStrain {
   std::vector<model::MillardMuscle> muscles_;
   std::vector<model::EquilibriumStarts> starts_;   // per slot: where each equilibrium starts (a function of the muscle)
   int pe_ = -1, se_ = -1, ar_ = -1;
+  std::vector<int> pose_joints_;   // the joints set_pose recomputes (model::joints_to_update)
 };
 
 }  // namespace cuffwatch::strain
