@@ -16,6 +16,7 @@
 #include <cstdint>
 #include <cstring>
 #include <filesystem>
+#include <initializer_list>
 
 #include <nlohmann/json.hpp>
 
@@ -29,6 +30,8 @@ using nlohmann::json;
 
 // Magic: a non-ASCII first byte (so no text tool mistakes the file for text) and CR LF (catches a text-mode copy).
 constexpr char kMagic[8] = {'\x89', 'C', 'W', 'M', 'A', 'P', '\r', '\n'};
+// A fit file's: the same shape, FIT for MAP (a reader of either kind refuses the other by its first bytes).
+constexpr char kFitMagic[8] = {'\x89', 'C', 'W', 'F', 'I', 'T', '\r', '\n'};
 constexpr std::size_t kPreamble = 8 + 4 + 8;   // magic, version (u32), header length (u64)
 constexpr std::size_t kChecksum = 32;          // BLAKE2b-256 (libsodium crypto_generichash)
 
@@ -51,18 +54,11 @@ void checksum(const unsigned char* data, std::size_t n, unsigned char out[kCheck
 
 json axis_json(const common::PoseAxis& a) { return {{"start_deg", a.start_deg}, {"step_deg", a.step_deg}, {"count", a.count}}; }
 
-json header_json(const ScalarMap& map) {
-  json shape = json::array({map.grid.ar.count, map.grid.pe.count, map.grid.se.count});
-  json order = json::array({"ar", "pe", "se"});
-  if (map.is_active()) shape.push_back(map.activation_levels.size()), order.push_back("activation");
+// What names a map: its grid, activation levels and info (the map file's header has these; a fit file's too).
+json identity_json(const ScalarMap& map) {
   return {
-      {"format", "cuffwatch.scalar_map"},
       {"grid", {{"ar", axis_json(map.grid.ar)}, {"pe", axis_json(map.grid.pe)}, {"se", axis_json(map.grid.se)}}},
-      {"index_order", order},
       {"activation_levels", map.activation_levels},
-      {"shape", shape},
-      {"value_count", map.values.size()},
-      {"value_type", "float64_le"},
       {"info",
        {{"quantity", map.info.quantity},
         {"units", map.info.units},
@@ -71,6 +67,20 @@ json header_json(const ScalarMap& map) {
         {"model_sha256", map.info.model_sha256},
         {"build_parameters", map.info.build_parameters}}},
   };
+}
+
+// An object's keys dump in sorted order, so these are the bytes the header always had.
+json header_json(const ScalarMap& map) {
+  json shape = json::array({map.grid.ar.count, map.grid.pe.count, map.grid.se.count});
+  json order = json::array({"ar", "pe", "se"});
+  if (map.is_active()) shape.push_back(map.activation_levels.size()), order.push_back("activation");
+  json h = identity_json(map);
+  h["format"] = "cuffwatch.scalar_map";
+  h["index_order"] = order;
+  h["shape"] = shape;
+  h["value_count"] = map.values.size();
+  h["value_type"] = "float64_le";
+  return h;
 }
 
 // The fit section: one row per slice ([AR][level] order) of 5K + 5 float64s: per component A, x0, y0, sx, sy;
@@ -229,47 +239,50 @@ std::string read_whole_file(const std::string& path) {
   return bytes;
 }
 
-}  // namespace
-
-std::string encode_map(const ScalarMap& map, const MapFit* fit) {
-  map.validate("map " + map.info.element);
-  json h = header_json(map);
-  std::vector<double> block;
-  if (fit) {
-    check_fit_belongs(*fit, map, "map " + map.info.element);
-    h["fit"] = fit_header_json(*fit, map);
-    block = fit_block(*fit);
-  }
-  std::string header = h.dump();
-  // Pad the header with spaces (JSON whitespace) so the values start at a multiple of 8 bytes.
+// The envelope of every file here: magic, version (u32), header length H (u64), the JSON header space-padded so
+// that the numbers start at a multiple of 8 bytes, the float64 blocks, then the BLAKE2b-256 of all of it.
+std::string seal(const char (&magic)[8], std::uint32_t version, std::string header,
+                 std::initializer_list<const std::vector<double>*> blocks) {
   while ((kPreamble + header.size()) % 8 != 0) header.push_back(' ');
+  std::size_t values = 0;
+  for (const auto* b : blocks) values += b->size();
   std::string out;
-  out.reserve(kPreamble + header.size() + (map.values.size() + block.size()) * sizeof(double) + kChecksum);
-  out.append(kMagic, 8);
-  put_u32(out, kMapFileVersion);
+  out.reserve(kPreamble + header.size() + values * sizeof(double) + kChecksum);
+  out.append(magic, 8);
+  put_u32(out, version);
   put_u64(out, header.size());
   out += header;
-  append_values(out, map.values);
-  append_values(out, block);
+  for (const auto* b : blocks) append_values(out, *b);
   unsigned char sum[kChecksum];
   checksum(reinterpret_cast<const unsigned char*>(out.data()), out.size(), sum);
   out.append(reinterpret_cast<const char*>(sum), kChecksum);
   return out;
 }
 
-MapFileContents decode_map_file(const std::string& bytes, const std::string& source) {
+// A sealed file opened: its header parsed, where its numbers start and how many bytes they take. `kind` ("map
+// file", "fit file") names what it should be in the errors.
+struct Envelope {
+  json header;
+  std::size_t data_at = 0, data_bytes = 0;
+};
+
+Envelope open_envelope(const std::string& bytes, const std::string& source, const char (&magic)[8], std::uint32_t version,
+                       const std::string& kind) {
   if (bytes.size() < kPreamble + kChecksum)
-    throw MapError(source + ": truncated: " + std::to_string(bytes.size()) + " bytes, shorter than any map file (" +
+    throw MapError(source + ": truncated: " + std::to_string(bytes.size()) + " bytes, shorter than any " + kind + " (" +
                    std::to_string(kPreamble + kChecksum) + ")");
-  if (std::memcmp(bytes.data(), kMagic, 8) != 0) throw MapError(source + ": not a cuffwatch map file (bad magic)");
-  const std::uint64_t version = get_le(bytes, 8, 4);
-  if (version != static_cast<std::uint64_t>(kMapFileVersion))
-    throw MapError(source + ": map file version " + std::to_string(version) + " is not supported (this build reads " +
-                   std::to_string(kMapFileVersion) + ")");
+  if (std::memcmp(bytes.data(), magic, 8) != 0) throw MapError(source + ": not a cuffwatch " + kind + " (bad magic)");
+  const std::uint64_t got = get_le(bytes, 8, 4);
+  if (got != version)
+    throw MapError(source + ": " + kind + " version " + std::to_string(got) + " is not supported (this build reads " +
+                   std::to_string(version) + ")");
   const std::uint64_t header_len = get_le(bytes, 12, 8);
   if (header_len > bytes.size() - kPreamble - kChecksum)
     throw MapError(source + ": truncated: the header length (" + std::to_string(header_len) + " bytes) runs past the end of the file");
-  if ((bytes.size() - kPreamble - kChecksum - header_len) % sizeof(double) != 0)
+  Envelope e;
+  e.data_at = kPreamble + header_len;
+  e.data_bytes = bytes.size() - kChecksum - e.data_at;
+  if (e.data_bytes % sizeof(double) != 0)
     throw MapError(source + ": truncated or padded: the data is not a whole number of float64 values");
 
   // The checksum first: random damage anywhere is reported as such, before any field is interpreted.
@@ -277,18 +290,17 @@ MapFileContents decode_map_file(const std::string& bytes, const std::string& sou
   checksum(reinterpret_cast<const unsigned char*>(bytes.data()), bytes.size() - kChecksum, sum);
   if (std::memcmp(sum, bytes.data() + bytes.size() - kChecksum, kChecksum) != 0)
     throw MapError(source + ": checksum mismatch (the file is damaged or truncated)");
-
-  json h;
   try {
-    h = json::parse(bytes.begin() + kPreamble, bytes.begin() + kPreamble + static_cast<std::ptrdiff_t>(header_len));
-  } catch (const json::exception& e) {
-    throw MapError(source + ": header is not JSON: " + e.what());
+    e.header = json::parse(bytes.begin() + kPreamble, bytes.begin() + static_cast<std::ptrdiff_t>(e.data_at));
+  } catch (const json::exception& x) {
+    throw MapError(source + ": header is not JSON: " + x.what());
   }
-  const HeaderReader r{source};
-  if (!h.is_object()) r.fail("must be a JSON object");
-  if (r.text(h, "format", "") != "cuffwatch.scalar_map") r.fail("'format' must be \"cuffwatch.scalar_map\"");
-  if (r.text(h, "value_type", "") != "float64_le") r.fail("'value_type' must be \"float64_le\"");
+  if (!e.header.is_object()) HeaderReader{source}.fail("must be a JSON object");
+  return e;
+}
 
+// The map's grid, levels and info from a header (identity_json); no values.
+ScalarMap read_identity(const json& h, const HeaderReader& r) {
   ScalarMap map;
   const json& grid = r.member(h, "grid", "");
   map.grid.ar = r.axis(grid, "ar");
@@ -312,7 +324,106 @@ MapFileContents decode_map_file(const std::string& bytes, const std::string& sou
     if (!value.is_string()) r.fail("'info.build_parameters." + key + "' must be a string");
     map.info.build_parameters[key] = value.get<std::string>();
   }
-  map.validate(source, false);   // grid, levels, info (values come below)
+  map.validate(r.source, false);   // grid, levels, info
+  return map;
+}
+
+// The fit section's header (fit_header_json) of a fit of `map`: the fit with its slices allocated, not yet read.
+MapFit read_fit_header(const json& fh, const HeaderReader& r, const ScalarMap& map) {
+  if (!fh.is_object()) r.fail("'fit' must be an object");
+  if (r.text(fh, "format", "fit") != "cuffwatch.gaussian_fit") r.fail("'fit.format' must be \"cuffwatch.gaussian_fit\"");
+  MapFit f;
+  const std::int64_t K = r.integer(fh, "K", "fit");
+  if (K < 1 || K > 1000) r.fail("'fit.K' must be between 1 and 1000 (got " + std::to_string(K) + ")");
+  f.K = static_cast<int>(K);
+  const json& norm = r.member(fh, "normalisation", "fit");
+  f.pe_scale_deg = r.number(norm, "pe_scale_deg", "fit.normalisation");
+  f.se_scale_deg = r.number(norm, "se_scale_deg", "fit.normalisation");
+  if (r.member(fh, "slice_order", "fit") != json::array({"ar", "activation"})) r.fail("'fit.slice_order' must be [\"ar\", \"activation\"]");
+  f.ar = map.grid.ar;
+  f.ar_count = map.grid.ar.count;
+  f.activation_levels = map.activation_levels;
+  if (const auto fl = fh.find("activation_levels"); fl != fh.end()) {   // a fit of some of the levels
+    if (!fl->is_array() || fl->empty()) r.fail("'fit.activation_levels' must be a non-empty array of numbers");
+    f.activation_levels.clear();
+    for (const json& l : *fl) {
+      if (!l.is_number()) r.fail("'fit.activation_levels' must hold numbers only (got " + l.dump() + ")");
+      f.activation_levels.push_back(l.get<double>());
+    }
+  }
+  f.level_count = f.activation_levels.empty() ? 1 : static_cast<int>(f.activation_levels.size());
+  const std::size_t slices = static_cast<std::size_t>(f.ar_count) * f.level_count;
+  if (r.integer(fh, "slice_count", "fit") != static_cast<std::int64_t>(slices))
+    r.fail("'fit.slice_count' must be " + std::to_string(slices) + " (AR × activation levels)");
+  const std::size_t values = slices * static_cast<std::size_t>(fit_columns(f.K));
+  if (r.integer(fh, "value_count", "fit") != static_cast<std::int64_t>(values))
+    r.fail("'fit.value_count' must be " + std::to_string(values) + " (slice_count × (5K + 5))");
+  const json& opt = r.member(fh, "options", "fit");
+  f.options.amplitude_bound = r.number(opt, "amplitude_bound", "fit.options");
+  f.options.sigma_min = r.number(opt, "sigma_min", "fit.options");
+  f.options.sigma_max = r.number(opt, "sigma_max", "fit.options");
+  f.options.centre_margin = r.number(opt, "centre_margin", "fit.options");
+  const std::int64_t iters = r.integer(opt, "max_iterations", "fit.options");
+  if (iters < 1 || iters > 1'000'000'000) r.fail("'fit.options.max_iterations' must be between 1 and 1e9");
+  f.options.max_iterations = static_cast<int>(iters);
+  f.options.max_seconds_per_solve = r.number(opt, "max_seconds_per_solve", "fit.options");
+  f.options.function_tolerance = r.number(opt, "function_tolerance", "fit.options");
+  f.options.gradient_tolerance = r.number(opt, "gradient_tolerance", "fit.options");
+  f.options.parameter_tolerance = r.number(opt, "parameter_tolerance", "fit.options");
+  f.options.initial_sigma = r.number(opt, "initial_sigma", "fit.options");
+  f.slices.resize(slices);
+  return f;
+}
+
+std::size_t fit_value_count(const MapFit& f) { return f.slices.size() * static_cast<std::size_t>(fit_columns(f.K)); }
+
+// The fit's float64 block (fit_block) at `at` into the slices read_fit_header allocated; then checked against `map`.
+void read_fit_rows(const std::string& bytes, std::size_t at, MapFit& f, const ScalarMap& map, const std::string& source) {
+  std::vector<double> block(fit_value_count(f));
+  read_values(bytes, at, block);
+  const std::size_t cols = static_cast<std::size_t>(fit_columns(f.K));
+  for (std::size_t n = 0; n < f.slices.size(); ++n) {
+    const double* row = block.data() + n * cols;
+    SliceFit& s = f.slices[n];
+    for (int k = 0; k < f.K; ++k) {
+      const double* c = row + 5 * k;
+      s.g.push_back({c[0], c[1], c[2], c[3], c[4]});
+    }
+    const double* e = row + 5 * f.K;
+    s.offset = e[0], s.rmse_pp = e[1], s.max_abs_pp = e[2];
+    if (!(e[3] >= 0 && e[3] <= 1e9 && e[3] == std::floor(e[3])) || !(e[4] == 0 || e[4] == 1))
+      throw MapError(source + ": fit: slice " + std::to_string(n) + ": iterations must be a whole number >= 0 and converged 0 or 1", "fit");
+    s.iterations = static_cast<int>(e[3]);
+    s.converged = e[4] == 1;
+  }
+  check_fit_belongs(f, map, source);
+}
+
+bool is_lower_hex64(const std::string& s) {
+  return s.size() == 64 && std::all_of(s.begin(), s.end(), [](char c) { return (c >= '0' && c <= '9') || (c >= 'a' && c <= 'f'); });
+}
+
+}  // namespace
+
+std::string encode_map(const ScalarMap& map, const MapFit* fit) {
+  map.validate("map " + map.info.element);
+  json h = header_json(map);
+  std::vector<double> block;
+  if (fit) {
+    check_fit_belongs(*fit, map, "map " + map.info.element);
+    h["fit"] = fit_header_json(*fit, map);
+    block = fit_block(*fit);
+  }
+  return seal(kMagic, kMapFileVersion, h.dump(), {&map.values, &block});
+}
+
+MapFileContents decode_map_file(const std::string& bytes, const std::string& source) {
+  const Envelope env = open_envelope(bytes, source, kMagic, kMapFileVersion, "map file");
+  const json& h = env.header;
+  const HeaderReader r{source};
+  if (r.text(h, "format", "") != "cuffwatch.scalar_map") r.fail("'format' must be \"cuffwatch.scalar_map\"");
+  if (r.text(h, "value_type", "") != "float64_le") r.fail("'value_type' must be \"float64_le\"");
+  ScalarMap map = read_identity(h, r);
 
   const std::int64_t count = r.integer(h, "value_count", "");
   if (count < 0) r.fail("'value_count' must not be negative");
@@ -326,82 +437,51 @@ MapFileContents decode_map_file(const std::string& bytes, const std::string& sou
   // The optional fit section (docs/maps.md): its layout from the header, its numbers after the map's values.
   MapFileContents out;
   std::size_t fit_values = 0;
-  const auto fit_it = h.find("fit");
-  if (fit_it != h.end()) {
-    const json& fh = *fit_it;
-    if (!fh.is_object()) r.fail("'fit' must be an object");
-    if (r.text(fh, "format", "fit") != "cuffwatch.gaussian_fit") r.fail("'fit.format' must be \"cuffwatch.gaussian_fit\"");
-    MapFit f;
-    const std::int64_t K = r.integer(fh, "K", "fit");
-    if (K < 1 || K > 1000) r.fail("'fit.K' must be between 1 and 1000 (got " + std::to_string(K) + ")");
-    f.K = static_cast<int>(K);
-    const json& norm = r.member(fh, "normalisation", "fit");
-    f.pe_scale_deg = r.number(norm, "pe_scale_deg", "fit.normalisation");
-    f.se_scale_deg = r.number(norm, "se_scale_deg", "fit.normalisation");
-    if (r.member(fh, "slice_order", "fit") != json::array({"ar", "activation"})) r.fail("'fit.slice_order' must be [\"ar\", \"activation\"]");
-    f.ar = map.grid.ar;
-    f.ar_count = map.grid.ar.count;
-    f.activation_levels = map.activation_levels;
-    if (const auto fl = fh.find("activation_levels"); fl != fh.end()) {   // a fit of some of the levels
-      if (!fl->is_array() || fl->empty()) r.fail("'fit.activation_levels' must be a non-empty array of numbers");
-      f.activation_levels.clear();
-      for (const json& l : *fl) {
-        if (!l.is_number()) r.fail("'fit.activation_levels' must hold numbers only (got " + l.dump() + ")");
-        f.activation_levels.push_back(l.get<double>());
-      }
-    }
-    f.level_count = f.activation_levels.empty() ? 1 : static_cast<int>(f.activation_levels.size());
-    const std::size_t slices = static_cast<std::size_t>(f.ar_count) * f.level_count;
-    if (r.integer(fh, "slice_count", "fit") != static_cast<std::int64_t>(slices))
-      r.fail("'fit.slice_count' must be " + std::to_string(slices) + " (AR × activation levels)");
-    fit_values = slices * static_cast<std::size_t>(fit_columns(f.K));
-    if (r.integer(fh, "value_count", "fit") != static_cast<std::int64_t>(fit_values))
-      r.fail("'fit.value_count' must be " + std::to_string(fit_values) + " (slice_count × (5K + 5))");
-    const json& opt = r.member(fh, "options", "fit");
-    f.options.amplitude_bound = r.number(opt, "amplitude_bound", "fit.options");
-    f.options.sigma_min = r.number(opt, "sigma_min", "fit.options");
-    f.options.sigma_max = r.number(opt, "sigma_max", "fit.options");
-    f.options.centre_margin = r.number(opt, "centre_margin", "fit.options");
-    const std::int64_t iters = r.integer(opt, "max_iterations", "fit.options");
-    if (iters < 1 || iters > 1'000'000'000) r.fail("'fit.options.max_iterations' must be between 1 and 1e9");
-    f.options.max_iterations = static_cast<int>(iters);
-    f.options.max_seconds_per_solve = r.number(opt, "max_seconds_per_solve", "fit.options");
-    f.options.function_tolerance = r.number(opt, "function_tolerance", "fit.options");
-    f.options.gradient_tolerance = r.number(opt, "gradient_tolerance", "fit.options");
-    f.options.parameter_tolerance = r.number(opt, "parameter_tolerance", "fit.options");
-    f.options.initial_sigma = r.number(opt, "initial_sigma", "fit.options");
-    f.slices.resize(slices);
-    out.fit = std::move(f);
+  if (const auto fit_it = h.find("fit"); fit_it != h.end()) {
+    out.fit = read_fit_header(*fit_it, r, map);
+    fit_values = fit_value_count(*out.fit);
   }
-  const std::size_t data_bytes = bytes.size() - kPreamble - kChecksum - header_len;
-  if (data_bytes != (map.expected_size() + fit_values) * sizeof(double))
-    throw MapError(source + ": the file holds " + std::to_string(data_bytes / sizeof(double)) + " values, the header says " +
+  if (env.data_bytes != (map.expected_size() + fit_values) * sizeof(double))
+    throw MapError(source + ": the file holds " + std::to_string(env.data_bytes / sizeof(double)) + " values, the header says " +
                    std::to_string(count) + (fit_values ? " + " + std::to_string(fit_values) + " of the fit" : std::string()));
   map.values.resize(map.expected_size());
-  read_values(bytes, kPreamble + header_len, map.values);
+  read_values(bytes, env.data_at, map.values);
   map.validate(source, true);   // every value finite
-  if (out.fit) {
-    MapFit& f = *out.fit;
-    std::vector<double> block(fit_values);
-    read_values(bytes, kPreamble + header_len + map.values.size() * sizeof(double), block);
-    const std::size_t cols = static_cast<std::size_t>(fit_columns(f.K));
-    for (std::size_t n = 0; n < f.slices.size(); ++n) {
-      const double* row = block.data() + n * cols;
-      SliceFit& s = f.slices[n];
-      for (int k = 0; k < f.K; ++k) {
-        const double* c = row + 5 * k;
-        s.g.push_back({c[0], c[1], c[2], c[3], c[4]});
-      }
-      const double* e = row + 5 * f.K;
-      s.offset = e[0], s.rmse_pp = e[1], s.max_abs_pp = e[2];
-      if (!(e[3] >= 0 && e[3] <= 1e9 && e[3] == std::floor(e[3])) || !(e[4] == 0 || e[4] == 1))
-        throw MapError(source + ": fit: slice " + std::to_string(n) + ": iterations must be a whole number >= 0 and converged 0 or 1", "fit");
-      s.iterations = static_cast<int>(e[3]);
-      s.converged = e[4] == 1;
-    }
-    check_fit_belongs(f, map, source);
-  }
+  if (out.fit) read_fit_rows(bytes, env.data_at + map.values.size() * sizeof(double), *out.fit, map, source);
   out.map = std::move(map);
+  return out;
+}
+
+std::string encode_map_fit(const ScalarMap& map, const MapFit& fit, const std::string& map_checksum) {
+  const std::string where = "map " + map.info.element;
+  map.validate(where, false);   // its values, if it has them, are not stored
+  check_fit_belongs(fit, map, where);
+  if (!is_lower_hex64(map_checksum))
+    throw MapError(where + ": fit: the map file's checksum must be 64 lower-case hex digits (got \"" + map_checksum + "\")",
+                   "map_checksum");
+  json h = identity_json(map);
+  h["format"] = "cuffwatch.map_fit";
+  h["map_checksum"] = map_checksum;
+  h["fit"] = fit_header_json(fit, map);
+  const std::vector<double> block = fit_block(fit);
+  return seal(kFitMagic, kMapFitFileVersion, h.dump(), {&block});
+}
+
+MapFitFileContents decode_map_fit(const std::string& bytes, const std::string& source) {
+  const Envelope env = open_envelope(bytes, source, kFitMagic, kMapFitFileVersion, "fit file");
+  const json& h = env.header;
+  const HeaderReader r{source};
+  if (r.text(h, "format", "") != "cuffwatch.map_fit") r.fail("'format' must be \"cuffwatch.map_fit\"");
+  MapFitFileContents out;
+  out.map = read_identity(h, r);
+  out.map_checksum = r.text(h, "map_checksum", "");
+  if (!is_lower_hex64(out.map_checksum)) r.fail("'map_checksum' must be 64 lower-case hex digits");
+  out.fit = read_fit_header(r.member(h, "fit", ""), r, out.map);
+  const std::size_t n = fit_value_count(out.fit);
+  if (env.data_bytes != n * sizeof(double))
+    throw MapError(source + ": the file holds " + std::to_string(env.data_bytes / sizeof(double)) + " values, the header says " +
+                   std::to_string(n) + " of the fit");
+  read_fit_rows(bytes, env.data_at, out.fit, out.map, source);
   return out;
 }
 
@@ -419,6 +499,18 @@ void write_map_file(const std::string& path, const ScalarMap& map, const MapFit*
 
 ScalarMap read_map_file(const std::string& path) { return decode_map(read_whole_file(path), path); }
 MapFileContents read_map_file_with_fit(const std::string& path) { return decode_map_file(read_whole_file(path), path); }
+
+void write_map_fit_file(const std::string& path, const ScalarMap& map, const MapFit& fit, const std::string& map_checksum) {
+  std::string bytes;
+  try {
+    bytes = encode_map_fit(map, fit, map_checksum);
+  } catch (const MapError& e) {
+    throw MapError(path + ": not written: " + e.what(), e.field());
+  }
+  write_atomically(path, bytes);
+}
+
+MapFitFileContents read_map_fit_file(const std::string& path) { return decode_map_fit(read_whole_file(path), path); }
 
 void export_npy(const ScalarMap& map, const std::string& path) {
   map.validate(path + ": not exported: map " + map.info.element);

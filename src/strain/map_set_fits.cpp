@@ -30,7 +30,11 @@ constexpr const char* kFitsFormat = "cuffwatch.map_set_fits";
 // 2: every level of an active set is fitted (version 1 listed fits of at most 11 levels, which the fitted-level
 // check of load_map_set_fit now refuses): a version 1 listing reads as no fits, so its sets are fitted again.
 constexpr int kFitsVersion = 2;
-constexpr const char* kFitFileSuffix = ".fit.cwmap";
+// A fit's file: the fit alone (maps::write_map_fit_file). Listings written before it name "<name>.fit.cwmap", the
+// map with its fit (maps::write_map_file): those are read still (a refit of an active set costs minutes per map).
+const std::string kFitFileSuffix = maps::kMapFitFileExtension;
+constexpr const char* kMapAndFitFileSuffix = ".fit.cwmap";
+bool is_map_and_fit_file(const MapSetFitEntry& e) { return e.file == e.name + kMapAndFitFileSuffix; }
 // A warm fit worse than this against its neighbour's is checked against a greedy fit of the slice (see header).
 constexpr double kWarmWorseFactor = 1.5, kWarmWorseMarginPp = 0.02;
 // The solves of the level chains stop once an iteration improves the cost by less than this (relative): their
@@ -62,7 +66,7 @@ std::vector<MapSetFitEntry> read_listing(const fs::path& dir) {
       x.mean_rmse = e.at("mean_rmse").get<double>();
       x.max_abs = e.at("max_abs").get<double>();
       x.seconds = e.at("seconds").get<double>();
-      if (x.file != x.name + kFitFileSuffix) continue;   // a listing never points outside its own names
+      if (x.file != x.name + kFitFileSuffix && !is_map_and_fit_file(x)) continue;   // a listing never points outside its own names
       out.push_back(std::move(x));
     }
   } catch (const std::exception&) {
@@ -146,7 +150,8 @@ MapSetFitEntry store_map_set_fit(const MapSetCache& cache, const MapSetManifest&
   MapSetFitEntry e;
   e.name = name;
   e.file = name + kFitFileSuffix;
-  maps::write_map_file((dir / e.file).string(), fitted, &fit);   // validates that the fit belongs to the map; atomic
+  // Validates that the fit belongs to the map; atomic. The map file's checksum ties the fit to the file it is of.
+  maps::write_map_fit_file((dir / e.file).string(), fitted, fit, m->checksum);
   e.bytes = fs::file_size(dir / e.file);
   e.checksum = map_file_checksum(dir / e.file, e.bytes);
   e.K = fit.K;
@@ -163,6 +168,9 @@ MapSetFitEntry store_map_set_fit(const MapSetCache& cache, const MapSetManifest&
   } catch (const common::Error& err) {
     throw maps::MapError(where + ": " + err.what());
   }
+  // A map and fit file listed before is no longer listed: gone with it, its 62 MB (an active map's) with it.
+  std::error_code ignored;
+  fs::remove(dir / (name + kMapAndFitFileSuffix), ignored);
   return e;
 }
 
@@ -173,17 +181,32 @@ maps::MapFit load_map_set_fit(const MapSetCache& cache, const MapSetManifest& ma
     throw common::Error(common::ErrorKind::conflict, "fits_pending",
                         "map set " + manifest.key + ": the Gaussian fit of '" + std::string(name) + "' is not stored yet");
   const std::string path = (fs::path(cache.directory_of(manifest.key)) / e->file).string();
-  maps::MapFileContents c = maps::read_map_file_with_fit(path);   // MapError naming the file (checksum, format)
   const auto wrong = [&](const std::string& what) { throw maps::MapError(path + ": not the fit set " + manifest.key + " lists: " + what); };
-  if (c.map.info.element != e->name) wrong("it holds '" + c.map.info.element + "'");
-  if (!(c.map.grid == manifest.spec.grid)) wrong("another grid");
-  if (c.map.info.model_sha256 != manifest.spec.model_sha256) wrong("built from model " + c.map.info.model_sha256);
-  if (!c.fit) wrong("it holds no Gaussian fit");
-  if (c.fit->K != kMapSetFitK) wrong("K = " + std::to_string(c.fit->K));
+  const MapSetEntry* m = manifest.entry(e->name);
+  if (!m) wrong("the set holds no map '" + e->name + "'");
+  // The map the fit is of (its identity, from either kind of file) and the fit; MapError naming the file.
+  maps::ScalarMap of;
+  maps::MapFit fit;
+  if (is_map_and_fit_file(*e)) {
+    maps::MapFileContents c = maps::read_map_file_with_fit(path);
+    if (!c.fit) wrong("it holds no Gaussian fit");
+    of = std::move(c.map);
+    fit = std::move(*c.fit);
+  } else {
+    maps::MapFitFileContents c = maps::read_map_fit_file(path);
+    if (c.map_checksum != m->checksum) wrong("fitted from another file of '" + e->name + "' than the set's (checksum " + c.map_checksum + ")");
+    of = std::move(c.map);
+    fit = std::move(c.fit);
+  }
+  if (of.info.element != e->name) wrong("it holds '" + of.info.element + "'");
+  if (of.info.aggregate != m->aggregate) wrong("a map of aggregate '" + of.info.aggregate + "'");
+  if (!(of.grid == manifest.spec.grid)) wrong("another grid");
+  if (of.info.model_sha256 != manifest.spec.model_sha256) wrong("built from model " + of.info.model_sha256);
+  if (fit.K != kMapSetFitK) wrong("K = " + std::to_string(fit.K));
   std::vector<double> fitted;
   for (std::size_t l : map_set_fit_levels(manifest.spec)) fitted.push_back(manifest.spec.activation_levels[l]);
-  if (c.fit->activation_levels != fitted) wrong("its fit covers other activation levels than the set's fits do");
-  return std::move(*c.fit);
+  if (fit.activation_levels != fitted) wrong("its fit covers other activation levels than the set's fits do");
+  return fit;
 }
 
 maps::MapFitRun fit_map_along_ar(const maps::ScalarMap& map, int K, const maps::MapFitOptions& o) {

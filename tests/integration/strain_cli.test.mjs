@@ -268,8 +268,11 @@ test('build --cache --fit: the set\'s fit phase in the cache, one fit file per m
   assert.deepEqual(fits.maps.map((m) => m.name).sort(), ['TeresMinor', 'teres_minor']);
   for (const m of fits.maps) {
     assert.equal(m.K, 3);
-    assert.equal(m.file, `${m.name}.fit.cwmap`);
+    assert.equal(m.file, `${m.name}.cwfit`);
     assert.equal(statSync(path.join(cache, key, m.file)).size, m.bytes);
+    // The fit alone, not a second copy of the map beside it.
+    const mapBytes = statSync(path.join(cache, key, `${m.name}.cwmap`)).size;
+    assert.ok(m.bytes * 50 < mapBytes, `${m.name}: fit file ${m.bytes} bytes, map file ${mapBytes}`);
     assert.ok(m.max_rmse > 0 && m.max_rmse <= 0.3, `${m.name}: max RMSE ${m.max_rmse} pp`);
   }
   assert.ok(readFileSync(path.join(cache, key, 'manifest.json')).equals(manifestBefore), 'the set\'s maps are the ones stored first');

@@ -10,7 +10,10 @@
 #include <filesystem>
 #include <fstream>
 #include <mutex>
+#include <stdexcept>
 #include <thread>
+
+#include <nlohmann/json.hpp>
 
 #include "cuffwatch/common/error.hpp"
 #include "cuffwatch/maps/map_file.hpp"
@@ -83,6 +86,15 @@ JobStatus wait_until_fitting(const MapBuildJobs& jobs, const std::string& key) {
   }
   ADD_FAILURE() << "the fit phase never ran";
   return {};
+}
+
+// The set built and fitted in `cache` (a job run to its end): its manifest.
+MapSetManifest built_and_fitted(MapSetCache& cache, const MapSetSpec& spec) {
+  MapBuildJobs jobs(cache, two_threads());
+  jobs.start(generic(), spec);
+  const auto s = jobs.wait_fits(map_set_key(spec), 300s);
+  if (!s || s->fits.status != "ready") throw std::runtime_error("map set " + map_set_key(spec) + ": the fits did not finish");
+  return *cache.find(map_set_key(spec));
 }
 
 }  // namespace
@@ -226,12 +238,7 @@ TEST(MapSetFits, ADamagedFitFileIsNotAFitAndIsMadeAgain) {
   MapSetCache cache(dir.path());
   const MapSetSpec spec = spec_of({Element::teres_minor}, coarse_grid());
   const std::string key = map_set_key(spec);
-  {
-    MapBuildJobs jobs(cache, two_threads());
-    jobs.start(generic(), spec);
-    ASSERT_EQ(jobs.wait_fits(key, 120s)->fits.status, "ready");
-  }
-  const MapSetManifest mf = *cache.find(key);
+  const MapSetManifest mf = built_and_fitted(cache, spec);
   const MapSetFitEntry e = *read_map_set_fits(cache, key).entry("TeresMinor");
   const fs::path file = fs::path(cache.directory_of(key)) / e.file;
   {
@@ -319,4 +326,126 @@ TEST(MapSetFits, EveryLevelOfAnActiveSetHasItsFitTheSameOnOneAndTwoThreads) {
   for (int i = 0; i < spec.grid.ar.count; ++i)
     for (std::size_t q = 0; q < anchors.size(); ++q)
       EXPECT_EQ(stored.at(i, static_cast<int>(anchors[q])), alone.at(i, static_cast<int>(q))) << "AR " << i << ", anchor " << q;
+}
+
+namespace {
+
+// Points the set's fits.json entry of `name` at `file` (its size and trailing checksum listed), as a listing of an
+// earlier build would.
+void list_fit_file(const MapSetCache& cache, const std::string& key, const std::string& name, const std::string& file) {
+  const fs::path dir = cache.directory_of(key);
+  std::ifstream in(dir / "fits.json");
+  nlohmann::json j = nlohmann::json::parse(in);
+  in.close();
+  for (auto& e : j["maps"])
+    if (e["name"] == name) {
+      e["file"] = file;
+      e["bytes"] = fs::file_size(dir / file);
+      e["checksum"] = map_file_checksum(dir / file, fs::file_size(dir / file));
+    }
+  std::ofstream(dir / "fits.json") << j.dump(2);
+}
+
+template <class F>
+std::string map_error_of(F&& f) {
+  try {
+    f();
+  } catch (const maps::MapError& e) {
+    return e.what();
+  }
+  return "no MapError";
+}
+
+}  // namespace
+
+// A set's fit file holds the fit alone and names the map file it was fitted from (the manifest's checksum of it):
+// on this 720-pose grid at 10 levels already a fraction of the map's bytes (on the standard grid at 100 levels,
+// 0.77 MB instead of the 63 MB the map with its fit took: map_fit_file_test).
+TEST(MapSetFits, AFitFileHoldsTheFitAloneNamingItsMapFile) {
+  TempDir dir;
+  MapSetCache cache(dir.path());
+  MapSetSpec spec = spec_of({Element::teres_minor}, coarse_grid());
+  for (int l = 0; l < 10; ++l) spec.activation_levels.push_back(0.05 * l);
+  const std::string key = map_set_key(spec);
+  const MapSetManifest mf = built_and_fitted(cache, spec);
+  const MapSetFits fits = read_map_set_fits(cache, key);
+  for (const MapSetEntry& m : mf.maps) {
+    const MapSetFitEntry& e = *fits.entry(m.name);
+    EXPECT_EQ(e.file, m.name + ".cwfit");
+    const fs::path file = fs::path(cache.directory_of(key)) / e.file;
+    const maps::MapFitFileContents c = maps::read_map_fit_file(file.string());
+    EXPECT_EQ(c.map_checksum, m.checksum);
+    EXPECT_EQ(c.map.info, cache.load(key).map(m.name)->info);
+    EXPECT_TRUE(c.fit == load_map_set_fit(cache, mf, m.name));
+    const std::size_t F = 10 * 10 * (5 * kMapSetFitK + 5);   // AR slices × levels × columns
+    EXPECT_LT(e.bytes, 20 + 8 * F + 32 + 4096) << "the fit and a header";
+    EXPECT_LT(e.bytes * 3, m.bytes) << "the map's values are not in it";
+    EXPECT_FALSE(fs::exists(fs::path(cache.directory_of(key)) / (m.name + ".fit.cwmap")));
+  }
+}
+
+// A listing written before fit files held the fit alone names <name>.fit.cwmap, the map with its fit: such a set
+// keeps its fits (no refit), each still checked against the manifest; a damaged file of either kind is refused
+// naming it; fitting that map again replaces the old file with a fit file.
+TEST(MapSetFits, AnOldMapAndFitFileStillLoadsAndIsCheckedLikeAFitFile) {
+  TempDir dir;
+  MapSetCache cache(dir.path());
+  const MapSetSpec spec = spec_of({Element::teres_minor}, coarse_grid());
+  const std::string key = map_set_key(spec);
+  const MapSetManifest mf = built_and_fitted(cache, spec);
+  const fs::path set_dir = cache.directory_of(key);
+  const maps::MapFit fit = load_map_set_fit(cache, mf, "TeresMinor");
+  const std::shared_ptr<const maps::ScalarMap> map = cache.load(key).map("TeresMinor");
+  const std::string old_file = "TeresMinor.fit.cwmap";
+  maps::write_map_file((set_dir / old_file).string(), *map, &fit);
+  list_fit_file(cache, key, "TeresMinor", old_file);
+  fs::remove(set_dir / "TeresMinor.cwfit");
+  ASSERT_NE(read_map_set_fits(cache, key).entry("TeresMinor"), nullptr);
+  EXPECT_TRUE(load_map_set_fit(cache, mf, "TeresMinor") == fit) << "the old file's fit, bit for bit";
+  {
+    MapBuildJobs jobs(cache, two_threads());
+    EXPECT_EQ(jobs.status(key)->fits.status, "ready") << "nothing to fit again";
+  }
+
+  // The old kind checked as before: a map of another model is not this set's fit.
+  maps::ScalarMap foreign = *map;
+  foreign.info.model_sha256 = std::string(64, 'e');
+  maps::write_map_file((set_dir / old_file).string(), foreign, &fit);
+  list_fit_file(cache, key, "TeresMinor", old_file);
+  std::string e = map_error_of([&] { (void)load_map_set_fit(cache, mf, "TeresMinor"); });
+  EXPECT_NE(e.find((set_dir / old_file).string()), std::string::npos) << e;
+  EXPECT_NE(e.find("built from model eeee"), std::string::npos) << e;
+
+  // A flipped byte inside either kind of file (the listing's size and trailing checksum still match): refused.
+  maps::write_map_file((set_dir / old_file).string(), *map, &fit);
+  list_fit_file(cache, key, "TeresMinor", old_file);
+  const auto flip_middle = [&](const std::string& file) {
+    std::fstream f(set_dir / file, std::ios::in | std::ios::out | std::ios::binary);
+    f.seekp(static_cast<std::streamoff>(fs::file_size(set_dir / file) / 2));
+    f.put('\x5a');
+  };
+  flip_middle(old_file);
+  ASSERT_NE(read_map_set_fits(cache, key).entry("TeresMinor"), nullptr);
+  e = map_error_of([&] { (void)load_map_set_fit(cache, mf, "TeresMinor"); });
+  EXPECT_NE(e.find((set_dir / old_file).string() + ": checksum mismatch"), std::string::npos) << e;
+
+  // Fitting the map again stores a fit file and removes the old one.
+  const MapSetFitEntry stored = store_map_set_fit(cache, mf, *map, fit, 1.0);
+  EXPECT_EQ(stored.file, "TeresMinor.cwfit");
+  EXPECT_FALSE(fs::exists(set_dir / old_file));
+  EXPECT_TRUE(load_map_set_fit(cache, mf, "TeresMinor") == fit);
+  flip_middle(stored.file);
+  e = map_error_of([&] { (void)load_map_set_fit(cache, mf, "TeresMinor"); });
+  EXPECT_NE(e.find((set_dir / stored.file).string() + ": checksum mismatch"), std::string::npos) << e;
+
+  // A fit file of another file of the map (another checksum than the manifest's), or of another map: refused.
+  maps::write_map_fit_file((set_dir / stored.file).string(), *map, fit, std::string(64, 'a'));
+  list_fit_file(cache, key, "TeresMinor", stored.file);
+  e = map_error_of([&] { (void)load_map_set_fit(cache, mf, "TeresMinor"); });
+  EXPECT_NE(e.find((set_dir / stored.file).string() + ": not the fit set"), std::string::npos) << e;
+  EXPECT_NE(e.find("fitted from another file of 'TeresMinor'"), std::string::npos) << e;
+  maps::write_map_fit_file((set_dir / stored.file).string(), *cache.load(key).map("teres_minor"), fit, mf.entry("TeresMinor")->checksum);
+  list_fit_file(cache, key, "TeresMinor", stored.file);
+  e = map_error_of([&] { (void)load_map_set_fit(cache, mf, "TeresMinor"); });
+  EXPECT_NE(e.find("it holds 'teres_minor'"), std::string::npos) << e;
 }

@@ -35,6 +35,27 @@ void write_map_file(const std::string& path, const ScalarMap& map, const MapFit*
 ScalarMap read_map_file(const std::string& path);
 MapFileContents read_map_file_with_fit(const std::string& path);
 
+// The fit file (docs/maps.md, "The fit file"): a map's Gaussian fit without the map. Its header names the map
+// (grid, activation levels, info, and the map file's own trailing checksum) and holds the fit section's header;
+// the fit's float64 block follows, laid out as in a map file's fit section, then the BLAKE2b-256 checksum. For a
+// standard active map 0.77 MB instead of the 63 MB of the map with its fit.
+inline constexpr int kMapFitFileVersion = 1;
+inline constexpr const char* kMapFitFileExtension = ".cwfit";
+
+struct MapFitFileContents {
+  ScalarMap map;              // the map the fit is of: grid, activation levels and info; no values
+  std::string map_checksum;   // the trailing BLAKE2b-256 of that map's file, 64 lower-case hex digits
+  MapFit fit;
+};
+
+// MapError when the fit does not belong to the map (as encode_map) or the checksum is not 64 lower-case hex
+// digits; `map`'s values are neither needed nor stored. Decoding checks what decode_map_file checks of a fit.
+std::string encode_map_fit(const ScalarMap& map, const MapFit& fit, const std::string& map_checksum);
+MapFitFileContents decode_map_fit(const std::string& bytes, const std::string& source);
+// Atomic like write_map_file; errors name the file.
+void write_map_fit_file(const std::string& path, const ScalarMap& map, const MapFit& fit, const std::string& map_checksum);
+MapFitFileContents read_map_fit_file(const std::string& path);
+
 // .npy, float64 C order, shape [AR, PE, SE] (passive) or [AR, PE, SE, L] (active); written atomically too.
 void export_npy(const ScalarMap& map, const std::string& path);
 // A .npy has no axes or provenance: the caller supplies them, and the shape must match them.

@@ -24,8 +24,7 @@ namespace cuffwatch::strain {
 // ≤ 0.3 pp per slice on the generic passive cuff map). Not part of the set's key: the maps do not depend on it.
 inline constexpr int kMapSetFitK = maps::kDefaultFitK;
 
-// Every level of an active set is fitted: map_set_fit_levels is 0 … L − 1 (empty for a passive set), and a
-// map's fit file holds the map itself with its fit.
+// Every level of an active set is fitted: map_set_fit_levels is 0 … L − 1 (empty for a passive set).
 std::vector<std::size_t> map_set_fit_levels(const MapSetSpec& spec);
 // The levels fit_map_along_ar fits along AR (the others are chained along the levels from them): every level
 // when there are at most kFitAnchorLevels, else 0, s, 2s, … and the last, s = ⌈(L − 1) / (kFitAnchorLevels − 1)⌉
@@ -36,7 +35,8 @@ std::vector<std::size_t> fit_anchor_levels(std::size_t level_count);
 // One stored fit as fits.json lists it.
 struct MapSetFitEntry {
   std::string name;          // the map's vocabulary name
-  std::string file;          // "<name>.fit.cwmap" in the set's directory: the map with its fit
+  std::string file;          // "<name>.cwfit" in the set's directory: the fit alone (maps::write_map_fit_file);
+                             // "<name>.fit.cwmap", the map with its fit, in a listing written before
   std::uint64_t bytes = 0;   // that file's size
   std::string checksum;      // its trailing BLAKE2b-256, 64 hex digits
   int K = 0;
@@ -53,12 +53,14 @@ struct MapSetFits {
 
 // <cache>/<key>/fits.json (absent = no fit yet) and the files it lists.
 MapSetFits read_map_set_fits(const MapSetCache& cache, const std::string& key);
-// Writes <name>.fit.cwmap (maps::write_map_file: checksummed, atomic) and then fits.json with the entry added
-// (common::write_file_atomically). maps::MapError when the fit is not of `fitted` (one of the set's maps) or not
-// of kMapSetFitK components.
+// Writes <name>.cwfit (maps::write_map_fit_file: checksummed, atomic, naming the map file's checksum from the
+// manifest) and then fits.json with the entry added (common::write_file_atomically); a <name>.fit.cwmap it
+// replaces is removed. maps::MapError when the fit is not of `fitted` (one of the set's maps) or not of
+// kMapSetFitK components.
 MapSetFitEntry store_map_set_fit(const MapSetCache& cache, const MapSetManifest& manifest, const maps::ScalarMap& fitted,
                                  const maps::MapFit& fit, double seconds);
-// The stored fit of one map, read and checked against the manifest (element, grid, model, levels, K).
+// The stored fit of one map, read and checked against the manifest (element, aggregate, grid, model, levels, K;
+// for a .cwfit also the map file's checksum); either kind of file (MapSetFitEntry::file).
 // common::Error (conflict, code "fits_pending") when that map's fit is not stored yet; maps::MapError for a
 // damaged file.
 maps::MapFit load_map_set_fit(const MapSetCache& cache, const MapSetManifest& manifest, std::string_view name);
