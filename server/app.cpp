@@ -53,6 +53,7 @@ void App::register_routes() {
   register_audit_routes(router_, *this);
   register_map_set_routes(router_, *this);
   register_patient_map_set_routes(router_, *this);
+  register_patient_live_strain_routes(router_, *this);
   register_model_routes(router_, *this);
   register_strain_settings_routes(router_, *this);
 }

@@ -15,6 +15,7 @@ void register_session_routes(Router& r, App& app);
 void register_audit_routes(Router& r, App& app);
 void register_map_set_routes(Router& r, App& app);
 void register_patient_map_set_routes(Router& r, App& app);
+void register_patient_live_strain_routes(Router& r, App& app);
 void register_model_routes(Router& r, App& app);
 void register_strain_settings_routes(Router& r, App& app);
 // Registers the shipped model files (models.builtin_dir) as builtin models if missing; idempotent.

@@ -72,6 +72,27 @@ std::shared_ptr<const model::Model> MapSetService::model(const store::ModelRecor
   return m;
 }
 
+std::shared_ptr<const strain::LiveStrain> MapSetService::live_strain(const store::ModelRecord& row) {
+  auto m = model(row);
+  std::lock_guard lock(live_mutex_);
+  if (auto it = live_.find(row.sha256); it != live_.end()) return it->second;
+  // The evaluator refers to its model: one allocation holds both, and the pointer handed out keeps them alive.
+  struct Held {
+    std::shared_ptr<const model::Model> model;
+    strain::LiveStrain live;
+  };
+  std::shared_ptr<const Held> held;
+  try {
+    held = std::make_shared<const Held>(Held{m, strain::LiveStrain(*m)});
+  } catch (const model::ModelError& e) {
+    throw Error(ErrorKind::conflict, "model_cannot_serve_strain",
+                "model " + std::to_string(row.id) + " (" + row.name + ") cannot give rotator-cuff strain: " + e.what());
+  }
+  std::shared_ptr<const strain::LiveStrain> live(held, &held->live);
+  live_.emplace(row.sha256, live);
+  return live;
+}
+
 store::MapSetRecord MapSetService::request(const store::ModelRecord& model_row, strain::MapSetSpec spec,
                                            std::optional<store::Id> user) {
   spec.model_sha256 = model_row.sha256;

@@ -23,6 +23,7 @@
 #include "cuffwatch/store/records.hpp"
 #include "cuffwatch/strain/map_build_jobs.hpp"
 #include "cuffwatch/strain/map_set.hpp"
+#include "cuffwatch/strain/live_strain.hpp"
 #include "cuffwatch/strain/map_set_cache.hpp"
 
 namespace cuffwatch::server {
@@ -69,6 +70,10 @@ class MapSetService {
 
   // The loaded model of a row (loaded once per file hash).
   std::shared_ptr<const model::Model> model(const store::ModelRecord& row);
+  // The live-strain evaluator of a row's model for all eight elements (built once per file hash: ~60 ms, its
+  // equilibria's start tables; then shared, immutable). common::Error (conflict, "model_cannot_serve_strain")
+  // naming what the model lacks.
+  std::shared_ptr<const strain::LiveStrain> live_strain(const store::ModelRecord& row);
 
   std::string directory_of(const std::string& cache_key) const;   // relative to the data dir
   const strain::MapSetCache& cache() const { return cache_; }
@@ -86,6 +91,8 @@ class MapSetService {
 
   std::mutex models_mutex_;
   std::map<std::string, std::shared_ptr<const model::Model>> models_;   // by file hash
+  std::mutex live_mutex_;
+  std::map<std::string, std::shared_ptr<const strain::LiveStrain>> live_;   // by file hash (each holds its model)
 
   // Loaded maps, most recently used first, within options_.memory_cache_bytes.
   struct Loaded {

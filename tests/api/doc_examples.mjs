@@ -50,6 +50,7 @@ export const CONTRACT_ENDPOINTS = [
   ['GET', '/api/v1/patients/{id}/map-set/maps/{name}'],
   ['GET', '/api/v1/patients/{id}/map-set/maps/{name}/zones'],
   ['GET', '/api/v1/patients/{id}/map-set/maps/{name}/fit'],
+  ['GET', '/api/v1/patients/{id}/live-strain'],
   ['GET', '/api/v1/audit'],
   ['GET', '/api/v1/models'],
   ['POST', '/api/v1/models'],

@@ -6,6 +6,7 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <cmath>
 #include <cstring>
 #include <memory>
 #include <string>
@@ -15,6 +16,7 @@
 #include "cuffwatch/maps/zones.hpp"
 #include "cuffwatch/model/osim_reader.hpp"
 #include "cuffwatch/strain/map_builder.hpp"
+#include "cuffwatch/strain/patient_live_strain.hpp"
 #include "cuffwatch/strain/patient_maps.hpp"
 
 using namespace cuffwatch;
@@ -287,3 +289,51 @@ TEST_F(PatientMaps, InvalidSettingsAndMissingMapsAreRefused) {
 }
 
 }  // namespace
+
+// Live strain as a patient sees it: with every multiplier 1 exactly LiveStrain's result; a multiplier scales its
+// tendon's elements, the aggregates are the maxima of the scaled elements, and each tendon is classified by its own
+// thresholds — strictly above a threshold is past it, as the maps' masks count a cell.
+TEST(PatientLiveStrain, MultipliersScaleThresholdsClassifyAndOnesChangeNothing) {
+  StrainResult raw;
+  const double v[element_count] = {1.2, 0.7, 1.9, 2.4, 0.0, 0.4, 1.5, 0.3};
+  for (std::size_t e = 0; e < element_count; ++e) raw.element[e] = v[e];
+  raw.tendon = {1.2, 2.4, 1.5, 0.0};
+  raw.cuff = 2.4;
+  raw.unconverged = 1;
+  PatientStrainSettings s;
+  PatientLiveStrain out;
+  scale_for_patient(raw, s, out);
+  for (std::size_t e = 0; e < element_count; ++e) EXPECT_EQ(out.strain.element[e], raw.element[e]);
+  EXPECT_EQ(out.strain.tendon, raw.tendon);
+  EXPECT_EQ(out.strain.cuff, raw.cuff);
+  EXPECT_EQ(out.strain.unconverged, 1);
+  // Defaults (unsafe 2, damped 1.5): infraspinatus 2.4 unsafe, subscapularis 1.5 exactly at damped: not past it.
+  EXPECT_EQ(out.tendon_zone[index_of(Tendon::supraspinatus)], maps::ZoneClass::safe);
+  EXPECT_EQ(out.tendon_zone[index_of(Tendon::infraspinatus)], maps::ZoneClass::unsafe);
+  EXPECT_EQ(out.tendon_zone[index_of(Tendon::subscapularis)], maps::ZoneClass::safe);
+  EXPECT_EQ(out.cuff_zone, maps::ZoneClass::unsafe);
+
+  s.multiplier[index_of(Tendon::supraspinatus)] = 2.0;
+  s.multiplier[index_of(Tendon::infraspinatus)] = 0.5;
+  scale_for_patient(raw, s, out);
+  EXPECT_EQ(out.strain.element[index_of(Element::supraspinatus_a)], 2.4);
+  EXPECT_EQ(out.strain.element[index_of(Element::infraspinatus_i)], 1.2);
+  EXPECT_EQ(out.strain.tendon[index_of(Tendon::supraspinatus)], 2.4);
+  EXPECT_EQ(out.strain.tendon[index_of(Tendon::infraspinatus)], 1.2);   // max(0.95, 1.2)
+  EXPECT_EQ(out.strain.cuff, 2.4);
+  EXPECT_EQ(out.tendon_zone[index_of(Tendon::supraspinatus)], maps::ZoneClass::unsafe);
+  EXPECT_EQ(out.tendon_zone[index_of(Tendon::infraspinatus)], maps::ZoneClass::safe);
+  EXPECT_EQ(zone_of(1.6, s.thresholds_of(Tendon::teres_minor)), maps::ZoneClass::damped);
+  EXPECT_STREQ(name(maps::ZoneClass::damped), "damped");
+
+  // An evaluator of some elements: the others stay NaN, a tendon without any is NaN and safe.
+  StrainResult some;
+  some.element[index_of(Element::teres_minor)] = 3.0;
+  some.tendon[index_of(Tendon::teres_minor)] = 3.0;
+  some.cuff = 3.0;
+  scale_for_patient(some, PatientStrainSettings{}, out);
+  EXPECT_TRUE(std::isnan(out.strain.element[index_of(Element::supraspinatus_a)]));
+  EXPECT_TRUE(std::isnan(out.strain.tendon[index_of(Tendon::supraspinatus)]));
+  EXPECT_EQ(out.tendon_zone[index_of(Tendon::supraspinatus)], maps::ZoneClass::safe);
+  EXPECT_EQ(out.cuff_zone, maps::ZoneClass::unsafe);
+}
