@@ -1,7 +1,8 @@
 // Browser test of the strain-map viewer (issue 5, must-show 6) in headless Debian Chromium against the real server:
 // the viewer draws the cuff map of a ready set; changing AR redraws the canvas (its pixels change); hovering a grid
 // node reads out that node's pose and the value the API's JSON slice holds there. A set that is still building shows
-// its progress. No console errors, CSP violations or HTTP errors on the way.
+// its progress. A patient's page computes live strain at a pose before their maps exist, says the maps are pending
+// and shows the API's values. No console errors, CSP violations or HTTP errors on the way (but the one 400 asked for).
 import { test, before, after } from 'node:test';
 import assert from 'node:assert/strict';
 import { mkdirSync } from 'node:fs';
@@ -158,8 +159,56 @@ test('a patient\'s view shows their multiplied map: hover reads the patient API\
   assert.ok(settings.includes('supraspinatus ×1.5') && settings.includes('supraspinatus unsafe 3 %, damped 2 %'), settings);
 });
 
+test('a patient whose maps are not built sees live strain at a pose, the value the API gives, and that the maps are pending', { timeout: TIMEOUT }, async () => {
+  const models = await api(server.base, 'GET', '/api/v1/models', { token });
+  const scaled = models.body.items.find((m) => m.file_name === 'right_arm_scaled_muscles.cwmodel.json');
+  assert.ok(scaled, models.text);
+  const created = await api(server.base, 'POST', '/api/v1/patients', { token, body: {
+    pseudonym: `LIVE-${Date.now()}`, name: 'Live Patient', date_of_birth: '1960-03-04', sex: 'female', affected_side: 'right' } });
+  assert.equal(created.status, 201, created.text);
+  const pid = created.body.id;
+  const even = { unsafe: 2, damped: 1.5 };
+  const put = await api(server.base, 'PUT', `/api/v1/patients/${pid}/strain-settings`, { token, body: {
+    model_id: scaled.id, version: 0, thresholds: { supraspinatus: even, infraspinatus: even, subscapularis: even, teres_minor: even },
+    multipliers: { supraspinatus: 1, infraspinatus: 2, subscapularis: 1, teres_minor: 1 } } });
+  assert.equal(put.status, 200, put.text);
+
+  await page.goto(`${server.base}/#/patients/${pid}/maps`);
+  await page.locator('#build-maps').waitFor();   // no maps of the scaled model yet
+  await page.fill('#live-pe', '60');
+  await page.fill('#live-se', '100');
+  await page.fill('#live-ar', '20');
+  await page.fill('#live-activation', '0.2');
+  await page.click('#live-compute');
+  await page.locator('#live-table[data-pe="60"][data-se="100"][data-ar="20"]').waitFor();
+  const api_ = await api(server.base, 'GET', `/api/v1/patients/${pid}/live-strain?pe=60&se=100&ar=20&activation=0.2`, { token });
+  assert.equal(api_.status, 200, api_.text);
+  assert.equal(api_.body.model.id, scaled.id);
+  for (const t of ['supraspinatus', 'infraspinatus', 'subscapularis', 'teres_minor']) {
+    const row = page.locator(`#live-table tr[data-tendon="${t}"]`);
+    assert.equal(Number(await row.getAttribute('data-value')), api_.body.strain.tendons[t], t);
+    assert.equal(await row.getAttribute('data-zone'), api_.body.zones[t], t);
+    assert.ok((await row.textContent()).includes(`${api_.body.strain.tendons[t].toFixed(3)} %`), t);
+  }
+  assert.equal(Number(await page.locator('#live-table tr[data-tendon="cuff"]').getAttribute('data-value')), api_.body.strain.cuff);
+  const status = page.locator('#live-maps-status');
+  assert.equal(await status.getAttribute('data-pending'), 'true');
+  assert.equal(await status.textContent(), 'Maps pending (not built yet): live strain needs no maps.');
+  // A bad value is refused by the API and marked on its input; nothing else changes.
+  await page.fill('#live-activation', '3');
+  await page.click('#live-compute');
+  await page.locator('#live-activation[aria-invalid="true"]').waitFor();
+  assert.match(await page.locator('#live-error').textContent(), /activation/);
+  await page.locator('#live-table[data-pe="60"]').waitFor();   // the last result stays
+  await page.screenshot({ path: path.join(artifactsDir, 'e2e-live-strain.png'), fullPage: true });
+});
+
+// The one refusal the live-strain test asks for (activation 3); anything else is an error.
+const isExpectedRefusal = (e) => e.status === 400 && (e.url === undefined || /\/live-strain\?.*activation=3/.test(e.url));
+
 test('no console errors, CSP violations or HTTP errors happened', { timeout: TIMEOUT }, async () => {
   assert.deepEqual(cspViolations, []);
-  assert.deepEqual(consoleErrors, []);
-  assert.deepEqual(httpErrors, []);
+  assert.equal(httpErrors.filter(isExpectedRefusal).length, 1, JSON.stringify(httpErrors));
+  assert.deepEqual(consoleErrors.filter((e) => !(e.status === 400 && /live-strain/.test(e.url ?? ''))), []);
+  assert.deepEqual(httpErrors.filter((e) => !isExpectedRefusal(e)), []);
 });

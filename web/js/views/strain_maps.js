@@ -1,12 +1,14 @@
 // The strain-map viewer: one PE × SE slice of a map set as a heatmap, for a model (#/maps) or for one patient
 // (#/patients/:id/maps: their model, tendon multipliers and thresholds). Selectors for the map (element, tendon
 // or cuff), AR and activation; safety zones outlined; hovering reads the pose and the value of the node under
-// the pointer. A set still building shows its progress and can be cancelled.
+// the pointer. A set still building shows its progress and can be cancelled. A patient's page also computes live
+// strain at a chosen pose (live_strain_panel.js), which needs no map: it answers while the maps are pending.
 import { h, clear, select, field } from '../dom.js';
 import { get, post, getSlice } from '../api.js';
 import { errorBox, showError, clearErrors, isIgnorable } from '../forms.js';
 import { hasRole } from '../session.js';
 import { layout, paintHeatmap, paintZones, paintLegend } from '../heatmap.js';
+import { liveStrainPanel } from './live_strain_panel.js';
 
 export const title = 'Strain maps';
 
@@ -42,7 +44,8 @@ export async function render(ctx) {
   ctx.main.append(h('section', { class: 'page' },
     patientId ? h('p', { class: 'crumbs' }, h('a', { href: `#/patients/${patientId}` }, '← Patient')) : null,
     h('div', { class: 'page-head' }, h('h1', { tabindex: '-1' }, patientId ? 'Patient strain maps' : 'Strain maps')),
-    box, status, controls, figure));
+    box, status, controls, figure,
+    patientId ? liveStrainPanel(patientId, ctx.signal) : null));
 
   // What is shown: the set, the map name, the AR node, the activation level, zones on/off.
   const state = { set: null, map: ctx.query.get('map') || 'cuff', ar: null, activation: null, zones: true, fixedScale: true, slice: null, lay: null };
