@@ -45,49 +45,79 @@ double evaluate_sum(const std::vector<GaussianComponent>& g, double offset, doub
 
 // All residuals (fit − data) of a slice in one cost function with the analytic Jacobian: one parameter block
 // [A, x0, y0, sx, sy]×K + [offset].
+//
+// Each component is separable on the grid: exp(−u²/2 − w²/2) = exp(−u²/2)·exp(−w²/2) with u depending on the PE
+// node alone and w on the SE node alone. So an evaluation takes K·(45 + 36) exps, not K·1,620, and the Jacobian's
+// per-node divisions become per-axis tables; each node then costs a few multiplications per component. The
+// product differs from the exp of the sum by an ulp or two: the passive cuff map's fits moved by < 1e-12 pp.
 class SliceCost final : public ceres::CostFunction {
  public:
-  SliceCost(const MapSlice& s, int K) : s_(s), K_(K) {
+  SliceCost(const MapSlice& s, int K)
+      : s_(s), K_(K), pe_(static_cast<std::size_t>(K) * s.pe_count), se_(static_cast<std::size_t>(K) * s.se_count) {
     set_num_residuals(s.pe_count * s.se_count);
     mutable_parameter_block_sizes()->push_back(params_per_component * K + 1);
+    x_.reserve(static_cast<std::size_t>(s.pe_count));
+    y_.reserve(static_cast<std::size_t>(s.se_count));
+    for (int i = 0; i < s.pe_count; ++i) x_.push_back(s.pe_deg(i) / fit_pe_scale_deg);
+    for (int j = 0; j < s.se_count; ++j) y_.push_back(s.se_deg(j) / fit_se_scale_deg);
   }
 
   bool Evaluate(double const* const* parameters, double* residuals, double** jacobians) const override {
     const double* p = parameters[0];
     const int n = params_per_component * K_ + 1;
+    const int P = s_.pe_count, S = s_.se_count;
+    for (int k = 0; k < K_; ++k) {
+      const double* c = p + params_per_component * k;
+      fill_axis(x_, c[1], c[3], &pe_[static_cast<std::size_t>(k) * P]);
+      fill_axis(y_, c[2], c[4], &se_[static_cast<std::size_t>(k) * S]);
+    }
     double* J = jacobians ? jacobians[0] : nullptr;
-    for (int i = 0; i < s_.pe_count; ++i) {
-      const double x = s_.pe_deg(i) / fit_pe_scale_deg;
-      for (int j = 0; j < s_.se_count; ++j) {
-        const double y = s_.se_deg(j) / fit_se_scale_deg;
-        const int r = i * s_.se_count + j;
+    for (int i = 0; i < P; ++i)
+      for (int j = 0; j < S; ++j) {
+        const int r = i * S + j;
         double v = p[n - 1];
         double* row = J ? J + static_cast<std::size_t>(r) * n : nullptr;
         for (int k = 0; k < K_; ++k) {
-          const double* c = p + params_per_component * k;
-          const double u = (x - c[1]) / c[3], w = (y - c[2]) / c[4];
-          const double e = std::exp(-0.5 * (u * u + w * w));
-          const double ae = c[0] * e;
+          const Factor& fx = pe_[static_cast<std::size_t>(k) * P + i];
+          const Factor& fy = se_[static_cast<std::size_t>(k) * S + j];
+          const double e = fx.e * fy.e;
+          const double ae = p[params_per_component * k] * e;
           v += ae;
           if (row) {
             double* jr = row + params_per_component * k;
             jr[0] = e;
-            jr[1] = ae * u / c[3];
-            jr[2] = ae * w / c[4];
-            jr[3] = ae * u * u / c[3];
-            jr[4] = ae * w * w / c[4];
+            jr[1] = ae * fx.d_centre;
+            jr[2] = ae * fy.d_centre;
+            jr[3] = ae * fx.d_sigma;
+            jr[4] = ae * fy.d_sigma;
           }
         }
         if (row) row[n - 1] = 1.0;
         residuals[r] = v - s_.values[static_cast<std::size_t>(r)];
       }
-    }
     return true;
   }
 
  private:
+  // One component's factor at one node of one axis: exp(−u²/2) and the logarithmic derivatives of the
+  // component's value by its centre (u/σ) and width (u²/σ), u = (t − t0)/σ.
+  struct Factor {
+    double e, d_centre, d_sigma;
+  };
+
+  static void fill_axis(const std::vector<double>& t, double t0, double sigma, Factor* out) {
+    for (std::size_t i = 0; i < t.size(); ++i) {
+      const double u = (t[i] - t0) / sigma;
+      out[i] = {std::exp(-0.5 * u * u), u / sigma, u * u / sigma};
+    }
+  }
+
   const MapSlice& s_;
   int K_;
+  std::vector<double> x_, y_;   // the nodes on the normalised axes
+  // Scratch of Evaluate, [component][node]. Ceres evaluates this cost from one thread (num_threads = 1 and one
+  // residual block per problem), and each solve has its own cost, so the tables need no lock.
+  mutable std::vector<Factor> pe_, se_;
 };
 
 std::vector<double> pack(const std::vector<GaussianComponent>& g, double offset) {
@@ -161,7 +191,11 @@ SliceFit solve(const MapSlice& s, std::vector<GaussianComponent> g, double offse
     }
   }
   ceres::Solver::Options so;
-  so.linear_solver_type = ceres::DENSE_QR;
+  // The normal equations: J'J is only (5K + 1)² (16 × 16 at K = 3) and takes m·n²/2 multiply-adds to form, where
+  // dense QR factors the whole 1,620 × n Jacobian (2·m·n²) at every step. The Jacobian is Jacobi-scaled (Ceres'
+  // default) and conditioned well enough here: on the passive cuff map every slice's fit equals QR's to 1e-12 pp
+  // with the same iterations; with the separable exp above that fit takes 2.3 × less CPU (docs/maps.md).
+  so.linear_solver_type = ceres::DENSE_NORMAL_CHOLESKY;
   so.max_num_iterations = o.max_iterations;
   so.max_solver_time_in_seconds = o.max_seconds_per_solve;
   so.function_tolerance = o.function_tolerance;

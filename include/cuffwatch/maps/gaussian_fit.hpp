@@ -24,7 +24,7 @@ inline constexpr double fit_pe_scale_deg = 160.0;
 inline constexpr double fit_se_scale_deg = 144.0;
 
 // The K every map-set build fits with: the smallest K whose max RMSE per AR slice of the generic model's passive
-// `cuff` map is <= 0.3 pp (choose_k's rule; K = 1/2/3 give 0.518/0.439/0.255 pp, docs/maps.md "Gaussian fit").
+// `cuff` map is <= 0.3 pp (choose_k's rule; K = 1/2/3 give 0.653/0.389/0.255 pp, docs/maps.md "Gaussian fit").
 inline constexpr int kDefaultFitK = 3;
 
 // A·exp(−(x−x0)²/(2σx²) − (y−y0)²/(2σy²)); A in the map's units (percent for strain), x0, y0, sx, sy normalised.
@@ -60,8 +60,8 @@ struct GaussianFitOptions {
   double amplitude_bound = 100.0;
   double sigma_min = 0.01, sigma_max = 5.0;
   double centre_margin = 0.5;
-  // Ceres (Levenberg–Marquardt, dense QR) limits, per solve; a fit of K components does K greedy solves plus the
-  // warm start's.
+  // Ceres (Levenberg–Marquardt, dense normal equations) limits, per solve; a fit of K components does K greedy
+  // solves plus the warm start's.
   int max_iterations = 200;
   double max_seconds_per_solve = 2.0;
   double function_tolerance = 1e-12, gradient_tolerance = 1e-12, parameter_tolerance = 1e-12;
