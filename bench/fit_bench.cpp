@@ -7,6 +7,7 @@
 #include <random>
 #include <vector>
 
+#include "cuffwatch/common/allocator_tuning.hpp"
 #include "cuffwatch/maps/gaussian_fit.hpp"
 
 using namespace cuffwatch::maps;
@@ -128,4 +129,12 @@ BENCHMARK(BM_MapFitEvaluatePassiveK3)->Unit(benchmark::kNanosecond);
 
 }  // namespace
 
-BENCHMARK_MAIN();
+// The heap settings the server and cuffwatch-strain run the fits with (common/allocator_tuning.hpp).
+int main(int argc, char** argv) {
+  cuffwatch::common::tune_allocator();
+  benchmark::Initialize(&argc, argv);
+  if (benchmark::ReportUnrecognizedArguments(argc, argv)) return 1;
+  benchmark::RunSpecifiedBenchmarks();
+  benchmark::Shutdown();
+  return 0;
+}

@@ -9,6 +9,7 @@
 #include <iostream>
 #include <thread>
 
+#include "cuffwatch/common/allocator_tuning.hpp"
 #include "app.hpp"
 #include "auth/secrets.hpp"
 #include "bootstrap.hpp"
@@ -42,6 +43,7 @@ On start the server prints one line "listening on http://H:P".
 }  // namespace
 
 int main(int argc, char** argv) {
+  common::tune_allocator();   // before any thread: the fit phase runs in this process
   common::ConfigSources sources;
   for (int i = 1; i < argc; ++i) {
     const std::string arg = argv[i];

@@ -37,6 +37,7 @@
 #include "cuffwatch/maps/render.hpp"
 #include "cuffwatch/model/model_file.hpp"
 #include "cuffwatch/strain/map_build_jobs.hpp"
+#include "cuffwatch/common/allocator_tuning.hpp"
 #include "cuffwatch/strain/map_builder.hpp"
 #include "cuffwatch/strain/map_set_cache.hpp"
 #include "cuffwatch/strain/map_set_fits.hpp"
@@ -491,6 +492,7 @@ int route_cmd(const std::string& dir, const std::string& name, double ar_deg, co
 }  // namespace
 
 int main(int argc, char** argv) {
+  cuffwatch::common::tune_allocator();   // the fit phase (build --fit) allocates per solve
   if (argc < 3) return std::fputs(kUsage, stderr), 2;
   const std::string command = argv[1], target = argv[2];
   std::string out, elements, element, waypoints, scale, cache_dir;
