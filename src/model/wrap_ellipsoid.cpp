@@ -49,6 +49,36 @@ WrapVec3<WrapDual> unit<WrapDual>(const WrapVec3<WrapDual>& v) {
   return out;
 }
 
+// The last Newton step of closest_point_on_ellipse, from t = tv, taken in S, and the point it gives.
+template <typename S>
+void ellipse_last_step(const S& a, const S& b, const S& u, const S& v, double tv, S& x, S& y) {
+  S t(tv);
+  {
+    const S P = t + a * a, Q = t + b * b;
+    const S F = P * P * Q * Q - a * a * u * u * Q * Q - b * b * v * v * P * P;
+    t -= F / (2 * (P * Q * (P + Q) - a * a * u * u * Q - b * b * v * v * P));
+  }
+  x = a * a * u / (t + a * a), y = b * b * v / (t + b * b);
+}
+// With dual numbers: the same values in plain numbers (the same operations in the same order), the derivative in
+// closed form (the semi-axes are constants; only F and F' depend on u, v): with F_u = −2a²u·Q², F'_u = −4a²u·Q
+// (likewise for v), dt = −(F_p·F' − F·F'_p)/F'²·dp, then dx = a²/(t+a²)·du − a²u/(t+a²)²·dt.
+template <>
+void ellipse_last_step<WrapDual>(const WrapDual& a, const WrapDual& b, const WrapDual& u, const WrapDual& v, double tv,
+                                 WrapDual& x, WrapDual& y) {
+  const double av = a.value(), bv = b.value(), uv = u.value(), vv = v.value();
+  const double P = tv + av * av, Q = tv + bv * bv;
+  const double F = P * P * Q * Q - av * av * uv * uv * Q * Q - bv * bv * vv * vv * P * P;
+  const double dF = 2 * (P * Q * (P + Q) - av * av * uv * uv * Q - bv * bv * vv * vv * P);
+  const double t = tv - F / dF;
+  const double ku = -((-2 * av * av * uv * Q * Q) * dF - F * (-4 * av * av * uv * Q)) / (dF * dF);
+  const double kv = -((-2 * bv * bv * vv * P * P) * dF - F * (-4 * bv * bv * vv * P)) / (dF * dF);
+  const Eigen::Matrix<double, 6, 1> dt = ku * u.derivatives() + kv * v.derivatives();
+  const double ia = 1 / (t + av * av), ib = 1 / (t + bv * bv);
+  x = WrapDual(av * av * uv / (t + av * av), (av * av * ia) * u.derivatives() - (av * av * uv * ia * ia) * dt);
+  y = WrapDual(bv * bv * vv / (t + bv * bv), (bv * bv * ib) * v.derivatives() - (bv * bv * vv * ib * ib) * dt);
+}
+
 // Closest point on the ellipse x²/a² + y²/b² = 1 to (u, v) (Eberly).
 template <typename S>
 void closest_point_on_ellipse(const S& a, const S& b, const S& u, const S& v, S& x, S& y) {
@@ -95,13 +125,7 @@ void closest_point_on_ellipse(const S& a, const S& b, const S& u, const S& v, S&
     if (!std::isfinite(step) || std::abs(step) < 1e-15 * std::max(1.0, std::abs(tv))) break;
     tv -= step;
   }
-  S t(tv);
-  {
-    const S P = t + a * a, Q = t + b * b;
-    const S F = P * P * Q * Q - a * a * u * u * Q * Q - b * b * v * v * P * P;
-    t -= F / (2 * (P * Q * (P + Q) - a * a * u * u * Q - b * b * v * v * P));
-  }
-  x = a * a * u / (t + a * a), y = b * b * v / (t + b * b);
+  ellipse_last_step<S>(a, b, u, v, tv, x, y);
 }
 
 // Eberly's polynomial F(t) = P²Q²R² − a²u²Q²R² − b²v²P²R² − c²w²P²Q² (P = t + a², ...) of the closest point to
@@ -272,10 +296,11 @@ bool certified_basin(const Eigen::Vector4d& x, const Eigen::Vector4d& e, const V
 bool damped_tangent_point(Eigen::Vector4d& x, const Vec3& p, const Vec3& a2, const Vec3& vs, double vs4) {
   Eigen::Vector4d e = tangent_residuals<double>(x, p, a2, vs, vs4);
   double ssq = e.squaredNorm(), ssq_old = ssq, alpha = 0.01;
+  const Vec3 p_unit = unit<double>(p);
   for (int outer = 0; ssq > 1e-8 && outer < 50; ++outer) {
     if (ssq < kCertifyBelow && certified_basin(x, e, p, a2, vs)) return true;
     const Vec3 rr = x.head<3>();
-    const double pc = unit<double>(Vec3(p - rr)).dot(unit<double>(p));
+    const double pc = unit<double>(Vec3(p - rr)).dot(p_unit);
     double pc100 = pc * pc;   // pc¹⁰⁰ = pc⁶⁴·pc³²·pc⁴ by squaring (std::pow is a library call; the iteration only
     pc100 *= pc100;           // needs the damping roughly: the Newton polish below makes the result independent of it)
     const double pc4 = pc100;
@@ -673,21 +698,29 @@ void tangent_point(const S& pe, WrapVec3<S>& r, const WrapVec3<S>& p, const Wrap
   // Where the iteration's root is certified, x is within 1.2η of it and the other root beyond 6.8η: the nearer
   // closed-form root is that root (elsewhere Newton from x decides, as before).
   if (damped_tangent_point(x, pv, a2, vsv, vs4v)) nearest_tangent_root(x, pv, a2, vsv, vs4v);
+  // (The residuals at x and, once taken, J⁻ᵀ at x are kept for the next step and the derivative step below.)
+  Eigen::Vector4d e = tangent_residuals<double>(x, pv, a2, vsv, vs4v);
+  Eigen::Matrix4d inverse;
+  bool have_inverse = false;
   for (int k = 0; k < 8; ++k) {
-    const Eigen::Vector4d e = tangent_residuals<double>(x, pv, a2, vsv, vs4v);
     if (e.squaredNorm() < 1e-28) break;
-    const Eigen::Vector4d step = tangent_jacobian<double>(x, pv, a2, vsv).transpose().inverse() * e;   // (4×4: closed form)
+    inverse = tangent_jacobian<double>(x, pv, a2, vsv).transpose().inverse();   // (4×4: closed form)
+    have_inverse = true;
+    const Eigen::Vector4d step = inverse * e;
     const Eigen::Vector4d trial = x - step;
-    if (!(tangent_residuals<double>(trial, pv, a2, vsv, vs4v).squaredNorm() < e.squaredNorm())) break;
+    const Eigen::Vector4d e_trial = tangent_residuals<double>(trial, pv, a2, vsv, vs4v);
+    if (!(e_trial.squaredNorm() < e.squaredNorm())) break;
     x = trial;
+    e = e_trial;
+    have_inverse = false;
   }
   if constexpr (std::is_same_v<S, WrapDual>) {
     // The same step with the Jacobian in plain numbers: at the root the step's derivative is −J⁻¹·∂e/∂(inputs)
     // (the implicit function theorem; J's own derivative multiplies the residual, which is at rounding level).
     // With x held, only e₀ = vs·r + vs₄ and e₃ = n·p + x₃ depend on the inputs (s is a constant).
-    const Eigen::Matrix4d inverse = tangent_jacobian<double>(x, pv, a2, vsv).transpose().inverse();
+    if (!have_inverse) inverse = tangent_jacobian<double>(x, pv, a2, vsv).transpose().inverse();
     Eigen::Matrix<double, 4, 7> rhs = Eigen::Matrix<double, 4, 7>::Zero();   // value and six derivatives of e
-    rhs.col(0) = tangent_residuals<double>(x, pv, a2, vsv, vs4v);
+    rhs.col(0) = e;
     Eigen::Matrix<double, 6, 1> de0 = vs4.derivatives(), de3 = Eigen::Matrix<double, 6, 1>::Zero();
     for (int i = 0; i < 3; ++i) de0 += x[i] * vs[i].derivatives(), de3 += (2.0 * x[i] / a2[i]) * p[i].derivatives();
     rhs.row(0).tail<6>() = de0.transpose();
@@ -728,9 +761,9 @@ WrapDual polyline_with_derivative(const WrapVec3<WrapDual>& r1, const WrapVec3<W
     double c, sn, lambda;
     Vec3 rho, w;
   } pending{};
-  auto unit_of = [](const Vec3& v, double& len) {
+  auto unit_of = [](const Vec3& v, double& len) {   // (the unit vectors only enter the derivative: one division)
     len = v.norm();
-    return len > 0 ? Vec3(v / len) : Vec3(Vec3::Zero());
+    return len > 0 ? Vec3(v * (1 / len)) : Vec3(Vec3::Zero());
   };
   auto settle = [&](const Point& p, const Vec3& g) {
     const double kappa = g.dot(p.rho) / p.w.dot(p.rho);
@@ -842,7 +875,8 @@ BasicWrapResult<S> wrap_ellipsoid(const WrapObject& o, const PathWrap& wrap, con
   const V f1 = p1p2.cwiseQuotient(s), f2 = p2.cwiseQuotient(s);
   const S A = f1.squaredNorm(), B = 2 * f1.dot(f2), C = f2.squaredNorm() - 1, disc = B * B - 4 * A * C;
   if (disc < 0) return out;
-  const S l1 = (-B + sqrt(disc)) / (2 * A), l2 = (-B - sqrt(disc)) / (2 * A);
+  const S root = sqrt(disc);
+  const S l1 = (-B + root) / (2 * A), l2 = (-B - root) / (2 * A);
   if (!(l1 > 0 && l1 < 1) || !(l2 > 0 && l2 < 1)) return out;
   V r1 = p2 + l1 * p1p2, r2 = p2 + l2 * p1p2;
   const V d = r2 - r1;
