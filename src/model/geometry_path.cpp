@@ -2,6 +2,7 @@
 // applied over its range, iterated when several wraps interact.
 #include <array>
 #include <cmath>
+#include <cstdint>
 #include <limits>
 
 #include "cuffwatch/model/kinematics.hpp"
@@ -55,26 +56,9 @@ int path_common_ancestor(const Model& model, const GeometryPath& path) {
   return ancestor < 0 ? 0 : ancestor;
 }
 
-// The columns of dl/dq a path can have: the coordinates of the joints between its bodies and their common ancestor
-// (the point Jacobians walk no further), and those its moving points follow. Every other column is zero, so the
-// chain rule's column loops run over these alone. A few steps up the tree per body, at every call.
-struct PathColumns {
-  int stop_body = 0;
-  int count = 0;   // -1: too many to list, every column
-  std::array<int, 24> index{};
+}  // namespace
 
-  void add(int c) {
-    if (count < 0) return;
-    for (int k = 0; k < count; ++k)
-      if (index[static_cast<std::size_t>(k)] == c) return;
-    if (count == static_cast<int>(index.size())) {
-      count = -1;
-      return;
-    }
-    index[static_cast<std::size_t>(count++)] = c;
-  }
-};
-
+// (The columns, model.hpp: a few steps up the tree per body. Data holds those of the model's muscles.)
 PathColumns path_columns(const Model& model, const GeometryPath& path) {
   PathColumns pc;
   pc.stop_body = path_common_ancestor(model, path);
@@ -91,6 +75,21 @@ PathColumns path_columns(const Model& model, const GeometryPath& path) {
   }
   for (const PathWrap& w : path.wraps) walk(model.wrap_objects[static_cast<std::size_t>(w.wrap_object)].body);
   return pc;
+}
+
+namespace {
+
+// The path's columns: those Data found when it was made, when `path` is muscle i's own path of the model Data was
+// made from (told by its address); otherwise found now into `scratch`.
+const PathColumns& columns_of(const Model& model, const Data& data, const GeometryPath& path, PathColumns& scratch) {
+  const std::size_t n = model.muscles.size();
+  if (n > 0 && data.columns_muscles == model.muscles.data() && data.muscle_path_columns.size() == n) {
+    const auto offset = reinterpret_cast<std::uintptr_t>(&path) - reinterpret_cast<std::uintptr_t>(&model.muscles.front().path);
+    const std::size_t i = offset / sizeof(Muscle);
+    if (offset % sizeof(Muscle) == 0 && i < n && &model.muscles[i].path == &path) return data.muscle_path_columns[i];
+  }
+  scratch = path_columns(model, path);
+  return scratch;
 }
 
 // Calls f(c) for each column of `pc` (all nq of them when it could not list them).
@@ -337,12 +336,14 @@ int build_path_with_jacobians(const Model& model, Data& data, const GeometryPath
 }  // namespace
 
 int compute_path_with_jacobians(const Model& model, Data& data, const GeometryPath& path, const Eigen::VectorXd& q) {
-  return build_path_with_jacobians(model, data, path, q, path_columns(model, path));
+  PathColumns scratch;
+  return build_path_with_jacobians(model, data, path, q, columns_of(model, data, path, scratch));
 }
 
 double path_length_derivative(const Model& model, Data& data, const GeometryPath& path, const Eigen::VectorXd& q,
                               Eigen::Ref<Eigen::VectorXd> dl_dq) {
-  const PathColumns columns = path_columns(model, path);
+  PathColumns scratch;
+  const PathColumns& columns = columns_of(model, data, path, scratch);
   build_path_with_jacobians(model, data, path, q, columns);
   const auto& nodes = data.path_nodes;
   const auto nq = static_cast<Eigen::Index>(q.size());

@@ -182,6 +182,30 @@ struct PathNode {
   int wrap_discrete = 0;           // on the second tangent point: the wrap's discrete choices (BasicWrapResult::discrete)
 };
 
+// The columns of dl/dq a muscle path can have (geometry_path.cpp's path_columns): the coordinates of the joints
+// between its bodies and their deepest common ancestor (the point Jacobians walk no further), and those its moving
+// points follow; every other column is zero. A fact of the model alone, the same at every pose.
+struct PathColumns {
+  int stop_body = 0;   // the common ancestor
+  int count = 0;       // -1: too many to list, every column
+  std::array<int, 24> index{};
+
+  void add(int c) {
+    if (count < 0) return;
+    for (int k = 0; k < count; ++k)
+      if (index[static_cast<std::size_t>(k)] == c) return;
+    if (count == static_cast<int>(index.size())) {
+      count = -1;
+      return;
+    }
+    index[static_cast<std::size_t>(count++)] = c;
+  }
+};
+
+// path_columns of a path in `model` (its bodies' and wrap objects' places in the tree). Data holds those of the
+// model's muscles; the derivative code calls this for any other path.
+PathColumns path_columns(const Model& model, const GeometryPath& path);
+
 using Vec6 = Eigen::Matrix<double, 6, 1>;
 using Mat6 = Eigen::Matrix<double, 6, 6>;
 
@@ -230,6 +254,12 @@ struct Data {
   std::vector<Eigen::Matrix<double, 3, 4>> coordinate_motion;
   Eigen::VectorXd coordinate_motion_q;
   unsigned long long kinematics_stamp = 0, coordinate_motion_stamp = ~0ULL;
+  // path_columns of each muscle of the model this Data was made from, found once here rather than at every
+  // derivative call (like Pinocchio's Data, which keeps the model's Jacobian sparsity: derived from the Model,
+  // sized with the workspaces). `columns_muscles` is that model's muscle array: the derivative code uses these only
+  // for a path at &muscles[i].path of a model whose muscles are still there, and finds any other path's itself.
+  std::vector<PathColumns> muscle_path_columns;
+  const Muscle* columns_muscles = nullptr;
   DynamicsWorkspace dynamics;                  // workspace of dynamics.hpp
 
  private:
