@@ -28,7 +28,7 @@ struct RotationChain {
     const double fdot = df * rate;
     alpha += fdot * omega.cross(u) + (ddf * rate * rate) * u;
     omega += fdot * u;
-    r = r * Eigen::AngleAxisd(f, axis).toRotationMatrix();
+    if (f != 0.0) r = r * Eigen::AngleAxisd(f, axis).toRotationMatrix();   // (a zero angle turns nothing: as joint_transform)
   }
 };
 

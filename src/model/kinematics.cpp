@@ -43,7 +43,11 @@ Transform joint_transform(const Model&, const Joint& j, const Eigen::VectorXd& q
     }
     case JointType::custom: {
       Mat3 r = Mat3::Identity();
-      for (const auto& a : j.rotations) r = r * Eigen::AngleAxisd(axis_amount(a, q), a.axis).toRotationMatrix();
+      for (const auto& a : j.rotations) {
+        // A zero angle (mostly a constant axis: the shoulder models' elbow and forearm have two each) turns nothing.
+        const double angle = axis_amount(a, q);
+        if (angle != 0.0) r = r * Eigen::AngleAxisd(angle, a.axis).toRotationMatrix();
+      }
       Vec3 p = Vec3::Zero();
       for (const auto& a : j.translations) p += axis_amount(a, q) * a.axis;
       x.linear() = r;
