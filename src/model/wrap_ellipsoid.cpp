@@ -284,11 +284,29 @@ Eigen::Matrix<S, 4, 4> tangent_jacobian(const Eigen::Matrix<S, 4, 1>& x, const W
 // stay there and end at x*, the root the Newton polish reaches from x. Stopping there skips the damped
 // iteration's last one or two rounds (of about three). Checked against the full iteration: same root at every
 // wrap of a dense pose sweep of both shoulder models and 1.2 million random calls.
+// J⁻ᵀ without a 4×4 inverse: Jᵀ's rows are vs, m, 2m + (0,0,0,1) and w + (0,0,0,1) (m = 2r/a², w = 2p/a²;
+// 4r/a² is 2m exactly), so Jᵀy = b is y₃ = b₂ − 2b₁ and M·y_r = (b₀, b₁, b₃ − b₂ + 2b₁) with M's rows vs, m, w,
+// whose inverse has the columns C₀, C₁, C₂ = m×w, w×vs, vs×m over det M. J⁻ᵀ's columns are then (C₀; 0),
+// (C₁ + 2C₂; −2), (−C₂; 1), (C₂; 0). (Only the decision below uses them.)
 bool certified_basin(const Eigen::Vector4d& x, const Eigen::Vector4d& e, const Vec3& p, const Vec3& a2, const Vec3& vs) {
-  const Eigen::Matrix4d inverse = tangent_jacobian<double>(x, p, a2, vs).transpose().inverse();
-  const double beta = inverse.norm(), eta = (inverse * e).norm();   // (Frobenius ≥ spectral norm)
+  Vec3 m, w;
+  for (int i = 0; i < 3; ++i) m[i] = 2 * x[i] / a2[i], w[i] = 2 * p[i] / a2[i];
+  const Vec3 mw = m.cross(w);
+  const double inv_det = 1 / vs.dot(mw);
+  const Vec3 c0 = inv_det * mw, c1 = inv_det * w.cross(vs), c2 = inv_det * vs.cross(m);
+  const double b1 = e[1], b3 = e[3] - e[2] + 2 * e[1];
+  const Vec3 yr = c0 * e[0] + c1 * b1 + c2 * b3;
+  const double y3 = e[2] - 2 * e[1];
+  const double beta = std::sqrt(c0.squaredNorm() + (c1 + 2 * c2).squaredNorm() + 2 * c2.squaredNorm() + 5);   // (Frobenius ≥ spectral norm)
+  const double eta = std::sqrt(yr.squaredNorm() + y3 * y3);
   const double L = std::sqrt(20.0) / a2.minCoeff();
-  return std::isfinite(beta) && beta * L * eta <= kCertifiedH;
+  // Within 1e-4 of the bound (or not finite) the decision is the one the 4×4 inverse gives, as before: the two
+  // differ in rounding, and an end root certified a round earlier or later may differ in its last bit.
+  const double h = beta * L * eta;
+  if (std::isfinite(h) && std::abs(h - kCertifiedH) > 1e-4 * kCertifiedH) return h <= kCertifiedH;
+  const Eigen::Matrix4d inverse = tangent_jacobian<double>(x, p, a2, vs).transpose().inverse();
+  const double beta4 = inverse.norm(), eta4 = (inverse * e).norm();
+  return std::isfinite(beta4) && beta4 * L * eta4 <= kCertifiedH;
 }
 
 // OpenSim's damped Gauss-Newton for the tangent point, step by step (its loose stop: sum of squares < 1e-8),
@@ -698,27 +716,23 @@ void tangent_point(const S& pe, WrapVec3<S>& r, const WrapVec3<S>& p, const Wrap
   // Where the iteration's root is certified, x is within 1.2η of it and the other root beyond 6.8η: the nearer
   // closed-form root is that root (elsewhere Newton from x decides, as before).
   if (damped_tangent_point(x, pv, a2, vsv, vs4v)) nearest_tangent_root(x, pv, a2, vsv, vs4v);
-  // (The residuals at x and, once taken, J⁻ᵀ at x are kept for the next step and the derivative step below.)
+  // (The residuals at x are kept for the next step and the derivative step below. The step stays one expression:
+  // a named J⁻ᵀ times e rounds differently, and moved 3 lengths of 100,000 by an ulp.)
   Eigen::Vector4d e = tangent_residuals<double>(x, pv, a2, vsv, vs4v);
-  Eigen::Matrix4d inverse;
-  bool have_inverse = false;
   for (int k = 0; k < 8; ++k) {
     if (e.squaredNorm() < 1e-28) break;
-    inverse = tangent_jacobian<double>(x, pv, a2, vsv).transpose().inverse();   // (4×4: closed form)
-    have_inverse = true;
-    const Eigen::Vector4d step = inverse * e;
+    const Eigen::Vector4d step = tangent_jacobian<double>(x, pv, a2, vsv).transpose().inverse() * e;   // (4×4: closed form)
     const Eigen::Vector4d trial = x - step;
     const Eigen::Vector4d e_trial = tangent_residuals<double>(trial, pv, a2, vsv, vs4v);
     if (!(e_trial.squaredNorm() < e.squaredNorm())) break;
     x = trial;
     e = e_trial;
-    have_inverse = false;
   }
   if constexpr (std::is_same_v<S, WrapDual>) {
     // The same step with the Jacobian in plain numbers: at the root the step's derivative is −J⁻¹·∂e/∂(inputs)
     // (the implicit function theorem; J's own derivative multiplies the residual, which is at rounding level).
     // With x held, only e₀ = vs·r + vs₄ and e₃ = n·p + x₃ depend on the inputs (s is a constant).
-    if (!have_inverse) inverse = tangent_jacobian<double>(x, pv, a2, vsv).transpose().inverse();
+    const Eigen::Matrix4d inverse = tangent_jacobian<double>(x, pv, a2, vsv).transpose().inverse();
     Eigen::Matrix<double, 4, 7> rhs = Eigen::Matrix<double, 4, 7>::Zero();   // value and six derivatives of e
     rhs.col(0) = e;
     Eigen::Matrix<double, 6, 1> de0 = vs4.derivatives(), de3 = Eigen::Matrix<double, 6, 1>::Zero();
