@@ -415,6 +415,7 @@ struct FanRoots {
   std::array<double, kFanPadded> solved;     // 1 where t is the root, else 0
   std::array<double, kFanPadded> counts;     // 1 where the sample is summed here (solved or unsolved), else 0
   std::array<unsigned char, kFanPadded> status;
+  int special;                               // how many samples are kFanSpecial (usually none: no scan of status)
 };
 
 // Four samples at a time in GCC vector types (SSE2 pairs in the default clone, AVX2 registers where the processor
@@ -446,6 +447,7 @@ inline D4 splat(double x) { return D4{x, x, x, x}; }
   roots.solved.fill(0.0);
   roots.counts.fill(0.0);
   roots.status.fill(kFanNone);
+  roots.special = 0;
   D4 h0 = splat(0.0), h1 = h0, h2 = h0, h3 = h0, known = h0;   // per lane: the last roots, newest first; how many
   const D4 zero = splat(0.0);
   // Lane state stays in registers: the lanes are built and updated with vector operations (writing one lane of a
@@ -517,6 +519,7 @@ inline D4 splat(double x) { return D4{x, x, x, x}; }
       const std::size_t ii = static_cast<std::size_t>(i);
       if (!newton[l]) {
         roots.status[ii] = kFanSpecial;
+        ++roots.special;
         continue;
       }
       if (done[l]) {
@@ -637,7 +640,7 @@ WrapVec3<double> fan_sum<double>(const WrapVec3<double>& s, const WrapVec3<doubl
   FanRoots roots;
   solve_fan_roots(s, r1, d, roots);
   Vec3 sum = fan_unit_sum(s, r1, d, roots);
-  for (int k = 0; k < kFanCount; ++k)
+  for (int k = 0; k < kFanCount && roots.special > 0; ++k)
     if (roots.status[static_cast<std::size_t>(k)] == kFanSpecial) {
       const Vec3 q = r1 + kFanTau[static_cast<std::size_t>(k)] * d;
       Vec3 c = Vec3::Zero();
@@ -680,7 +683,7 @@ WrapVec3<WrapDual> fan_sum<WrapDual>(const WrapVec3<WrapDual>& s, const WrapVec3
   solve_fan_roots(sv, r1v, dv, roots);
   Mat3 all, toward_r2;   // Σ ∂unit/∂q and Σ τ·∂unit/∂q
   Vec3 sum = fan_unit_sum_with_jacobians(sv, r1v, dv, roots, all, toward_r2);
-  for (int k = 0; k < kFanCount; ++k)
+  for (int k = 0; k < kFanCount && roots.special > 0; ++k)
     if (roots.status[static_cast<std::size_t>(k)] == kFanSpecial) {
       const double tau = kFanTau[static_cast<std::size_t>(k)];
       special_fan_sample(s, Vec3(r1v + tau * dv), tau, sum, all, toward_r2);   // let the duals do it
