@@ -268,8 +268,9 @@ int build_path(const Model& model, const Data& data, const GeometryPath& path, c
         const PathNode &n1 = nodes[static_cast<std::size_t>(a)], &n2 = nodes[static_cast<std::size_t>(a + 1)];
         if (n1.wrap_object >= 0 && n1.wrap_object == n2.wrap_object) continue;
         const Vec3 x1 = wrap_ground * n1.ground, x2 = wrap_ground * n2.ground;
-        BasicWrapResult<WrapDual> wd;
-        if (dual_candidates) wd = wrap_segment_with_derivatives(wo, pw, x1, x2, wraps == 1);
+        // (Made in place: a default result and a copy into it would move 2 × 49 doubles per candidate.)
+        const BasicWrapResult<WrapDual> wd =
+            dual_candidates ? wrap_segment_with_derivatives(wo, pw, x1, x2, wraps == 1) : BasicWrapResult<WrapDual>{};
         const WrapResult wr = dual_candidates ? values_of(wd) : wrap_segment<double>(wo, pw, x1, x2, wraps == 1);
         if (i < 2) result[static_cast<std::size_t>(i)] = wr.code;
         if (wr.code == WrapCode::mandatory && wr.valid) {
@@ -348,15 +349,20 @@ double path_length_derivative(const Model& model, Data& data, const GeometryPath
   const auto& nodes = data.path_nodes;
   const auto nq = static_cast<Eigen::Index>(q.size());
   dl_dq.setZero();
+  // The length summed on the way, as path_nodes_length sums it (the same numbers in the same order), so that each
+  // straight segment's norm is taken once.
+  double length = 0.0;
   for (std::size_t k = 0; k + 1 < nodes.size(); ++k) {
     const PathNode &a = nodes[k], &b = nodes[k + 1];
     if (a.wrap_object >= 0 && a.wrap_object == b.wrap_object) {   // over the surface
+      length += b.wrap_length;
       const Eigen::RowVectorXd& arc = data.arc_gradients[static_cast<std::size_t>(b.wrap)];
       for_each_column(columns, nq, [&](Eigen::Index c) { dl_dq[c] += arc[c]; });
       continue;
     }
     const Vec3 seg = b.ground - a.ground;
     const double len = seg.norm();
+    length += len;
     if (len < 1e-15) continue;
     const Vec3 u = seg / len;
     const Jacobian& jb = data.node_jacobians[static_cast<std::size_t>(b.slot)];
@@ -366,7 +372,7 @@ double path_length_derivative(const Model& model, Data& data, const GeometryPath
       dl_dq[c] -= ja.col(c).dot(u);
     });
   }
-  return path_nodes_length(nodes);
+  return length;
 }
 
 template <typename S>
