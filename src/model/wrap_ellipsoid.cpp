@@ -443,10 +443,12 @@ inline D4 splat(double x) { return D4{x, x, x, x}; }
   constexpr int kLanes = 4, run = (kFanCount + kLanes - 1) / kLanes;
   const double a2[3] = {sv[0] * sv[0], sv[1] * sv[1], sv[2] * sv[2]};
   const double pole = -std::min({a2[0], a2[1], a2[2]});
-  roots.t.fill(0.0);
-  roots.solved.fill(0.0);
-  roots.counts.fill(0.0);
-  roots.status.fill(kFanNone);
+  // Every sample's entries are written below; only the padding is set here (no fill of the whole table).
+  for (int i = kFanCount; i < kFanPadded; ++i) {
+    const std::size_t ii = static_cast<std::size_t>(i);
+    roots.t[ii] = roots.solved[ii] = roots.counts[ii] = 0.0;
+    roots.status[ii] = kFanNone;
+  }
   roots.special = 0;
   D4 h0 = splat(0.0), h1 = h0, h2 = h0, h3 = h0, known = h0;   // per lane: the last roots, newest first; how many
   const D4 zero = splat(0.0);
@@ -519,6 +521,7 @@ inline D4 splat(double x) { return D4{x, x, x, x}; }
       const std::size_t ii = static_cast<std::size_t>(i);
       if (!newton[l]) {
         roots.status[ii] = kFanSpecial;
+        roots.t[ii] = roots.solved[ii] = roots.counts[ii] = 0.0;
         ++roots.special;
         continue;
       }
@@ -539,6 +542,7 @@ inline D4 splat(double x) { return D4{x, x, x, x}; }
         roots.solved[ii] = roots.counts[ii] = 1;
       } else {
         roots.status[ii] = kFanUnsolved;
+        roots.t[ii] = roots.solved[ii] = 0.0;
         roots.counts[ii] = 1;
       }
     }
