@@ -8,6 +8,7 @@
 
 #include "cuffwatch/model/kinematics.hpp"
 #include "cuffwatch/model/osim_reader.hpp"
+#include "cuffwatch/model/wrapping.hpp"
 
 #include "allocation_counter.hpp"
 
@@ -104,6 +105,59 @@ void BM_GenericRotatorCuff8LengthsOnly(benchmark::State& state) {
   time_paths(state, m, abducted(m), rotator_cuff(m), false);
 }
 BENCHMARK(BM_GenericRotatorCuff8LengthsOnly)->Unit(benchmark::kMicrosecond);
+
+// One ellipsoid wrap alone: the generic model's Infraspinatus_S over `hheadInfra`, with the segment ends it sees in
+// the last pass at the benchmark pose (its own path point and the Infra cylinder's tangent point, in the wrap frame).
+// Arg 0: OpenSim's hybrid method as the model asks, whose fan solves 298 closest points; arg 1: the midpoint method on
+// the same segment, which has no fan. Their difference is what one fan costs: the floor docs/performance.md names
+// for the path benchmarks above (two fans among the 8 cuff elements at this pose, five among the 22 scaled muscles).
+struct EllipsoidSegment {
+  const WrapObject* object = nullptr;
+  PathWrap wrap;
+  Vec3 p1, p2;
+};
+EllipsoidSegment infraspinatus_ellipsoid_segment() {
+  const Model& m = shoulder("ThoracoscapularShoulderModel.osim");
+  Data d(m);
+  const Eigen::VectorXd q = abducted(m);
+  forward_kinematics(m, d, q);
+  const GeometryPath& path = m.muscles[static_cast<std::size_t>(m.muscle_index("Infraspinatus_S"))].path;
+  std::vector<PathNode> nodes;
+  compute_path(m, d, path, q, nodes);
+  for (std::size_t a = 0; a + 3 < nodes.size(); ++a) {
+    const int wo = nodes[a + 1].wrap_object;
+    if (wo < 0 || nodes[a + 2].wrap_object != wo || m.wrap_objects[static_cast<std::size_t>(wo)].shape != WrapShape::ellipsoid) continue;
+    EllipsoidSegment seg;
+    seg.object = &m.wrap_objects[static_cast<std::size_t>(wo)];
+    seg.wrap = path.wraps[static_cast<std::size_t>(nodes[a + 1].wrap)];
+    const Transform wrap_ground = (d.body_pose[static_cast<std::size_t>(seg.object->body)] * seg.object->pose).inverse();
+    seg.p1 = wrap_ground * nodes[a].ground;
+    seg.p2 = wrap_ground * nodes[a + 3].ground;
+    return seg;
+  }
+  throw std::runtime_error("Infraspinatus_S does not wrap an ellipsoid at the benchmark pose");
+}
+
+template <typename S>
+void BM_InfraspinatusEllipsoidWrap(benchmark::State& state) {
+  EllipsoidSegment seg = infraspinatus_ellipsoid_segment();
+  if (state.range(0) == 1) seg.wrap.method = "midpoint";
+  WrapVec3<S> p1, p2;
+  for (int i = 0; i < 3; ++i) {
+    if constexpr (std::is_same_v<S, double>) {
+      p1[i] = seg.p1[i], p2[i] = seg.p2[i];
+    } else {
+      p1[i] = S(seg.p1[i], 6, i), p2[i] = S(seg.p2[i], 6, 3 + i);   // seeded on the six inputs, as the paths seed them
+    }
+  }
+  for (auto _ : state) {
+    const BasicWrapResult<S> r = wrap_ellipsoid<S>(*seg.object, seg.wrap, p1, p2);
+    benchmark::DoNotOptimize(r.length);
+  }
+  state.SetLabel(state.range(0) == 0 ? "hybrid (fan)" : "midpoint (no fan)");
+}
+BENCHMARK(BM_InfraspinatusEllipsoidWrap<double>)->Arg(0)->Arg(1)->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_InfraspinatusEllipsoidWrap<WrapDual>)->Arg(0)->Arg(1)->Unit(benchmark::kMicrosecond);
 
 }  // namespace
 
