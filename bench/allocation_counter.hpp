@@ -2,10 +2,23 @@
 // loop must not allocate). Include it in exactly one .cpp of the program: it interposes glibc's malloc family.
 #pragma once
 
+#include <benchmark/benchmark.h>
+
+#include <algorithm>
 #include <atomic>
 #include <cstddef>
 
 inline std::atomic<long> g_allocations{0};
+
+// The timed loop, running `body` once per iteration, with the allocations it made per iteration as the counter
+// `allocations_per_iteration` (set-up before the loop is not counted).
+template <class Body>
+void timed(benchmark::State& state, Body&& body) {
+  const long before = g_allocations.load();
+  for (auto _ : state) body();
+  state.counters["allocations_per_iteration"] =
+      static_cast<double>(g_allocations.load() - before) / static_cast<double>(std::max<benchmark::IterationCount>(1, state.iterations()));
+}
 
 // glibc's own entry points, to which the counting versions forward.
 extern "C" {

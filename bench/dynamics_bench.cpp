@@ -43,15 +43,6 @@ Inputs inputs(const Model& m) {
   return in;
 }
 
-// The timed loop's allocations per iteration, as a counter.
-template <class Body>
-void timed(benchmark::State& state, Body&& body) {
-  const long before = g_allocations.load();
-  for (auto _ : state) body();
-  state.counters["allocations_per_iteration"] =
-      static_cast<double>(g_allocations.load() - before) / static_cast<double>(std::max<benchmark::IterationCount>(1, state.iterations()));
-}
-
 void BM_ScaledShoulderMassMatrix(benchmark::State& state) {
   const Model& m = scaled_shoulder();
   const Inputs in = inputs(m);

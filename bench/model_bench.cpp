@@ -37,8 +37,7 @@ BENCHMARK(BM_Gait1018ForwardKinematics)->Unit(benchmark::kMicrosecond);
 void time_paths(benchmark::State& state, const Model& m, const Eigen::VectorXd& q, const std::vector<int>& muscles, bool moment_arms) {
   Data d(m);
   Eigen::VectorXd dl(q.size());
-  const long before = g_allocations.load();
-  for (auto _ : state) {
+  timed(state, [&] {
     forward_kinematics(m, d, q);
     double total = 0;
     for (int i : muscles) {
@@ -46,10 +45,8 @@ void time_paths(benchmark::State& state, const Model& m, const Eigen::VectorXd& 
       total += moment_arms ? path_length_derivative(m, d, path, q, dl) : path_length(m, d, path, q);
     }
     benchmark::DoNotOptimize(total);
-  }
+  });
   state.counters["muscles"] = static_cast<double>(muscles.size());
-  state.counters["allocations_per_iteration"] =
-      static_cast<double>(g_allocations.load() - before) / static_cast<double>(std::max<benchmark::IterationCount>(1, state.iterations()));
 }
 
 std::vector<int> all_muscles(const Model& m) {

@@ -37,14 +37,6 @@ std::vector<Eigen::Vector3d> poses() {
   return out;
 }
 
-template <class Body>
-void timed(benchmark::State& state, Body&& body) {
-  const long before = g_allocations.load();
-  for (auto _ : state) body();
-  state.counters["allocations_per_iteration"] =
-      static_cast<double>(g_allocations.load() - before) / static_cast<double>(std::max<benchmark::IterationCount>(1, state.iterations()));
-}
-
 // The whole live evaluation: forward kinematics, 8 path lengths (wrapping), 8 static equilibria, aggregates.
 void BM_LiveStrain8Elements(benchmark::State& state) {
   const LiveStrain live(generic());
