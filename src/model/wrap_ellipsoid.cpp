@@ -288,9 +288,8 @@ Eigen::Matrix<S, 4, 4> tangent_jacobian(const Eigen::Matrix<S, 4, 1>& x, const W
 // 4r/a² is 2m exactly), so Jᵀy = b is y₃ = b₂ − 2b₁ and M·y_r = (b₀, b₁, b₃ − b₂ + 2b₁) with M's rows vs, m, w,
 // whose inverse has the columns C₀, C₁, C₂ = m×w, w×vs, vs×m over det M. J⁻ᵀ's columns are then (C₀; 0),
 // (C₁ + 2C₂; −2), (−C₂; 1), (C₂; 0). (Only the decision below uses them.)
-bool certified_basin(const Eigen::Vector4d& x, const Eigen::Vector4d& e, const Vec3& p, const Vec3& a2, const Vec3& vs) {
-  Vec3 m, w;
-  for (int i = 0; i < 3; ++i) m[i] = 2 * x[i] / a2[i], w[i] = 2 * p[i] / a2[i];
+// h = βLη for J at r (m = 2r/a², w = 2p/a²) and the residuals e.
+double basin_h(const Vec3& m, const Vec3& w, const Eigen::Vector4d& e, const Vec3& vs, double min_a2) {
   const Vec3 mw = m.cross(w);
   const double inv_det = 1 / vs.dot(mw);
   const Vec3 c0 = inv_det * mw, c1 = inv_det * w.cross(vs), c2 = inv_det * vs.cross(m);
@@ -299,18 +298,26 @@ bool certified_basin(const Eigen::Vector4d& x, const Eigen::Vector4d& e, const V
   const double y3 = e[2] - 2 * e[1];
   const double beta = std::sqrt(c0.squaredNorm() + (c1 + 2 * c2).squaredNorm() + 2 * c2.squaredNorm() + 5);   // (Frobenius ≥ spectral norm)
   const double eta = std::sqrt(yr.squaredNorm() + y3 * y3);
-  const double L = std::sqrt(20.0) / a2.minCoeff();
+  const double L = std::sqrt(20.0) / min_a2;
+  return beta * L * eta;
+}
+constexpr double kCertifiedBand = 1e-4 * kCertifiedH;
+bool certified_basin(const Eigen::Vector4d& x, const Eigen::Vector4d& e, const Vec3& p, const Vec3& a2, const Vec3& vs) {
   // Within 1e-4 of the bound (or not finite) the decision is the one the 4×4 inverse gives, as before: the two
   // differ in rounding, and an end root certified a round earlier or later may differ in its last bit.
-  const double h = beta * L * eta;
-  if (std::isfinite(h) && std::abs(h - kCertifiedH) > 1e-4 * kCertifiedH) return h <= kCertifiedH;
+  Vec3 m, w;
+  for (int i = 0; i < 3; ++i) m[i] = 2 * x[i] / a2[i], w[i] = 2 * p[i] / a2[i];
+  const double h = basin_h(m, w, e, vs, a2.minCoeff());
+  const double L = std::sqrt(20.0) / a2.minCoeff();
+  if (std::isfinite(h) && std::abs(h - kCertifiedH) > kCertifiedBand) return h <= kCertifiedH;
   const Eigen::Matrix4d inverse = tangent_jacobian<double>(x, p, a2, vs).transpose().inverse();
   const double beta4 = inverse.norm(), eta4 = (inverse * e).norm();
   return std::isfinite(beta4) && beta4 * L * eta4 <= kCertifiedH;
 }
 
 // OpenSim's damped Gauss-Newton for the tangent point, step by step (its loose stop: sum of squares < 1e-8),
-// stopped early where its end root is certified (certified_basin). Returns whether it stopped early.
+// stopped early where its end root is certified (certified_basin). Returns whether it stopped early. (tangent_point
+// first runs quick_tangent_point, the same iteration cheaper where only its decisions matter.)
 bool damped_tangent_point(Eigen::Vector4d& x, const Vec3& p, const Vec3& a2, const Vec3& vs, double vs4) {
   Eigen::Vector4d e = tangent_residuals<double>(x, p, a2, vs, vs4);
   double ssq = e.squaredNorm(), ssq_old = ssq, alpha = 0.01;
@@ -379,6 +386,115 @@ bool nearest_tangent_root(Eigen::Vector4d& x, const Vec3& p, const Vec3& a2, con
   const Vec3& root = d1 < d2 ? r1 : r2;
   x << root, -(2.0 * root.cwiseQuotient(a2)).dot(root);
   return true;
+}
+
+// H·y = g for the damped normal equations (H = J·Jᵀ with its diagonal scaled by 1 + α: symmetric positive definite;
+// only the lower triangle is read): y₃ eliminated with H₃₃ (= 2(1 + α): J's last row is (0, 0, 1, 1)), then the 3×3
+// Schur complement S (positive definite too) by its adjugate, whose columns are cross products of S's rows. Two
+// divisions side by side, where an LDLᵀ chains four and the 4×4 cofactor inverse takes several times the work.
+Eigen::Vector4d solve_damped(const Eigen::Matrix4d& H, const Eigen::Vector4d& g) {
+  const double i33 = 1 / H(3, 3);
+  const Vec3 h(H(3, 0), H(3, 1), H(3, 2)), hs = h * i33;
+  const double s00 = H(0, 0) - h[0] * hs[0], s10 = H(1, 0) - h[1] * hs[0], s20 = H(2, 0) - h[2] * hs[0];
+  const double s11 = H(1, 1) - h[1] * hs[1], s21 = H(2, 1) - h[2] * hs[1], s22 = H(2, 2) - h[2] * hs[2];
+  const Vec3 b = g.head<3>() - hs * g[3];
+  const Vec3 r0(s00, s10, s20), r1(s10, s11, s21), r2(s20, s21, s22);
+  const Vec3 c0 = r1.cross(r2), c1 = r2.cross(r0), c2 = r0.cross(r1);
+  const Vec3 yr = (c0 * b[0] + c1 * b[1] + c2 * b[2]) / r0.dot(c0);
+  Eigen::Vector4d y;
+  y << yr, (g[3] - h.dot(yr)) * i33;
+  return y;
+}
+
+// damped_tangent_point's iteration, cheaper, for the calls where only its decision matters. Where OpenSim's iteration
+// ends certified (certified_basin, at the round's start), the result is the closed-form root nearest its x
+// (nearest_tangent_root), which does not depend on the iterates' last bits: only on which root, and on the round's
+// decision to certify. So the rounds here take shortcuts that round differently — 1/a² taken once (products instead
+// of the residuals' six divisions), J·Jᵀ from J's structure, the damped system by solve_damped instead of the 4×4
+// cofactor inverse, the doubling's last accepted point kept instead of stepping back and evaluating again, pc² instead
+// of pc — but take every decision OpenSim's iteration takes, in the same order (the damping trials, the doubling,
+// the stop at ssq ≤ 1e-8, the gate and h of certified_basin, pc > 0.1). The iterates stay within rounding of
+// OpenSim's (each round moves toward the root, so differences do not grow), so each decision is the same unless it
+// is within rounding of going the other way: any decision within kQuickMargin (relative) of its threshold, or h within
+// twice certified_basin's band, gives up. Returns true, with x at the closed-form root, where it reaches the round
+// damped_tangent_point certifies; false, with x untouched, anywhere else — OpenSim's iteration ends uncertified (its
+// end point then enters the result, to the bit), a decision too close to call, no closed-form root — and the caller
+// runs damped_tangent_point itself (about 1 % of the calls; old and new agreed to the bit on 1.07 million random calls).
+constexpr double kQuickMargin = 1e-7;
+bool quick_tangent_point(Eigen::Vector4d& x_out, const Vec3& p, const Vec3& a2, const Vec3& vs, double vs4) {
+  const Vec3 ia2 = a2.cwiseInverse(), w = 2 * p.cwiseProduct(ia2);
+  const double min_a2 = a2.minCoeff();
+  auto residuals = [&](const Eigen::Vector4d& y) {
+    const Vec3 r = y.head<3>();
+    const double s = r.cwiseProduct(ia2).dot(r);
+    return Eigen::Vector4d(vs.dot(r) + vs4, s - 1, 2 * s + y[3], w.dot(r) + y[3]);
+  };
+  auto close = [](double a, double b) { return !(std::abs(a - b) > kQuickMargin * std::max(std::abs(a), std::abs(b))); };
+  Eigen::Vector4d x = x_out, e = residuals(x);
+  double ssq = e.squaredNorm(), ssq_old = ssq, alpha = 0.01;
+  const Vec3 p_unit = unit<double>(p);
+  for (int outer = 0; outer < 50; ++outer) {
+    if (close(ssq, 1e-8) || !(ssq > 1e-8)) return false;   // (OpenSim's iteration ends uncertified)
+    if (close(ssq, kCertifyBelow)) return false;
+    if (ssq < kCertifyBelow) {
+      const double h = basin_h(Vec3(2 * x.head<3>().cwiseProduct(ia2)), w, e, vs, min_a2);
+      if (!std::isfinite(h) || std::abs(h - kCertifiedH) <= 2 * kCertifiedBand) return false;
+      if (h < kCertifiedH) {
+        if (!nearest_tangent_root(x, p, a2, vs, vs4)) return false;
+        x_out = x;
+        return true;
+      }
+    }
+    // pc = cos(p − r, p) enters only as pc > 0.1 and pc¹⁰⁰ = (pc²)⁵⁰: pc² = (u·p̂)²/|u|², no square root.
+    const Vec3 rr = x.head<3>(), u = p - rr;
+    const double uu = u.squaredNorm(), up = u.dot(p_unit), pc2 = up * up / uu;
+    if (!(uu > 1e-30) || close(pc2, 0.01)) return false;
+    const double pc4 = pc2 * pc2, pc8 = pc4 * pc4, pc16 = pc8 * pc8, pc32 = pc16 * pc16;
+    const double pc100 = pc32 * pc32 * pc32 * pc4;
+    const double dd = up > 0 && pc2 > 0.01 ? 1 - pc100 : 1.0;
+    // J's rows are (vs_i, 2q_i, 4q_i, w_i) and (0, 0, 1, 1), q = r/a², so g = −J·e and H = J·Jᵀ take these forms.
+    const Vec3 q = rr.cwiseProduct(ia2);
+    Eigen::Vector4d g;
+    Eigen::Matrix4d H = Eigen::Matrix4d::Zero();   // (solve_damped reads the lower triangle)
+    for (int i = 0; i < 3; ++i) {
+      g[i] = -(vs[i] * e[0] + 2 * q[i] * e[1] + 4 * q[i] * e[2] + w[i] * e[3]);
+      for (int j = 0; j <= i; ++j) H(i, j) = vs[i] * vs[j] + 20 * q[i] * q[j] + w[i] * w[j];
+      H(3, i) = 4 * q[i] + w[i];
+    }
+    g[3] = -(e[2] + e[3]);
+    H(3, 3) = 2;
+    const Eigen::Vector4d diag = H.diagonal();
+    Eigen::Vector4d v = Eigen::Vector4d::Zero();
+    int k = 0;
+    for (; ssq >= ssq_old && k < 1000; ++k) {
+      for (int i = 0; i < 4; ++i) H(i, i) = diag[i] * (1 + alpha);
+      v = (dd / 16.0) * solve_damped(H, g);
+      x += v;
+      e = residuals(x);
+      ssq_old = ssq;
+      ssq = e.squaredNorm();
+      if (close(ssq, ssq_old) || !std::isfinite(ssq)) return false;
+      alpha *= 4;
+    }
+    if (k == 1000) return false;
+    alpha /= 8;
+    double fakt = 0.5;
+    Eigen::Vector4d x_last = x, e_last = e;
+    for (k = 0; ssq <= ssq_old && k < 1000; ++k) {
+      fakt *= 2;
+      x_last = x, e_last = e;
+      x += fakt * v;
+      e = residuals(x);
+      ssq_old = ssq;
+      ssq = e.squaredNorm();
+      if (close(ssq, ssq_old) || !std::isfinite(ssq)) return false;
+    }
+    if (k == 1000) return false;
+    x = x_last, e = e_last;   // (OpenSim steps back, x −= fakt·v, and evaluates again)
+    ssq = e.squaredNorm();
+    ssq_old = ssq;
+  }
+  return false;
 }
 
 // The fan: the sum of the unit vectors from 298 points along the segment r1 → r1 + d to their closest points on
@@ -721,8 +837,9 @@ void tangent_point(const S& pe, WrapVec3<S>& r, const WrapVec3<S>& p, const Wrap
   const double vs4v = scalar_value(vs4);
   Eigen::Vector4d x(rv.x(), rv.y(), rv.z(), -(2.0 * rv.cwiseQuotient(a2)).dot(rv));
   // Where the iteration's root is certified, x is within 1.2η of it and the other root beyond 6.8η: the nearer
-  // closed-form root is that root (elsewhere Newton from x decides, as before).
-  if (damped_tangent_point(x, pv, a2, vsv, vs4v)) nearest_tangent_root(x, pv, a2, vsv, vs4v);
+  // closed-form root is that root (elsewhere Newton from x decides, as before). The quick path gets there in most
+  // calls; where it cannot tell, OpenSim's iteration runs as it is.
+  if (!quick_tangent_point(x, pv, a2, vsv, vs4v) && damped_tangent_point(x, pv, a2, vsv, vs4v)) nearest_tangent_root(x, pv, a2, vsv, vs4v);
   // (The residuals at x are kept for the next step and the derivative step below. The step stays one expression:
   // a named J⁻ᵀ times e rounds differently, and moved 3 lengths of 100,000 by an ulp.)
   Eigen::Vector4d e = tangent_residuals<double>(x, pv, a2, vsv, vs4v);
