@@ -117,22 +117,80 @@ namespace {
 
 using Jacobian = Eigen::Matrix<double, 3, Eigen::Dynamic>;
 
-// Derivative mode: the wrap chosen for a segment is evaluated once more with dual numbers seeded on its six
-// inputs (p1, p2 in the wrap frame), and the chain rule carries d/dq from the segment's end nodes through the
-// wrap to the tangent points and the surface length. A tangent point moves with its wrap body and with the wrap's
-// inputs: J_t = J_fixed(t) + R·∂t/∂p·dp/dq, with dp/dq = Rᵀ(J_node − J_fixed(node)) for each end node.
-// The wrap of one segment (ends in the wrap frame), with derivatives with respect to those six numbers.
-BasicWrapResult<WrapDual> wrap_segment_with_derivatives(const WrapObject& wo, const PathWrap& pw, const Vec3& x1, const Vec3& x2,
-                                                        bool single_wrap) {
-  WrapVec3<WrapDual> p1, p2;
-  for (int i = 0; i < 3; ++i) {
-    p1[i] = WrapDual(x1[i], 6, i);
-    p2[i] = WrapDual(x2[i], 6, 3 + i);
+// Derivative mode: the wrap chosen for a segment is evaluated once more with dual numbers, and the chain rule
+// carries d/dq from the segment's end nodes through the wrap to the tangent points and the surface length. A
+// tangent point moves with its wrap body and with the wrap's inputs: J_t = J_fixed(t) + R·dt/dq, where the inputs
+// (x1, x2: the end nodes in the wrap frame) move by dx/dq = Rᵀ(J_node − J_fixed(node)). Two ways, by the duals' width:
+// - N = 6 (WrapDual): seeded on the six inputs themselves; the chain rule is taken after the wrap, column by column
+//   (differentiate_wrap). For paths with more columns than a narrow dual holds, or unlisted ones.
+// - N = kNarrowDual: seeded with dx/dq of the path's columns (PathColumns; the lanes past them zero), so the wrap's
+//   dual arithmetic is N wide and its derivatives are d/dq already. The rotator cuff's paths have the three
+//   glenohumeral columns, the scapula's muscles four; most other shoulder paths have 7 or 9, and in every wrapped
+//   segment of theirs each column moves an end relative to the wrap: those stay six wide.
+// Four lanes: as fast as three on the cuff, and the scapula's paths take them too.
+constexpr int kNarrowDual = 4;
+template <int N>
+using Dual = WrapDualN<N>;
+
+// The columns' dx/dq of one end node, into `seed` (lane k: column k of `columns`; the lanes past them zero).
+// `fixed`: d/dq of the node's ground point held in the wrap body (without it: the wrap body does not move).
+template <int N>
+void seed_columns(const Jacobian& node, const Jacobian& fixed, const Mat3& Rt, const PathColumns& columns,
+                  Eigen::Matrix<double, 3, N>& seed) {
+  seed.setZero();
+  for (int k = 0; k < columns.count; ++k) {
+    const auto c = static_cast<Eigen::Index>(columns.index[static_cast<std::size_t>(k)]);
+    seed.col(k) = Rt.lazyProduct(Vec3(node.col(c) - fixed.col(c)));
   }
-  return wrap_segment<WrapDual>(wo, pw, p1, p2, single_wrap);
+}
+template <int N>
+void seed_columns(const Jacobian& node, const Mat3& Rt, const PathColumns& columns, Eigen::Matrix<double, 3, N>& seed) {
+  seed.setZero();
+  for (int k = 0; k < columns.count; ++k)
+    seed.col(k) = Rt.lazyProduct(node.col(static_cast<Eigen::Index>(columns.index[static_cast<std::size_t>(k)])));
 }
 
-WrapResult values_of(const BasicWrapResult<WrapDual>& w) {
+// The wrap of one segment (ends n1, n2; x1, x2 in the wrap frame), with dual numbers seeded as above.
+template <int N>
+BasicWrapResult<Dual<N>> wrap_segment_with_derivatives(const Model& model, Data& d, const WrapObject& wo, const PathWrap& pw,
+                                                       const PathNode& n1, const PathNode& n2, const Vec3& x1, const Vec3& x2,
+                                                       const Transform& ground_wrap, const Eigen::VectorXd& q,
+                                                       const PathColumns& columns, bool single_wrap) {
+  WrapVec3<Dual<N>> p1, p2;
+  if constexpr (N == 6) {
+    for (int i = 0; i < 3; ++i) {
+      p1[i] = Dual<N>(x1[i], 6, i);
+      p2[i] = Dual<N>(x2[i], 6, 3 + i);
+    }
+  } else {
+    // The end nodes' motion with the wrap body (one walk for both), then relative to it in the wrap frame. A wrap
+    // on the paths' common ancestor does not move with their columns (body_point_jacobian's zero): no walk.
+    const Jacobian& node1 = d.node_jacobians[static_cast<std::size_t>(n1.slot)];
+    const Jacobian& node2 = d.node_jacobians[static_cast<std::size_t>(n2.slot)];
+    const Mat3 Rt = ground_wrap.linear().transpose();
+    Eigen::Matrix<double, 3, N> s1, s2;
+    if (wo.body == columns.stop_body) {
+      seed_columns<N>(node1, Rt, columns, s1);
+      seed_columns<N>(node2, Rt, columns, s2);
+    } else {
+      Jacobian& fixed1 = d.point_jacobian_a;
+      Jacobian& fixed2 = d.point_jacobian_b;
+      const std::array<Vec3, 2> fixed_points{n1.ground, n2.ground};
+      const std::array<Jacobian*, 2> fixed_out{&fixed1, &fixed2};
+      body_point_jacobians(model, d, wo.body, fixed_points.data(), 2, q, fixed_out.data(), columns.stop_body);
+      seed_columns<N>(node1, fixed1, Rt, columns, s1);
+      seed_columns<N>(node2, fixed2, Rt, columns, s2);
+    }
+    for (int i = 0; i < 3; ++i) {
+      p1[i] = Dual<N>(x1[i], s1.row(i).transpose());
+      p2[i] = Dual<N>(x2[i], s2.row(i).transpose());
+    }
+  }
+  return wrap_segment<Dual<N>>(wo, pw, p1, p2, single_wrap);
+}
+
+template <int N>
+WrapResult values_of(const BasicWrapResult<Dual<N>>& w) {
   WrapResult v;
   v.code = w.code, v.valid = w.valid, v.discrete = w.discrete;
   v.length = w.length.value();
@@ -145,41 +203,59 @@ WrapResult values_of(const BasicWrapResult<WrapDual>& w) {
 // frame in ground), and the surface length by ∂L/∂x·Rᵀ·(…). Column by column in the wrap frame: a path has only a
 // few columns (PathColumns), for which that is cheaper than forming the ground-frame blocks R·∂r/∂x·Rᵀ first.
 // Columns where neither end moves relative to the wrap body add nothing.
-void differentiate_wrap(const Model& model, Data& d, const WrapObject& wo, const BasicWrapResult<WrapDual>& wr,
+// With narrow duals the wrap's derivatives are d/dq of the columns already: J_t = J_fixed(t) + R·dr/dq.
+template <int N>
+void differentiate_wrap(const Model& model, Data& d, const WrapObject& wo, const BasicWrapResult<Dual<N>>& wr,
                         const Transform& ground_wrap, const PathNode& n1, const PathNode& n2, const Eigen::VectorXd& q, PathNode& t1,
                         PathNode& t2, int wrap_index, const PathColumns& columns) {
   const Mat3 R = ground_wrap.linear();
-  const Mat3 Rt = R.transpose();
-  const auto nq = static_cast<Eigen::Index>(q.size());
-  Eigen::Matrix<double, 3, 6> dr1, dr2;
-  for (int i = 0; i < 3; ++i) dr1.row(i) = wr.r1[i].derivatives().transpose(), dr2.row(i) = wr.r2[i].derivatives().transpose();
-  const Eigen::Matrix<double, 6, 1> dlen = wr.length.derivatives();
-  // Column by column with fixed-size temporaries, so that nothing here touches the heap (live ticks call this).
-  Jacobian& rel1 = d.point_jacobian_a;
-  Jacobian& rel2 = d.point_jacobian_b;
-  const Jacobian& node1 = d.node_jacobians[static_cast<std::size_t>(n1.slot)];
-  const Jacobian& node2 = d.node_jacobians[static_cast<std::size_t>(n2.slot)];
   Jacobian& j1 = d.node_jacobians[static_cast<std::size_t>(t1.slot)];
   Jacobian& j2 = d.node_jacobians[static_cast<std::size_t>(t2.slot)];
-  // The four points' motion with the wrap body (end nodes held in it, then the tangent points), in one walk.
-  const std::array<Vec3, 4> fixed_points{n1.ground, n2.ground, t1.ground, t2.ground};
-  const std::array<Jacobian*, 4> fixed_out{&rel1, &rel2, &j1, &j2};
-  body_point_jacobians(model, d, wo.body, fixed_points.data(), 4, q, fixed_out.data(), columns.stop_body);
   Eigen::RowVectorXd& arc = d.arc_gradients[static_cast<std::size_t>(wrap_index)];
   arc.setZero();
-  for_each_column(columns, nq, [&](Eigen::Index c) {
-    const Vec3 in1 = node1.col(c) - rel1.col(c), in2 = node2.col(c) - rel2.col(c);   // d(segment ends)/dq_c, relative
-    if (in1.isZero(0.0) && in2.isZero(0.0)) return;
-    Eigen::Matrix<double, 6, 1> x;   // the same, in the wrap frame: d(x1, x2)/dq_c
-    x.head<3>() = Rt.lazyProduct(in1);
-    x.tail<3>() = Rt.lazyProduct(in2);
-    // (Coefficient-wise products: small enough to inline, where Eigen's general product would be a call.)
-    j1.col(c) += R.lazyProduct(Vec3(dr1.lazyProduct(x)));
-    j2.col(c) += R.lazyProduct(Vec3(dr2.lazyProduct(x)));
-    arc[c] = dlen.dot(x);
-  });
+  if constexpr (N != 6) {
+    const std::array<Vec3, 2> fixed_points{t1.ground, t2.ground};
+    const std::array<Jacobian*, 2> fixed_out{&j1, &j2};
+    body_point_jacobians(model, d, wo.body, fixed_points.data(), 2, q, fixed_out.data(), columns.stop_body);
+    for (int k = 0; k < columns.count; ++k) {
+      const auto c = static_cast<Eigen::Index>(columns.index[static_cast<std::size_t>(k)]);
+      const Vec3 dr1(wr.r1[0].derivatives()[k], wr.r1[1].derivatives()[k], wr.r1[2].derivatives()[k]);
+      const Vec3 dr2(wr.r2[0].derivatives()[k], wr.r2[1].derivatives()[k], wr.r2[2].derivatives()[k]);
+      j1.col(c) += R.lazyProduct(dr1);
+      j2.col(c) += R.lazyProduct(dr2);
+      arc[c] = wr.length.derivatives()[k];
+    }
+  } else {
+    const Mat3 Rt = R.transpose();
+    const auto nq = static_cast<Eigen::Index>(q.size());
+    Eigen::Matrix<double, 3, 6> dr1, dr2;
+    for (int i = 0; i < 3; ++i) dr1.row(i) = wr.r1[i].derivatives().transpose(), dr2.row(i) = wr.r2[i].derivatives().transpose();
+    const Eigen::Matrix<double, 6, 1> dlen = wr.length.derivatives();
+    // Column by column with fixed-size temporaries, so that nothing here touches the heap (live ticks call this).
+    Jacobian& rel1 = d.point_jacobian_a;
+    Jacobian& rel2 = d.point_jacobian_b;
+    const Jacobian& node1 = d.node_jacobians[static_cast<std::size_t>(n1.slot)];
+    const Jacobian& node2 = d.node_jacobians[static_cast<std::size_t>(n2.slot)];
+    // The four points' motion with the wrap body (end nodes held in it, then the tangent points), in one walk.
+    const std::array<Vec3, 4> fixed_points{n1.ground, n2.ground, t1.ground, t2.ground};
+    const std::array<Jacobian*, 4> fixed_out{&rel1, &rel2, &j1, &j2};
+    body_point_jacobians(model, d, wo.body, fixed_points.data(), 4, q, fixed_out.data(), columns.stop_body);
+    for_each_column(columns, nq, [&](Eigen::Index c) {
+      const Vec3 in1 = node1.col(c) - rel1.col(c), in2 = node2.col(c) - rel2.col(c);   // d(segment ends)/dq_c, relative
+      if (in1.isZero(0.0) && in2.isZero(0.0)) return;
+      Eigen::Matrix<double, 6, 1> x;   // the same, in the wrap frame: d(x1, x2)/dq_c
+      x.head<3>() = Rt.lazyProduct(in1);
+      x.tail<3>() = Rt.lazyProduct(in2);
+      // (Coefficient-wise products: small enough to inline, where Eigen's general product would be a call.)
+      j1.col(c) += R.lazyProduct(Vec3(dr1.lazyProduct(x)));
+      j2.col(c) += R.lazyProduct(Vec3(dr2.lazyProduct(x)));
+      arc[c] = dlen.dot(x);
+    });
+  }
 }
 
+// N: the dual width of derivative mode (above); no duals without `derivatives`.
+template <int N>
 int build_path(const Model& model, const Data& data, const GeometryPath& path, const Eigen::VectorXd& q,
                std::vector<PathNode>& nodes, Data* derivatives, const PathColumns* columns) {
   nodes.clear();
@@ -256,7 +332,7 @@ int build_path(const Model& model, const Data& data, const GeometryPath& path, c
       const Transform ground_wrap = data.body_pose[static_cast<std::size_t>(wo.body)] * wo.pose;
       const Transform wrap_ground = ground_wrap.inverse();
       WrapResult best;
-      BasicWrapResult<WrapDual> best_with_derivatives;
+      BasicWrapResult<Dual<N>> best_with_derivatives;
       Vec3 best_x1, best_x2;
       int best_after = -1;
       double least_increase = std::numeric_limits<double>::infinity();
@@ -269,9 +345,11 @@ int build_path(const Model& model, const Data& data, const GeometryPath& path, c
         if (n1.wrap_object >= 0 && n1.wrap_object == n2.wrap_object) continue;
         const Vec3 x1 = wrap_ground * n1.ground, x2 = wrap_ground * n2.ground;
         // (Made in place: a default result and a copy into it would move 2 × 49 doubles per candidate.)
-        const BasicWrapResult<WrapDual> wd =
-            dual_candidates ? wrap_segment_with_derivatives(wo, pw, x1, x2, wraps == 1) : BasicWrapResult<WrapDual>{};
-        const WrapResult wr = dual_candidates ? values_of(wd) : wrap_segment<double>(wo, pw, x1, x2, wraps == 1);
+        const BasicWrapResult<Dual<N>> wd =
+            dual_candidates
+                ? wrap_segment_with_derivatives<N>(model, *derivatives, wo, pw, n1, n2, x1, x2, ground_wrap, q, *columns, wraps == 1)
+                : BasicWrapResult<Dual<N>>{};
+        const WrapResult wr = dual_candidates ? values_of<N>(wd) : wrap_segment<double>(wo, pw, x1, x2, wraps == 1);
         if (i < 2) result[static_cast<std::size_t>(i)] = wr.code;
         if (wr.code == WrapCode::mandatory && wr.valid) {
           best = wr, best_after = a, best_x1 = x1, best_x2 = x2;
@@ -288,7 +366,11 @@ int build_path(const Model& model, const Data& data, const GeometryPath& path, c
         }
       }
       if (best_after < 0) continue;
-      if (derivatives && !dual_candidates) best_with_derivatives = wrap_segment_with_derivatives(wo, pw, best_x1, best_x2, wraps == 1);
+      if (derivatives && !dual_candidates)
+        best_with_derivatives =
+            wrap_segment_with_derivatives<N>(model, *derivatives, wo, pw, nodes[static_cast<std::size_t>(best_after)],
+                                             nodes[static_cast<std::size_t>(best_after + 1)], best_x1, best_x2, ground_wrap, q, *columns,
+                                             wraps == 1);
       PathNode t1, t2;
       t1.body = t2.body = wo.body;
       t1.local = wo.pose * best.r1;
@@ -301,8 +383,8 @@ int build_path(const Model& model, const Data& data, const GeometryPath& path, c
       t2.wrap_discrete = best.discrete;
       if (derivatives) {
         t1.slot = points + 2 * wi, t2.slot = points + 2 * wi + 1;
-        differentiate_wrap(model, *derivatives, wo, best_with_derivatives, ground_wrap, nodes[static_cast<std::size_t>(best_after)],
-                           nodes[static_cast<std::size_t>(best_after + 1)], q, t1, t2, wi, *columns);
+        differentiate_wrap<N>(model, *derivatives, wo, best_with_derivatives, ground_wrap, nodes[static_cast<std::size_t>(best_after)],
+                              nodes[static_cast<std::size_t>(best_after + 1)], q, t1, t2, wi, *columns);
       }
       nodes.insert(nodes.begin() + best_after + 1, {t1, t2});
       if (wi < kStamped) changed_at[static_cast<std::size_t>(wi)] = clock;
@@ -325,14 +407,17 @@ int build_path(const Model& model, const Data& data, const GeometryPath& path, c
 
 int compute_path(const Model& model, const Data& data, const GeometryPath& path, const Eigen::VectorXd& q,
                  std::vector<PathNode>& nodes) {
-  return build_path(model, data, path, q, nodes, nullptr, nullptr);
+  return build_path<6>(model, data, path, q, nodes, nullptr, nullptr);
 }
 
 namespace {
 int build_path_with_jacobians(const Model& model, Data& data, const GeometryPath& path, const Eigen::VectorXd& q,
                               const PathColumns& columns) {
   update_coordinate_motion(model, data, q);
-  return build_path(model, data, path, q, data.path_nodes, &data, &columns);
+  // (A path whose columns are listed and few takes the narrow duals.)
+  if (columns.count >= 1 && columns.count <= kNarrowDual)
+    return build_path<kNarrowDual>(model, data, path, q, data.path_nodes, &data, &columns);
+  return build_path<6>(model, data, path, q, data.path_nodes, &data, &columns);
 }
 }  // namespace
 
@@ -390,5 +475,7 @@ BasicWrapResult<S> wrap_segment(const WrapObject& object, const PathWrap& wrap, 
 template BasicWrapResult<double> wrap_segment(const WrapObject&, const PathWrap&, const WrapVec3<double>&, const WrapVec3<double>&, bool);
 template BasicWrapResult<WrapDual> wrap_segment(const WrapObject&, const PathWrap&, const WrapVec3<WrapDual>&, const WrapVec3<WrapDual>&,
                                                 bool);
+template BasicWrapResult<WrapDualN<4>> wrap_segment(const WrapObject&, const PathWrap&, const WrapVec3<WrapDualN<4>>&,
+                                                    const WrapVec3<WrapDualN<4>>&, bool);
 
 }  // namespace cuffwatch::model

@@ -307,23 +307,35 @@ BasicWrapResult<S> wrap_cylinder(const WrapObject& o, const WrapVec3<S>& p1, con
     Eigen::Matrix<double, 3, 6> dr1, dr2;
     Grad dlength;
     cylinder_derivatives(o, x1, x2, single_wrap, w, dr1, dr2, dlength);
-    // geometry_path.cpp seeds the inputs as the six directions themselves; other seeds are chained through.
-    Eigen::Matrix<double, 6, 6> seed;
+    // The inputs' own derivatives (the seeds) are chained through, unless they are the six directions themselves
+    // (as geometry_path.cpp seeds WrapDual); a narrower dual carries d/dq of a path's few columns.
+    constexpr int N = wrap_dual_width<S>;
+    Eigen::Matrix<double, 6, N> seed;
     for (int i = 0; i < 3; ++i) seed.row(i) = p1[i].derivatives().transpose(), seed.row(3 + i) = p2[i].derivatives().transpose();
-    if (!seed.isIdentity(0.0)) {
-      dr1 = (dr1 * seed).eval(), dr2 = (dr2 * seed).eval();
-      dlength = (seed.transpose() * dlength).eval();
+    if constexpr (N == 6) {
+      if (!seed.isIdentity(0.0)) {
+        dr1 = (dr1 * seed).eval(), dr2 = (dr2 * seed).eval();
+        dlength = (seed.transpose() * dlength).eval();
+      }
+      for (int i = 0; i < 3; ++i) {
+        out.r1[i] = S(w.result.r1[i], dr1.row(i).transpose());
+        out.r2[i] = S(w.result.r2[i], dr2.row(i).transpose());
+      }
+      out.length = S(w.result.length, dlength);
+    } else {
+      const Eigen::Matrix<double, 3, N> d1 = dr1 * seed, d2 = dr2 * seed;
+      for (int i = 0; i < 3; ++i) {
+        out.r1[i] = S(w.result.r1[i], d1.row(i).transpose());
+        out.r2[i] = S(w.result.r2[i], d2.row(i).transpose());
+      }
+      out.length = S(w.result.length, seed.transpose() * dlength);
     }
-    for (int i = 0; i < 3; ++i) {
-      out.r1[i] = S(w.result.r1[i], dr1.row(i).transpose());
-      out.r2[i] = S(w.result.r2[i], dr2.row(i).transpose());
-    }
-    out.length = S(w.result.length, dlength);
     return out;
   }
 }
 
 template BasicWrapResult<double> wrap_cylinder(const WrapObject&, const WrapVec3<double>&, const WrapVec3<double>&, bool);
 template BasicWrapResult<WrapDual> wrap_cylinder(const WrapObject&, const WrapVec3<WrapDual>&, const WrapVec3<WrapDual>&, bool);
+template BasicWrapResult<WrapDualN<4>> wrap_cylinder(const WrapObject&, const WrapVec3<WrapDualN<4>>&, const WrapVec3<WrapDualN<4>>&, bool);
 
 }  // namespace cuffwatch::model

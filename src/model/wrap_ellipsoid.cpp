@@ -8,7 +8,6 @@
 #include <cstring>
 #include <limits>
 #include <numbers>
-#include <type_traits>
 
 #include <Eigen/LU>
 
@@ -29,54 +28,57 @@ template <typename S>
 double sign_of(const S& x) { return scalar_value(x) >= 0 ? 1.0 : -1.0; }
 template <typename S>
 bool near_zero(const S& x) { return std::abs(scalar_value(x)) <= kRoundoff; }
+// The derivative part of a dual scalar S (N = wrap_dual_width<S> directions).
+template <typename S>
+using Grad = Eigen::Matrix<double, wrap_dual_width<S>, 1>;
+
 template <typename S>
 WrapVec3<S> unit(const WrapVec3<S>& v) {
-  const S n = v.norm();
-  return scalar_value(n) < std::numeric_limits<double>::epsilon() ? WrapVec3<S>(WrapVec3<S>::Zero()) : WrapVec3<S>(v / n);
-}
-// With dual numbers: the value in plain numbers, the derivative in closed form, du = (I − uuᵀ)·dv/|v| (the generic
-// version divides six-wide dual numbers by a dual norm, component by component).
-template <>
-WrapVec3<WrapDual> unit<WrapDual>(const WrapVec3<WrapDual>& v) {
-  const Vec3 w(v[0].value(), v[1].value(), v[2].value());
-  const double n = w.norm();
-  if (n < std::numeric_limits<double>::epsilon()) return WrapVec3<WrapDual>::Zero();
-  const double inv = 1 / n;
-  const Vec3 u = w / n;
-  const Eigen::Matrix<double, 6, 1> along = u[0] * v[0].derivatives() + u[1] * v[1].derivatives() + u[2] * v[2].derivatives();
-  WrapVec3<WrapDual> out;
-  for (int i = 0; i < 3; ++i) out[i] = WrapDual(u[i], inv * (v[i].derivatives() - u[i] * along));
-  return out;
+  if constexpr (wrap_dual_width<S> == 0) {
+    const S n = v.norm();
+    return n < std::numeric_limits<double>::epsilon() ? WrapVec3<S>(WrapVec3<S>::Zero()) : WrapVec3<S>(v / n);
+  } else {
+    // With dual numbers: the value in plain numbers, the derivative in closed form, du = (I − uuᵀ)·dv/|v| (the
+    // generic version divides dual numbers by a dual norm, component by component).
+    const Vec3 w(v[0].value(), v[1].value(), v[2].value());
+    const double n = w.norm();
+    if (n < std::numeric_limits<double>::epsilon()) return WrapVec3<S>::Zero();
+    const double inv = 1 / n;
+    const Vec3 u = w / n;
+    const Grad<S> along = u[0] * v[0].derivatives() + u[1] * v[1].derivatives() + u[2] * v[2].derivatives();
+    WrapVec3<S> out;
+    for (int i = 0; i < 3; ++i) out[i] = S(u[i], inv * (v[i].derivatives() - u[i] * along));
+    return out;
+  }
 }
 
 // The last Newton step of closest_point_on_ellipse, from t = tv, taken in S, and the point it gives.
 template <typename S>
 void ellipse_last_step(const S& a, const S& b, const S& u, const S& v, double tv, S& x, S& y) {
-  S t(tv);
-  {
-    const S P = t + a * a, Q = t + b * b;
-    const S F = P * P * Q * Q - a * a * u * u * Q * Q - b * b * v * v * P * P;
-    t -= F / (2 * (P * Q * (P + Q) - a * a * u * u * Q - b * b * v * v * P));
+  if constexpr (wrap_dual_width<S> == 0) {
+    S t(tv);
+    {
+      const S P = t + a * a, Q = t + b * b;
+      const S F = P * P * Q * Q - a * a * u * u * Q * Q - b * b * v * v * P * P;
+      t -= F / (2 * (P * Q * (P + Q) - a * a * u * u * Q - b * b * v * v * P));
+    }
+    x = a * a * u / (t + a * a), y = b * b * v / (t + b * b);
+  } else {
+    // With dual numbers: the same values in plain numbers (the same operations in the same order), the derivative
+    // in closed form (the semi-axes are constants; only F and F' depend on u, v): with F_u = −2a²u·Q², F'_u = −4a²u·Q
+    // (likewise for v), dt = −(F_p·F' − F·F'_p)/F'²·dp, then dx = a²/(t+a²)·du − a²u/(t+a²)²·dt.
+    const double av = a.value(), bv = b.value(), uv = u.value(), vv = v.value();
+    const double P = tv + av * av, Q = tv + bv * bv;
+    const double F = P * P * Q * Q - av * av * uv * uv * Q * Q - bv * bv * vv * vv * P * P;
+    const double dF = 2 * (P * Q * (P + Q) - av * av * uv * uv * Q - bv * bv * vv * vv * P);
+    const double t = tv - F / dF;
+    const double ku = -((-2 * av * av * uv * Q * Q) * dF - F * (-4 * av * av * uv * Q)) / (dF * dF);
+    const double kv = -((-2 * bv * bv * vv * P * P) * dF - F * (-4 * bv * bv * vv * P)) / (dF * dF);
+    const Grad<S> dt = ku * u.derivatives() + kv * v.derivatives();
+    const double ia = 1 / (t + av * av), ib = 1 / (t + bv * bv);
+    x = S(av * av * uv / (t + av * av), (av * av * ia) * u.derivatives() - (av * av * uv * ia * ia) * dt);
+    y = S(bv * bv * vv / (t + bv * bv), (bv * bv * ib) * v.derivatives() - (bv * bv * vv * ib * ib) * dt);
   }
-  x = a * a * u / (t + a * a), y = b * b * v / (t + b * b);
-}
-// With dual numbers: the same values in plain numbers (the same operations in the same order), the derivative in
-// closed form (the semi-axes are constants; only F and F' depend on u, v): with F_u = −2a²u·Q², F'_u = −4a²u·Q
-// (likewise for v), dt = −(F_p·F' − F·F'_p)/F'²·dp, then dx = a²/(t+a²)·du − a²u/(t+a²)²·dt.
-template <>
-void ellipse_last_step<WrapDual>(const WrapDual& a, const WrapDual& b, const WrapDual& u, const WrapDual& v, double tv,
-                                 WrapDual& x, WrapDual& y) {
-  const double av = a.value(), bv = b.value(), uv = u.value(), vv = v.value();
-  const double P = tv + av * av, Q = tv + bv * bv;
-  const double F = P * P * Q * Q - av * av * uv * uv * Q * Q - bv * bv * vv * vv * P * P;
-  const double dF = 2 * (P * Q * (P + Q) - av * av * uv * uv * Q - bv * bv * vv * vv * P);
-  const double t = tv - F / dF;
-  const double ku = -((-2 * av * av * uv * Q * Q) * dF - F * (-4 * av * av * uv * Q)) / (dF * dF);
-  const double kv = -((-2 * bv * bv * vv * P * P) * dF - F * (-4 * bv * bv * vv * P)) / (dF * dF);
-  const Eigen::Matrix<double, 6, 1> dt = ku * u.derivatives() + kv * v.derivatives();
-  const double ia = 1 / (t + av * av), ib = 1 / (t + bv * bv);
-  x = WrapDual(av * av * uv / (t + av * av), (av * av * ia) * u.derivatives() - (av * av * uv * ia * ia) * dt);
-  y = WrapDual(bv * bv * vv / (t + bv * bv), (bv * bv * ib) * v.derivatives() - (bv * bv * vv * ib * ib) * dt);
 }
 
 // Closest point on the ellipse x²/a² + y²/b² = 1 to (u, v) (Eberly).
@@ -224,7 +226,7 @@ bool closest_point(const WrapVec3<S>& s, const WrapVec3<S>& p, int axis, WrapVec
   double tv = 0;
   if (!ellipsoid_parameter(scalar_value(a), scalar_value(b), scalar_value(c), scalar_value(u), scalar_value(v), scalar_value(w), tv))
     return false;
-  if constexpr (std::is_same_v<S, WrapDual>) {
+  if constexpr (wrap_dual_width<S> > 0) {
     // The step's derivative in closed form (the semi-axes are constants): with F_u = −2a²u·Q²R² and
     // F'_u = −4a²u·QR(Q+R) (likewise for v, w), d(F/F') = (F_p·F' − F·F'_p)/F'²·dp.
     const double av = a.value(), bv = b.value(), cv = c.value(), uv = u.value(), vv = v.value(), wv = w.value();
@@ -234,12 +236,12 @@ bool closest_point(const WrapVec3<S>& s, const WrapVec3<S>& p, int axis, WrapVec
     const double P = tv + av * av, Q = tv + bv * bv, R = tv + cv * cv;
     const double Fp[3] = {-2 * av * av * uv * Q * Q * R * R, -2 * bv * bv * vv * P * P * R * R, -2 * cv * cv * wv * P * P * Q * Q};
     const double dFp[3] = {-4 * av * av * uv * Q * R * (Q + R), -4 * bv * bv * vv * P * R * (P + R), -4 * cv * cv * wv * P * Q * (P + Q)};
-    Eigen::Matrix<double, 6, 1> dt = Eigen::Matrix<double, 6, 1>::Zero();
+    Grad<S> dt = Grad<S>::Zero();
     for (int i = 0; i < 3; ++i) dt -= ((Fp[i] * dF - F * dFp[i]) / (dF * dF)) * p[i].derivatives();
     const double a2[3] = {av * av, bv * bv, cv * cv}, q[3] = {uv, vv, wv};
     for (int i = 0; i < 3; ++i) {
       const double inv = 1 / (t + a2[i]);
-      out[i] = WrapDual(a2[i] * q[i] / (t + a2[i]), (a2[i] * inv) * p[i].derivatives() - (a2[i] * q[i] * inv * inv) * dt);
+      out[i] = S(a2[i] * q[i] / (t + a2[i]), (a2[i] * inv) * p[i].derivatives() - (a2[i] * q[i] * inv * inv) * dt);
     }
   } else {
     S t(tv), dF;
@@ -501,8 +503,9 @@ bool quick_tangent_point(Eigen::Vector4d& x_out, const Vec3& p, const Vec3& a2, 
 // the surface (a point whose Newton does not converge contributes from the origin, as in OpenSim).
 // Neighbouring samples are close, so each Newton starts from the previous samples' roots (solve_fan_roots); the
 // root on (−min a², ∞) is unique, so it is the one OpenSim's cold start finds (see ellipsoid_parameter).
-template <typename S>
-WrapVec3<S> fan_sum(const WrapVec3<S>& s, const WrapVec3<S>& r1, const WrapVec3<S>& d);
+Vec3 fan_sum(const Vec3& s, const Vec3& r1, const Vec3& d);
+template <int N>
+WrapVec3<WrapDualN<N>> fan_sum(const WrapVec3<WrapDualN<N>>& s, const WrapVec3<WrapDualN<N>>& r1, const WrapVec3<WrapDualN<N>>& d);
 
 // The fan's closest points. Sample k's parameter t is the root of G(t) = Σ(aᵢqᵢ/(t+aᵢ²))² − 1 (q = r1 + τ_k·d),
 // found by Newton on G rather than on Eberly's polynomial F = −G·P²Q²R²: the same root, but G is convex and strictly
@@ -755,8 +758,7 @@ struct FanGroup {
   return sum;
 }
 
-template <>
-WrapVec3<double> fan_sum<double>(const WrapVec3<double>& s, const WrapVec3<double>& r1, const WrapVec3<double>& d) {
+Vec3 fan_sum(const Vec3& s, const Vec3& r1, const Vec3& d) {
   FanRoots roots;
   solve_fan_roots(s, r1, d, roots);
   Vec3 sum = fan_unit_sum(s, r1, d, roots);
@@ -774,14 +776,16 @@ WrapVec3<double> fan_sum<double>(const WrapVec3<double>& s, const WrapVec3<doubl
 
 // A fan sample on a coordinate plane, with dual numbers (closest_point's special cases): adds its unit vector to
 // `sum`, its ∂unit/∂q to `all` and τ times that to `toward_r2`. Rare, so kept out of the main loop.
-[[gnu::noinline]] void special_fan_sample(const WrapVec3<WrapDual>& s, const Vec3& q, double tau, Vec3& sum, Mat3& all, Mat3& toward_r2) {
-  WrapVec3<WrapDual> qd;
-  for (int i = 0; i < 3; ++i) qd[i] = WrapDual(q[i], 6, i);
-  WrapVec3<WrapDual> cd = WrapVec3<WrapDual>::Zero();
-  closest_point<WrapDual>(s, qd, -1, cd);
+// (Seeded on q's three coordinates, whatever the caller's width: the semi-axes are constants.)
+[[gnu::noinline]] void special_fan_sample(const Vec3& sv, const Vec3& q, double tau, Vec3& sum, Mat3& all, Mat3& toward_r2) {
+  using D = WrapDualN<3>;
+  WrapVec3<D> qd, s;
+  for (int i = 0; i < 3; ++i) qd[i] = D(q[i], 3, i), s[i] = D(sv[i]);
+  WrapVec3<D> cd = WrapVec3<D>::Zero();
+  closest_point<D>(s, qd, -1, cd);
   Vec3 c;
   Mat3 dc;
-  for (int i = 0; i < 3; ++i) c[i] = cd[i].value(), dc.row(i) = cd[i].derivatives().head<3>().transpose();
+  for (int i = 0; i < 3; ++i) c[i] = cd[i].value(), dc.row(i) = cd[i].derivatives().transpose();
   const Vec3 w = c - q;
   const double n = w.norm();
   if (n < std::numeric_limits<double>::epsilon()) return;
@@ -795,8 +799,8 @@ WrapVec3<double> fan_sum<double>(const WrapVec3<double>& s, const WrapVec3<doubl
 // With dual numbers the fan would cost 298 dual closest-point solves; instead each sample's 3×3 Jacobian comes in
 // closed form from the implicit function theorem, and the sums Σ(1−τ)J, ΣτJ chain to r1 and r1 + d. Same values,
 // same derivatives, a fraction of the work.
-template <>
-WrapVec3<WrapDual> fan_sum<WrapDual>(const WrapVec3<WrapDual>& s, const WrapVec3<WrapDual>& r1, const WrapVec3<WrapDual>& d) {
+template <int N>
+WrapVec3<WrapDualN<N>> fan_sum(const WrapVec3<WrapDualN<N>>& s, const WrapVec3<WrapDualN<N>>& r1, const WrapVec3<WrapDualN<N>>& d) {
   const Vec3 sv(s[0].value(), s[1].value(), s[2].value()), r1v(r1[0].value(), r1[1].value(), r1[2].value()),
       dv(d[0].value(), d[1].value(), d[2].value());
   FanRoots roots;
@@ -806,17 +810,17 @@ WrapVec3<WrapDual> fan_sum<WrapDual>(const WrapVec3<WrapDual>& s, const WrapVec3
   for (int k = 0; k < kFanCount && roots.special > 0; ++k)
     if (roots.status[static_cast<std::size_t>(k)] == kFanSpecial) {
       const double tau = kFanTau[static_cast<std::size_t>(k)];
-      special_fan_sample(s, Vec3(r1v + tau * dv), tau, sum, all, toward_r2);   // let the duals do it
+      special_fan_sample(sv, Vec3(r1v + tau * dv), tau, sum, all, toward_r2);   // let the duals do it
     }
   // q = (1−τ)·r1 + τ·(r1 + d): chain to the derivatives of r1 and r1 + d.
-  Eigen::Matrix<double, 3, 6> dr1, dr2;
+  Eigen::Matrix<double, 3, N> dr1, dr2;
   for (int i = 0; i < 3; ++i) {
     dr1.row(i) = r1[i].derivatives().transpose();
     dr2.row(i) = (r1[i].derivatives() + d[i].derivatives()).transpose();
   }
-  const Eigen::Matrix<double, 3, 6> dsum = (all - toward_r2) * dr1 + toward_r2 * dr2;
-  WrapVec3<WrapDual> out;
-  for (int i = 0; i < 3; ++i) out[i] = WrapDual(sum[i], dsum.row(i).transpose());
+  const Eigen::Matrix<double, 3, N> dsum = (all - toward_r2) * dr1 + toward_r2 * dr2;
+  WrapVec3<WrapDualN<N>> out;
+  for (int i = 0; i < 3; ++i) out[i] = WrapDualN<N>(sum[i], dsum.row(i).transpose());
   return out;
 }
 
@@ -852,19 +856,20 @@ void tangent_point(const S& pe, WrapVec3<S>& r, const WrapVec3<S>& p, const Wrap
     x = trial;
     e = e_trial;
   }
-  if constexpr (std::is_same_v<S, WrapDual>) {
+  if constexpr (wrap_dual_width<S> > 0) {
     // The same step with the Jacobian in plain numbers: at the root the step's derivative is −J⁻¹·∂e/∂(inputs)
     // (the implicit function theorem; J's own derivative multiplies the residual, which is at rounding level).
     // With x held, only e₀ = vs·r + vs₄ and e₃ = n·p + x₃ depend on the inputs (s is a constant).
     const Eigen::Matrix4d inverse = tangent_jacobian<double>(x, pv, a2, vsv).transpose().inverse();
-    Eigen::Matrix<double, 4, 7> rhs = Eigen::Matrix<double, 4, 7>::Zero();   // value and six derivatives of e
+    constexpr int N = wrap_dual_width<S>;
+    Eigen::Matrix<double, 4, 1 + N> rhs = Eigen::Matrix<double, 4, 1 + N>::Zero();   // value and derivatives of e
     rhs.col(0) = e;
-    Eigen::Matrix<double, 6, 1> de0 = vs4.derivatives(), de3 = Eigen::Matrix<double, 6, 1>::Zero();
+    Grad<S> de0 = vs4.derivatives(), de3 = Grad<S>::Zero();
     for (int i = 0; i < 3; ++i) de0 += x[i] * vs[i].derivatives(), de3 += (2.0 * x[i] / a2[i]) * p[i].derivatives();
-    rhs.row(0).tail<6>() = de0.transpose();
-    rhs.row(3).tail<6>() = de3.transpose();
-    const Eigen::Matrix<double, 4, 7> step = inverse * rhs;
-    for (int i = 0; i < 3; ++i) r[i] = WrapDual(x[i] - step(i, 0), -step.row(i).tail<6>().transpose());
+    rhs.row(0).template tail<N>() = de0.transpose();
+    rhs.row(3).template tail<N>() = de3.transpose();
+    const Eigen::Matrix<double, 4, 1 + N> step = inverse * rhs;
+    for (int i = 0; i < 3; ++i) r[i] = S(x[i] - step(i, 0), -step.row(i).template tail<N>().transpose());
   } else {
     V4 xs;
     for (int i = 0; i < 4; ++i) xs[i] = S(x[i]);
@@ -882,10 +887,11 @@ void tangent_point(const S& pe, WrapVec3<S>& r, const WrapVec3<S>& p, const Wrap
 // u_j − u_{j+1} (u: the segments' unit vectors) each point adds h = g − κw (κ = g·ρ/w·ρ) to ∂L/∂a0, λh to ∂L/∂ρ;
 // then one dot product with the derivatives of a0, b1, y, φ, r1, r2 (few, computed as dual numbers) gives dL.
 // The same polyline as surface_distance's plain-number loop, point for point.
-WrapDual polyline_with_derivative(const WrapVec3<WrapDual>& r1, const WrapVec3<WrapDual>& r2, const WrapVec3<WrapDual>& s,
-                                  const WrapVec3<WrapDual>& a0, int imax, const WrapVec3<WrapDual>& b1, const WrapVec3<WrapDual>& y,
-                                  const WrapDual& dphi, int n, int& points, WrapVec3<WrapDual>& second, WrapVec3<WrapDual>& penultimate) {
-  auto values = [](const WrapVec3<WrapDual>& w) { return Vec3(w[0].value(), w[1].value(), w[2].value()); };
+template <typename D>
+D polyline_with_derivative(const WrapVec3<D>& r1, const WrapVec3<D>& r2, const WrapVec3<D>& s, const WrapVec3<D>& a0, int imax,
+                           const WrapVec3<D>& b1, const WrapVec3<D>& y, const D& dphi, int n, int& points, WrapVec3<D>& second,
+                           WrapVec3<D>& penultimate) {
+  auto values = [](const WrapVec3<D>& w) { return Vec3(w[0].value(), w[1].value(), w[2].value()); };
   const Vec3 r1v = values(r1), r2v = values(r2), sv = values(s), a0v = values(a0), b1v = values(b1), yv = values(y);
   const double phi = dphi.value();
   const Vec3 inv_s2 = sv.cwiseProduct(sv).cwiseInverse();
@@ -937,11 +943,11 @@ WrapDual polyline_with_derivative(const WrapVec3<WrapDual>& r1, const WrapVec3<W
   length += len;
   if (n > 1) settle(pending, u_previous - u_last);
   else u_first = u_last;
-  Eigen::Matrix<double, 6, 1> dl = g_phi * dphi.derivatives() + g_a0[imax] * a0[imax].derivatives();
+  Grad<D> dl = g_phi * dphi.derivatives() + g_a0[imax] * a0[imax].derivatives();
   for (int i = 0; i < 3; ++i)
     dl += g_b1[i] * b1[i].derivatives() + g_y[i] * y[i].derivatives() - u_first[i] * r1[i].derivatives() + u_last[i] * r2[i].derivatives();
-  for (int i = 0; i < 3; ++i) second[i] = WrapDual(sec[i]), penultimate[i] = WrapDual(pen[i]);   // (compared, never differentiated)
-  return WrapDual(length, dl);
+  for (int i = 0; i < 3; ++i) second[i] = D(sec[i]), penultimate[i] = D(pen[i]);   // (compared, never differentiated)
+  return D(length, dl);
 }
 
 // Length of the surface path r1 → r2 in the plane (vs, vs4); `far_side` goes the other way round.
@@ -967,8 +973,8 @@ S surface_distance(const WrapVec3<S>& r1, const WrapVec3<S>& r2, const WrapVec3<
   const S phi0 = acos(b1.dot(b2));
   const V z = unit<S>(V(b1.cross(b2))), y = z.cross(b1);
   const S dphi = far_side ? S(-(2 * std::numbers::pi - phi0) / n) : S(phi0 / n);
-  if constexpr (std::is_same_v<S, WrapDual>) {
-    return polyline_with_derivative(r1, r2, s, a0, imax, b1, y, dphi, n, points, second, penultimate);
+  if constexpr (wrap_dual_width<S> > 0) {
+    return polyline_with_derivative<S>(r1, r2, s, a0, imax, b1, y, dphi, n, points, second, penultimate);
   }
   S length(0.0);
   V previous = r1;
@@ -1049,7 +1055,7 @@ BasicWrapResult<S> wrap_ellipsoid(const WrapObject& o, const PathWrap& wrap, con
     if (!hybrid || mu_best > kMinMu) c1 = c1_axis[best];
     if (hybrid && mu_best < kMaxMu) {
       const V mid = r1 + 0.5 * d;
-      const V g = mid + unit<S>(fan_sum<S>(s, r1, d));
+      const V g = mid + unit<S>(fan_sum(s, r1, d));
       if (mu_best <= kMinMu) {
         closest_point<S>(s, g, -1, c1);
         fan_weight = S(1.0);
@@ -1108,5 +1114,7 @@ BasicWrapResult<S> wrap_ellipsoid(const WrapObject& o, const PathWrap& wrap, con
 
 template BasicWrapResult<double> wrap_ellipsoid(const WrapObject&, const PathWrap&, const WrapVec3<double>&, const WrapVec3<double>&);
 template BasicWrapResult<WrapDual> wrap_ellipsoid(const WrapObject&, const PathWrap&, const WrapVec3<WrapDual>&, const WrapVec3<WrapDual>&);
+template BasicWrapResult<WrapDualN<4>> wrap_ellipsoid(const WrapObject&, const PathWrap&, const WrapVec3<WrapDualN<4>>&,
+                                                      const WrapVec3<WrapDualN<4>>&);
 
 }  // namespace cuffwatch::model

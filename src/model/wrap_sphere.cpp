@@ -100,5 +100,6 @@ BasicWrapResult<S> wrap_sphere(const WrapObject& o, const WrapVec3<S>& p1, const
 
 template BasicWrapResult<double> wrap_sphere(const WrapObject&, const WrapVec3<double>&, const WrapVec3<double>&);
 template BasicWrapResult<WrapDual> wrap_sphere(const WrapObject&, const WrapVec3<WrapDual>&, const WrapVec3<WrapDual>&);
+template BasicWrapResult<WrapDualN<4>> wrap_sphere(const WrapObject&, const WrapVec3<WrapDualN<4>>&, const WrapVec3<WrapDualN<4>>&);
 
 }  // namespace cuffwatch::model

@@ -30,17 +30,26 @@ struct BasicWrapResult {
 using WrapResult = BasicWrapResult<double>;
 
 // The wraps are templates over the scalar so that one code path gives both the numbers and their exact
-// derivatives with respect to the six inputs (p1, p2 in the wrap frame): with WrapDual every operation carries
-// its derivative forward (Eigen's AutoDiff), through the iterations as they run, so the derivative is that of
-// the function actually computed — what moment arms need (r = −∂l/∂q). Instantiated for double and WrapDual.
-using WrapDual = Eigen::AutoDiffScalar<Eigen::Matrix<double, 6, 1>>;
+// derivatives: with dual numbers every operation carries its derivative forward (Eigen's AutoDiff), through the
+// iterations as they run, so the derivative is that of the function actually computed — what moment arms need
+// (r = −∂l/∂q). WrapDual carries the derivatives with respect to the six inputs (p1, p2 in the wrap frame);
+// WrapDualN<N> any N directions the caller seeds, e.g. d/dq of a path with at most N coordinates (geometry_path.cpp),
+// so that a path with few columns pays for few. Instantiated for double, WrapDualN<4> and WrapDual.
+template <int N>
+using WrapDualN = Eigen::AutoDiffScalar<Eigen::Matrix<double, N, 1>>;
+using WrapDual = WrapDualN<6>;
+// How many directions a scalar carries (0 for double).
+template <typename S>
+inline constexpr int wrap_dual_width = 0;
+template <int N>
+inline constexpr int wrap_dual_width<WrapDualN<N>> = N;
 template <typename S>
 using WrapVec3 = Eigen::Matrix<S, 3, 1>;
 
 template <typename S>
 BasicWrapResult<S> wrap_sphere(const WrapObject& object, const WrapVec3<S>& p1, const WrapVec3<S>& p2);
 // `single_wrap`: the path has exactly one PathWrap; OpenSim then skips the cylinder's tangent-point sliding.
-// (With WrapDual the cylinder is solved on the values and differentiated in closed form: wrap_cylinder.cpp.)
+// (With dual numbers the cylinder is solved on the values and differentiated in closed form: wrap_cylinder.cpp.)
 template <typename S>
 BasicWrapResult<S> wrap_cylinder(const WrapObject& object, const WrapVec3<S>& p1, const WrapVec3<S>& p2, bool single_wrap);
 template <typename S>
@@ -53,6 +62,7 @@ BasicWrapResult<S> wrap_segment(const WrapObject& object, const PathWrap& wrap, 
 
 // The scalar's value (a double stays itself; a dual number gives its value part).
 inline double scalar_value(double x) { return x; }
-inline double scalar_value(const WrapDual& x) { return x.value(); }
+template <int N>
+inline double scalar_value(const WrapDualN<N>& x) { return x.value(); }
 
 }  // namespace cuffwatch::model
