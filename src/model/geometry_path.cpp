@@ -150,6 +150,29 @@ void seed_columns(const Jacobian& node, const Mat3& Rt, const PathColumns& colum
     seed.col(k) = Rt.lazyProduct(node.col(static_cast<Eigen::Index>(columns.index[static_cast<std::size_t>(k)])));
 }
 
+// seed_columns with J_fixed of `point` held in `body` (below columns.stop_body) found lane by lane from the
+// coordinate maps, as body_point_jacobians finds it (the same sums: a map's product added to the zero it starts
+// from), without a 3 × nq Jacobian to zero and fill for the few columns read. Needs coordinate_motion_ready.
+template <int N>
+void seed_moving_columns(const Model& model, const Data& d, int body, const Vec3& point, const Jacobian& node, const Mat3& Rt,
+                         const PathColumns& columns, Eigen::Matrix<double, 3, N>& seed) {
+  Eigen::Matrix<double, 3, N> fixed = Eigen::Matrix<double, 3, N>::Zero();
+  for (int b = body; b != columns.stop_body && b != 0;) {
+    const Joint& j = model.joints[static_cast<std::size_t>(model.bodies[static_cast<std::size_t>(b)].parent_joint)];
+    for (int c : j.coordinates) {
+      int k = 0;
+      while (k < columns.count && columns.index[static_cast<std::size_t>(k)] != c) ++k;
+      if (k == columns.count) continue;   // (not a column: none of the path's Jacobians is read there)
+      const auto& m = d.coordinate_motion[static_cast<std::size_t>(c)];
+      for (int r = 0; r < 3; ++r) fixed(r, k) += m(r, 0) * point[0] + m(r, 1) * point[1] + m(r, 2) * point[2] + m(r, 3);
+    }
+    b = j.parent_body;
+  }
+  seed.setZero();
+  for (int k = 0; k < columns.count; ++k)
+    seed.col(k) = Rt.lazyProduct(Vec3(node.col(static_cast<Eigen::Index>(columns.index[static_cast<std::size_t>(k)])) - fixed.col(k)));
+}
+
 // The wrap of one segment (ends n1, n2; x1, x2 in the wrap frame), with dual numbers seeded as above.
 template <int N>
 BasicWrapResult<Dual<N>> wrap_segment_with_derivatives(const Model& model, Data& d, const WrapObject& wo, const PathWrap& pw,
@@ -172,6 +195,9 @@ BasicWrapResult<Dual<N>> wrap_segment_with_derivatives(const Model& model, Data&
     if (wo.body == columns.stop_body) {
       seed_columns<N>(node1, Rt, columns, s1);
       seed_columns<N>(node2, Rt, columns, s2);
+    } else if (coordinate_motion_ready(model, d, q, wo.body, columns.stop_body)) {
+      seed_moving_columns<N>(model, d, wo.body, n1.ground, node1, Rt, columns, s1);
+      seed_moving_columns<N>(model, d, wo.body, n2.ground, node2, Rt, columns, s2);
     } else {
       Jacobian& fixed1 = d.point_jacobian_a;
       Jacobian& fixed2 = d.point_jacobian_b;
@@ -413,7 +439,7 @@ int compute_path(const Model& model, const Data& data, const GeometryPath& path,
 namespace {
 int build_path_with_jacobians(const Model& model, Data& data, const GeometryPath& path, const Eigen::VectorXd& q,
                               const PathColumns& columns) {
-  update_coordinate_motion(model, data, q);
+  update_coordinate_motion(model, data, q, columns);
   // (A path whose columns are listed and few takes the narrow duals.)
   if (columns.count >= 1 && columns.count <= kNarrowDual)
     return build_path<kNarrowDual>(model, data, path, q, data.path_nodes, &data, &columns);

@@ -171,45 +171,83 @@ bool coordinate_motion_current(const Data& data, const Eigen::VectorXd& q) {
          data.coordinate_motion_q == q;
 }
 
-}  // namespace
-
-void update_coordinate_motion(const Model& model, Data& data, const Eigen::VectorXd& q) {
-  if (coordinate_motion_current(data, q)) return;
+// Makes the maps those of q, none of the joints filled yet (when they are not already q's). False when the maps
+// cannot be used: the Data is not this model's, or a coordinate is shared between joints, or a joint has more
+// coordinates than a joint moves in (body_point_jacobian then takes its general path).
+bool start_coordinate_motion(const Model& model, Data& data, const Eigen::VectorXd& q) {
+  if (coordinate_motion_current(data, q)) return true;
   data.coordinate_motion_stamp = ~0ULL;
-  if (data.coordinate_motion.size() != model.coordinates.size() || data.coordinate_motion_q.size() != q.size()) return;
-  JointMotion motion;
+  if (data.coordinate_motion.size() != model.coordinates.size() || data.coordinate_motion_q.size() != q.size() ||
+      data.coordinate_motion_filled.size() != model.joints.size())
+    return false;
   for (std::size_t ji = 0; ji < model.joints.size(); ++ji) {
     const Joint& j = model.joints[ji];
-    if (j.coordinates.empty()) continue;
-    // A coordinate shared between joints, or a joint with more coordinates than a joint moves in: leave the maps
-    // invalid, so that body_point_jacobian takes its general path.
-    if (j.coordinates.size() > 6) return;
+    if (j.coordinates.size() > 6) return false;
     for (int c : j.coordinates)
-      if (model.coordinates[static_cast<std::size_t>(c)].joint != static_cast<int>(ji)) return;
-    // The joint's motion subspace (joint_motion.hpp, the dynamics' own): per unit rate of coordinate k the child
-    // side turns at ω_k and M's origin moves at v_k, both in F. A point g fixed on the child side then moves in
-    // ground at ω × (g − g_M) + R_F·v_k with ω = R_F·ω_k and g_M M's origin in ground: [ω]× | R_F·v_k − ω × g_M.
-    // (Two matrix-vector products per coordinate, where differentiating the rotation chain took several 3×3 ones.)
-    joint_motion(j, q, Eigen::VectorXd(), motion);
-    const Transform& ground_f = data.joint_parent_frame[ji];
-    const Mat3 rf = ground_f.linear();
-    const Vec3 origin = ground_f * data.joint_motion[ji].translation();
-    for (std::size_t k = 0; k < j.coordinates.size(); ++k) {
-      auto& m = data.coordinate_motion[static_cast<std::size_t>(j.coordinates[k])];
-      const Vec3 w = rf * motion.angular.col(static_cast<Eigen::Index>(k));
-      m.leftCols<3>() = skew(w);
-      m.col(3) = rf * motion.linear.col(static_cast<Eigen::Index>(k)) - w.cross(origin);
-    }
+      if (model.coordinates[static_cast<std::size_t>(c)].joint != static_cast<int>(ji)) return false;
   }
+  for (std::size_t ji = 0; ji < model.joints.size(); ++ji)   // (a joint without coordinates has nothing to fill)
+    data.coordinate_motion_filled[ji] = model.joints[ji].coordinates.empty() ? 1 : 0;
   data.coordinate_motion_q = q;
   data.coordinate_motion_stamp = data.kinematics_stamp;
+  return true;
+}
+
+// One joint's maps, for the q start_coordinate_motion took.
+void fill_joint_coordinate_motion(const Model& model, Data& data, const Eigen::VectorXd& q, std::size_t ji) {
+  const Joint& j = model.joints[ji];
+  data.coordinate_motion_filled[ji] = 1;
+  if (j.coordinates.empty()) return;
+  // The joint's motion subspace (joint_motion.hpp, the dynamics' own): per unit rate of coordinate k the child
+  // side turns at ω_k and M's origin moves at v_k, both in F. A point g fixed on the child side then moves in
+  // ground at ω × (g − g_M) + R_F·v_k with ω = R_F·ω_k and g_M M's origin in ground: [ω]× | R_F·v_k − ω × g_M.
+  // (Two matrix-vector products per coordinate, where differentiating the rotation chain took several 3×3 ones.)
+  JointMotion motion;
+  joint_motion(j, q, Eigen::VectorXd(), motion);
+  const Transform& ground_f = data.joint_parent_frame[ji];
+  const Mat3 rf = ground_f.linear();
+  const Vec3 origin = ground_f * data.joint_motion[ji].translation();
+  for (std::size_t k = 0; k < j.coordinates.size(); ++k) {
+    auto& m = data.coordinate_motion[static_cast<std::size_t>(j.coordinates[k])];
+    const Vec3 w = rf * motion.angular.col(static_cast<Eigen::Index>(k));
+    m.leftCols<3>() = skew(w);
+    m.col(3) = rf * motion.linear.col(static_cast<Eigen::Index>(k)) - w.cross(origin);
+  }
+}
+
+}  // namespace
+
+bool coordinate_motion_ready(const Model& model, const Data& data, const Eigen::VectorXd& q, int body, int stop_body) {
+  if (!coordinate_motion_current(data, q)) return false;
+  for (int b = body; b != stop_body && b != 0;) {
+    const auto ji = static_cast<std::size_t>(model.bodies[static_cast<std::size_t>(b)].parent_joint);
+    if (!data.coordinate_motion_filled[ji]) return false;
+    b = model.joints[ji].parent_body;
+  }
+  return true;
+}
+
+void update_coordinate_motion(const Model& model, Data& data, const Eigen::VectorXd& q) {
+  if (!start_coordinate_motion(model, data, q)) return;
+  for (std::size_t ji = 0; ji < model.joints.size(); ++ji)
+    if (!data.coordinate_motion_filled[ji]) fill_joint_coordinate_motion(model, data, q, ji);
+}
+
+void update_coordinate_motion(const Model& model, Data& data, const Eigen::VectorXd& q, const PathColumns& columns) {
+  if (columns.count < 0) return update_coordinate_motion(model, data, q);
+  if (!start_coordinate_motion(model, data, q)) return;
+  for (int k = 0; k < columns.count; ++k) {
+    const int ji = model.coordinates[static_cast<std::size_t>(columns.index[static_cast<std::size_t>(k)])].joint;
+    if (ji >= 0 && !data.coordinate_motion_filled[static_cast<std::size_t>(ji)])
+      fill_joint_coordinate_motion(model, data, q, static_cast<std::size_t>(ji));
+  }
 }
 
 void body_point_jacobian(const Model& model, const Data& data, int body, const Vec3& ground_point, const Eigen::VectorXd& q,
                          Eigen::Matrix<double, 3, Eigen::Dynamic>& out, int stop_body) {
   out.setZero();
   if (body == stop_body) return;   // nothing to walk (e.g. a path's points on the body all its others lie below)
-  if (coordinate_motion_current(data, q)) {
+  if (coordinate_motion_ready(model, data, q, body, stop_body)) {
     for (int b = body; b != stop_body && b != 0;) {
       const Joint& j = model.joints[static_cast<std::size_t>(model.bodies[static_cast<std::size_t>(b)].parent_joint)];
       for (int c : j.coordinates) {
@@ -232,7 +270,7 @@ void body_point_jacobian(const Model& model, const Data& data, int body, const V
 
 void body_point_jacobians(const Model& model, const Data& data, int body, const Vec3* ground_points, int count,
                           const Eigen::VectorXd& q, Eigen::Matrix<double, 3, Eigen::Dynamic>* const* out, int stop_body) {
-  if (body == stop_body || !coordinate_motion_current(data, q)) {
+  if (body == stop_body || !coordinate_motion_ready(model, data, q, body, stop_body)) {
     for (int k = 0; k < count; ++k) body_point_jacobian(model, data, body, ground_points[k], q, *out[k], stop_body);
     return;
   }

@@ -36,6 +36,7 @@ void Data::size_path_workspaces(const Model& m) {
   path_nodes.reserve(slots);
   coordinate_motion.assign(m.coordinates.size(), Eigen::Matrix<double, 3, 4>::Zero());
   coordinate_motion_q = Eigen::VectorXd::Constant(nq, std::numeric_limits<double>::quiet_NaN());
+  coordinate_motion_filled.assign(m.joints.size(), 0);
   muscle_path_columns.clear();
   muscle_path_columns.reserve(m.muscles.size());
   for (const auto& mu : m.muscles) muscle_path_columns.push_back(path_columns(m, mu.path));

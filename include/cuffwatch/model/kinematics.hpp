@@ -74,8 +74,14 @@ void body_point_jacobian(const Model& model, const Data& data, int body, const V
 void body_point_jacobians(const Model& model, const Data& data, int body, const Vec3* ground_points, int count,
                           const Eigen::VectorXd& q, Eigen::Matrix<double, 3, Eigen::Dynamic>* const* out, int stop_body = 0);
 // Gathers every joint's point derivative at q into data.coordinate_motion (a no-op when already current);
-// `data` must hold forward_kinematics(q). compute_path_with_jacobians calls it.
+// `data` must hold forward_kinematics(q).
 void update_coordinate_motion(const Model& model, Data& data, const Eigen::VectorXd& q);
+// The same for the joints of a path's columns alone (every joint when it could not list them): what
+// compute_path_with_jacobians calls, so that a rotator cuff path does not pay for the shoulder girdle's and the
+// forearm's joints. A point Jacobian walking a joint not filled yet takes its general path (the same to rounding).
+void update_coordinate_motion(const Model& model, Data& data, const Eigen::VectorXd& q, const PathColumns& columns);
+// Whether body_point_jacobian(body, …, stop_body) at q takes the fast way: the maps hold q's for every joint it walks.
+bool coordinate_motion_ready(const Model& model, const Data& data, const Eigen::VectorXd& q, int body, int stop_body);
 // Adds a MovingPathPoint's own motion (its location functions; flat where its coordinate is clamped) to `out`.
 void add_moving_point_jacobian(const Data& data, const PathPoint& p, const Eigen::VectorXd& q, Eigen::Matrix<double, 3, Eigen::Dynamic>& out);
 

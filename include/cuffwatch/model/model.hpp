@@ -254,6 +254,9 @@ struct Data {
   std::vector<Eigen::Matrix<double, 3, 4>> coordinate_motion;
   Eigen::VectorXd coordinate_motion_q;
   unsigned long long kinematics_stamp = 0, coordinate_motion_stamp = ~0ULL;
+  // Per joint: whether its coordinates' entries are filled for that pose yet. A path's derivatives fill only the
+  // joints of its own columns (the rotator cuff's: the glenohumeral joint alone of the shoulder model's six).
+  std::vector<unsigned char> coordinate_motion_filled;
   // path_columns of each muscle of the model this Data was made from, found once here rather than at every
   // derivative call (like Pinocchio's Data, which keeps the model's Jacobian sparsity: derived from the Model,
   // sized with the workspaces). `columns_muscles` is that model's muscle array: the derivative code uses these only
