@@ -21,8 +21,13 @@ constexpr double kRoundoff = 2e-13;
 constexpr double kSurfaceTolerance = 1e-4;
 constexpr double kMinMu = 0.7073, kMaxMu = 0.9, kBoundaryBlend = 0.3;
 constexpr int kFanSamples = 300;
-constexpr double kCertifyBelow = 1e-4;   // the damped iteration's sum of squares below which its end root is checked
-constexpr double kCertifiedH = 0.25;     // the largest Kantorovich h accepted there (certified_basin)
+// The ellipsoid tangent iteration's end root is certified (certified_basin) where the affine-covariant Kantorovich
+// h = ωη ≤ kCertifiedH and the split g of the residuals' level set ≤ kCertifiedG, tried below a sum of squares of
+// kAffineBelow (above it the bounds rarely pass: the cost of trying). Near the surface (|p/s|² − 1 < kNearSurface)
+// the certificate of before stays: the classical h = βLη ≤ kCertifiedH, tried below kCertifyBelow.
+constexpr double kCertifiedH = 0.25, kCertifiedG = 0.5, kAffineBelow = 1e-2;
+constexpr double kNearSurface = 1e-2, kCertifyBelow = 1e-4;
+
 
 template <typename S>
 double sign_of(const S& x) { return scalar_value(x) >= 0 ? 1.0 : -1.0; }
@@ -276,56 +281,89 @@ Eigen::Matrix<S, 4, 4> tangent_jacobian(const Eigen::Matrix<S, 4, 1>& x, const W
 }
 
 
-// Whether x is certified to lie where OpenSim's iteration can only end at the root Newton reaches from x
-// (Kantorovich): e is quadratic in x and its Jacobian Jᵀ is Lipschitz with L = √20/min a² (only ∂e₁/∂r = 2r/a² and
-// ∂e₂/∂r = 4r/a² vary), so with β ≥ ‖J⁻ᵀ‖ and the Newton step η = |J⁻ᵀe|, h = βLη ≤ ½ puts a root x* within
-// (1 − √(1−2h))/(βL) of x and no other root within (1 + √(1−2h))/(βL): with h ≤ ¼, x* is within 1.2η of x and the
-// other root beyond 6.8η. Around x* the residuals are nearly linear (ssq ≈ |Jᵀ(y − x*)|², a bowl), and OpenSim's
-// remaining steps are descents of that size (v is 1/16 of a Levenberg–Marquardt step, doubled only while ssq
-// falls, so at most about the step to x*), each landing in the bowl's sublevel set below the current ssq: they
-// stay there and end at x*, the root the Newton polish reaches from x. Stopping there skips the damped
-// iteration's last one or two rounds (of about three). Checked against the full iteration: same root at every
-// wrap of a dense pose sweep of both shoulder models and 1.2 million random calls.
+// Whether x is certified to lie where OpenSim's iteration can only end at the root Newton reaches from x.
+// e is quadratic in x: e(x + δ) = e(x) + Jᵀδ + q(δ)·b with b = (0, 1, 2, 0) and q(δ) = Σᵢ δᵢ²/aᵢ² (i < 3), so
+// Jᵀ(y) − Jᵀ(z) = 2b·(D(y − z))ᵀ (D = diag(1/a², 0)) is rank one, and J⁻ᵀb = (C₁; 0) (C's below: J⁻ᵀ's columns 1
+// and 2 are (C₁ + 2C₂; −2) and (−C₂; 1)).
+// (1) The affine-covariant Newton–Kantorovich theorem (Deuflhard & Heindl 1979; Deuflhard, Newton Methods for
+// Nonlinear Problems, Thm 2.1): ‖J⁻ᵀ(x)(Jᵀ(y) − Jᵀ(z))‖ = 2|C₁|·|D(y − z)| ≤ ω|y − z| for all y, z with
+// ω = 2|C₁|/min a², so with the Newton step η = |n|, n = J⁻ᵀe, and h = ωη ≤ ½ Newton from x converges to a root x*
+// within (1 − √(1−2h))/ω of x, the only root within (1 + √(1−2h))/ω. Accepted: h ≤ ¼, so x* is within 1.2η of x
+// and the other root beyond 6.8η: the nearer closed-form root is x*. (The classical bound used before, βL with
+// β ≥ ‖J⁻ᵀ‖ and L = √20/min a², is several times larger than ω: about one round later.)
+// (2) OpenSim's descent stays with x*. It lowers ssq = |e|² in plain residuals, whose level sets h does not bound
+// (an ill-conditioned J stretches them), so they are bounded apart. A point x + δ with |e(x + δ)| ≤ |e(x)| has
+// e + Jᵀδ + q(δ)b = ρ, |ρ| ≤ |e|, so δ = J⁻ᵀρ − n − q(δ)(C₁; 0); in the seminorm |δ|_D = √q(δ), τ = |δ|_D ≤
+// A + ν + β_D·τ² with A = ‖D^½J⁻ᵀ_r‖_F·|e| (J⁻ᵀ's first three rows), ν = |n|_D, β_D = |C₁|_D. Where g = 4(A + ν)β_D
+// ≤ ½ that leaves two pieces, τ ≤ τ₁ or τ ≥ τ₂, τ₁,₂ = (1 ∓ √(1−g))/(2β_D), τ₂ ≥ 5.8τ₁. x lies in the near one, and
+// so does x* (τ ≤ 1.2η/min a ≤ 0.6h/β_D < τ₂); the other root lies in the far one: the roots are δ = −n − t(C₁; 0) with
+// t = τ² solving |n_r + tC₁|²_D = t, a quadratic whose two roots sum to (1 − 2n_r·DC₁)/β_D² ≥ ¾/β_D², so the larger
+// has τ ≥ 0.61/β_D > τ₁. OpenSim's iteration ends at ssq ≤ 1e-8 < |e(x)|², in one of the pieces, and gets from the
+// near one to the far one only by a jump of D-length beyond τ₂ − τ₁: its trials are 1/16 of a damped Gauss–Newton
+// step (at most about the way to x*), and its doubling along a ray jumps at most twice as far as it has gone along
+// it (≤ 4τ₁ within the near piece), landing within 5τ₁ < τ₂ of x. So it ends in x*'s piece, and the Newton polish
+// (steps kept only while ssq falls) ends at x*, the only root there. (That takes OpenSim's trials as descents: a trial
+// that raises ssq is kept by its loop, not undone; near x* the residuals are nearly linear and the first 1/16 step
+// of a damped Gauss–Newton step lowers ssq, as before.) The bounds are tried below ssq 1e-2 (above it they rarely
+// pass: the cost of trying). Checked against the never-stopped iteration: the same root in every one of 1.07
+// million recorded and perturbed calls and 1.07 million stress calls.
+// Where OpenSim's iteration would end uncertified but is certified here (2 % of the calls) the result is the
+// polished closed-form root instead of its polished end point: the same root, 4e-14 apart at most (rounding).
+// Near the surface (|p/s|² − 1 < 1e-2) the two tangent points from p draw together (both tend to p) and the root is
+// ill-conditioned: there the closed form instead of the end point moved moment arms by up to 1e-12 relative
+// (3.9e-12 m/rad at one of 6,000 random poses), so there the earlier certificate stays (ssq < 1e-4, h = βLη ≤ ¼),
+// and those calls stay as they were.
 // J⁻ᵀ without a 4×4 inverse: Jᵀ's rows are vs, m, 2m + (0,0,0,1) and w + (0,0,0,1) (m = 2r/a², w = 2p/a²;
 // 4r/a² is 2m exactly), so Jᵀy = b is y₃ = b₂ − 2b₁ and M·y_r = (b₀, b₁, b₃ − b₂ + 2b₁) with M's rows vs, m, w,
 // whose inverse has the columns C₀, C₁, C₂ = m×w, w×vs, vs×m over det M. J⁻ᵀ's columns are then (C₀; 0),
 // (C₁ + 2C₂; −2), (−C₂; 1), (C₂; 0). (Only the decision below uses them.)
-// h = βLη for J at r (m = 2r/a², w = 2p/a²) and the residuals e.
-double basin_h(const Vec3& m, const Vec3& w, const Eigen::Vector4d& e, const Vec3& vs, double min_a2) {
-  const Vec3 mw = m.cross(w);
-  const double inv_det = 1 / vs.dot(mw);
-  const Vec3 c0 = inv_det * mw, c1 = inv_det * w.cross(vs), c2 = inv_det * vs.cross(m);
+// The bounds are compared as lhs ≤ rhs, without divisions or square roots: with C₁ = W/det M and n_r = Y/det M
+// (W = w×vs), h ≤ ¼ is 4|W|²(|Y|² + det²n₃²) ≤ ¼²·det⁴·min a⁴, and g ≤ ½ is (F + |Y|²_D + 2√(F·|Y|²_D))·|W|²_D ≤
+// ½²·det⁴/16 with F = det²·‖D^½J⁻ᵀ_r‖²_F·|e|² (only where h passes: its one square root).
+struct Bound {
+  double lhs, rhs;
+};
+struct BasinBounds {
+  Bound h, g;   // (g only where h passes)
+};
+BasinBounds basin_bounds(const Vec3& m, const Vec3& w, const Eigen::Vector4d& e, const Vec3& vs, const Vec3& ia2, bool near_surface) {
+  constexpr double inf = std::numeric_limits<double>::infinity();
+  const Vec3 mw = m.cross(w), W = w.cross(vs), V = vs.cross(m);
+  const double det = vs.dot(mw);
   const double b1 = e[1], b3 = e[3] - e[2] + 2 * e[1];
-  const Vec3 yr = c0 * e[0] + c1 * b1 + c2 * b3;
-  const double y3 = e[2] - 2 * e[1];
-  const double beta = std::sqrt(c0.squaredNorm() + (c1 + 2 * c2).squaredNorm() + 2 * c2.squaredNorm() + 5);   // (Frobenius ≥ spectral norm)
-  const double eta = std::sqrt(yr.squaredNorm() + y3 * y3);
-  const double L = std::sqrt(20.0) / min_a2;
-  return beta * L * eta;
+  const Vec3 Y = mw * e[0] + W * b1 + V * b3;
+  const double n3 = e[2] - 2 * e[1];
+  if (near_surface) {
+    const double inv_det = 1 / det;
+    const Vec3 c0 = inv_det * mw, c1 = inv_det * W, c2 = inv_det * V, yr = inv_det * Y;
+    const double beta = std::sqrt(c0.squaredNorm() + (c1 + 2 * c2).squaredNorm() + 2 * c2.squaredNorm() + 5);
+    const double eta = std::sqrt(yr.squaredNorm() + n3 * n3);
+    return {{beta * std::sqrt(20.0) * ia2.maxCoeff() * eta, kCertifiedH}, {0, inf}};
+  }
+  const double det2 = det * det, min_a4 = 1 / (ia2.maxCoeff() * ia2.maxCoeff());
+  const Bound h{4 * W.squaredNorm() * (Y.squaredNorm() + det2 * n3 * n3), kCertifiedH * kCertifiedH * det2 * det2 * min_a4};
+  if (!(h.lhs <= h.rhs)) return {h, {inf, 0}};
+  auto d2 = [&](const Vec3& v) { return v.cwiseProduct(v).dot(ia2); };   // |v|_D²
+  const double fe = (d2(mw) + d2(W + 2 * V) + 2 * d2(V)) * e.squaredNorm(), yd = d2(Y);
+  return {h, {(fe + yd + 2 * std::sqrt(fe * yd)) * d2(W), kCertifiedG * kCertifiedG * det2 * det2 / 16}};
 }
-constexpr double kCertifiedBand = 1e-4 * kCertifiedH;
-bool certified_basin(const Eigen::Vector4d& x, const Eigen::Vector4d& e, const Vec3& p, const Vec3& a2, const Vec3& vs) {
-  // Within 1e-4 of the bound (or not finite) the decision is the one the 4×4 inverse gives, as before: the two
-  // differ in rounding, and an end root certified a round earlier or later may differ in its last bit.
+bool certified_basin(const Eigen::Vector4d& x, const Eigen::Vector4d& e, const Vec3& p, const Vec3& ia2, const Vec3& vs, bool near_surface) {
+  if (!(e.squaredNorm() < (near_surface ? kCertifyBelow : kAffineBelow))) return false;
   Vec3 m, w;
-  for (int i = 0; i < 3; ++i) m[i] = 2 * x[i] / a2[i], w[i] = 2 * p[i] / a2[i];
-  const double h = basin_h(m, w, e, vs, a2.minCoeff());
-  const double L = std::sqrt(20.0) / a2.minCoeff();
-  if (std::isfinite(h) && std::abs(h - kCertifiedH) > kCertifiedBand) return h <= kCertifiedH;
-  const Eigen::Matrix4d inverse = tangent_jacobian<double>(x, p, a2, vs).transpose().inverse();
-  const double beta4 = inverse.norm(), eta4 = (inverse * e).norm();
-  return std::isfinite(beta4) && beta4 * L * eta4 <= kCertifiedH;
+  for (int i = 0; i < 3; ++i) m[i] = 2 * x[i] * ia2[i], w[i] = 2 * p[i] * ia2[i];
+  const BasinBounds b = basin_bounds(m, w, e, vs, ia2, near_surface);
+  return b.h.lhs <= b.h.rhs && b.g.lhs <= b.g.rhs;
 }
 
 // OpenSim's damped Gauss-Newton for the tangent point, step by step (its loose stop: sum of squares < 1e-8),
 // stopped early where its end root is certified (certified_basin). Returns whether it stopped early. (tangent_point
 // first runs quick_tangent_point, the same iteration cheaper where only its decisions matter.)
-bool damped_tangent_point(Eigen::Vector4d& x, const Vec3& p, const Vec3& a2, const Vec3& vs, double vs4) {
+bool damped_tangent_point(Eigen::Vector4d& x, const Vec3& p, const Vec3& a2, const Vec3& vs, double vs4, bool near_surface) {
   Eigen::Vector4d e = tangent_residuals<double>(x, p, a2, vs, vs4);
   double ssq = e.squaredNorm(), ssq_old = ssq, alpha = 0.01;
-  const Vec3 p_unit = unit<double>(p);
+  const Vec3 p_unit = unit<double>(p), ia2 = a2.cwiseInverse();
   for (int outer = 0; ssq > 1e-8 && outer < 50; ++outer) {
-    if (ssq < kCertifyBelow && certified_basin(x, e, p, a2, vs)) return true;
+    if (certified_basin(x, e, p, ia2, vs, near_surface)) return true;
     const Vec3 rr = x.head<3>();
     const double pc = unit<double>(Vec3(p - rr)).dot(p_unit);
     double pc100 = pc * pc;   // pc¹⁰⁰ = pc⁶⁴·pc³²·pc⁴ by squaring (std::pow is a library call; the iteration only
@@ -415,17 +453,16 @@ Eigen::Vector4d solve_damped(const Eigen::Matrix4d& H, const Eigen::Vector4d& g)
 // of the residuals' six divisions), J·Jᵀ from J's structure, the damped system by solve_damped instead of the 4×4
 // cofactor inverse, the doubling's last accepted point kept instead of stepping back and evaluating again, pc² instead
 // of pc — but take every decision OpenSim's iteration takes, in the same order (the damping trials, the doubling,
-// the stop at ssq ≤ 1e-8, the gate and h of certified_basin, pc > 0.1). The iterates stay within rounding of
+// the stop at ssq ≤ 1e-8, h and g of certified_basin, pc > 0.1). The iterates stay within rounding of
 // OpenSim's (each round moves toward the root, so differences do not grow), so each decision is the same unless it
-// is within rounding of going the other way: any decision within kQuickMargin (relative) of its threshold, or h within
-// twice certified_basin's band, gives up. Returns true, with x at the closed-form root, where it reaches the round
-// damped_tangent_point certifies; false, with x untouched, anywhere else — OpenSim's iteration ends uncertified (its
-// end point then enters the result, to the bit), a decision too close to call, no closed-form root — and the caller
-// runs damped_tangent_point itself (about 1 % of the calls; old and new agreed to the bit on 1.07 million random calls).
+// is within rounding of going the other way: any decision within kQuickMargin (relative) of its threshold gives up.
+// Returns true, with x at the closed-form root, where it reaches the round damped_tangent_point certifies; false,
+// with x untouched, anywhere else — OpenSim's iteration ends uncertified (its end point then enters the result, to
+// the bit), a decision too close to call, no closed-form root — and the caller runs damped_tangent_point itself
+// (0.15 % of the calls; the two agreed to the bit on 1.07 million random calls).
 constexpr double kQuickMargin = 1e-7;
-bool quick_tangent_point(Eigen::Vector4d& x_out, const Vec3& p, const Vec3& a2, const Vec3& vs, double vs4) {
+bool quick_tangent_point(Eigen::Vector4d& x_out, const Vec3& p, const Vec3& a2, const Vec3& vs, double vs4, bool near_surface) {
   const Vec3 ia2 = a2.cwiseInverse(), w = 2 * p.cwiseProduct(ia2);
-  const double min_a2 = a2.minCoeff();
   auto residuals = [&](const Eigen::Vector4d& y) {
     const Vec3 r = y.head<3>();
     const double s = r.cwiseProduct(ia2).dot(r);
@@ -437,15 +474,22 @@ bool quick_tangent_point(Eigen::Vector4d& x_out, const Vec3& p, const Vec3& a2, 
   const Vec3 p_unit = unit<double>(p);
   for (int outer = 0; outer < 50; ++outer) {
     if (close(ssq, 1e-8) || !(ssq > 1e-8)) return false;   // (OpenSim's iteration ends uncertified)
-    if (close(ssq, kCertifyBelow)) return false;
-    if (ssq < kCertifyBelow) {
-      const double h = basin_h(Vec3(2 * x.head<3>().cwiseProduct(ia2)), w, e, vs, min_a2);
-      if (!std::isfinite(h) || std::abs(h - kCertifiedH) <= 2 * kCertifiedBand) return false;
-      if (h < kCertifiedH) {
-        if (!nearest_tangent_root(x, p, a2, vs, vs4)) return false;
-        x_out = x;
-        return true;
+    bool certify = false;   // (the decisions of certified_basin)
+    const double gate = near_surface ? kCertifyBelow : kAffineBelow;
+    if (close(ssq, gate)) return false;
+    if (ssq < gate) {
+      const BasinBounds b = basin_bounds(Vec3(2 * x.head<3>().cwiseProduct(ia2)), w, e, vs, ia2, near_surface);
+      if (!std::isfinite(b.h.lhs + b.h.rhs) || close(b.h.lhs, b.h.rhs)) return false;
+      certify = b.h.lhs <= b.h.rhs;
+      if (certify && !near_surface) {
+        if (!std::isfinite(b.g.lhs + b.g.rhs) || close(b.g.lhs, b.g.rhs)) return false;
+        certify = b.g.lhs <= b.g.rhs;
       }
+    }
+    if (certify) {
+      if (!nearest_tangent_root(x, p, a2, vs, vs4)) return false;
+      x_out = x;
+      return true;
     }
     // pc = cos(p − r, p) enters only as pc > 0.1 and pc¹⁰⁰ = (pc²)⁵⁰: pc² = (u·p̂)²/|u|², no square root.
     const Vec3 rr = x.head<3>(), u = p - rr;
@@ -843,7 +887,9 @@ void tangent_point(const S& pe, WrapVec3<S>& r, const WrapVec3<S>& p, const Wrap
   // Where the iteration's root is certified, x is within 1.2η of it and the other root beyond 6.8η: the nearer
   // closed-form root is that root (elsewhere Newton from x decides, as before). The quick path gets there in most
   // calls; where it cannot tell, OpenSim's iteration runs as it is.
-  if (!quick_tangent_point(x, pv, a2, vsv, vs4v) && damped_tangent_point(x, pv, a2, vsv, vs4v)) nearest_tangent_root(x, pv, a2, vsv, vs4v);
+  const bool near_surface = abs(pe) < kNearSurface;
+  if (!quick_tangent_point(x, pv, a2, vsv, vs4v, near_surface) && damped_tangent_point(x, pv, a2, vsv, vs4v, near_surface))
+    nearest_tangent_root(x, pv, a2, vsv, vs4v);
   // (The residuals at x are kept for the next step and the derivative step below. The step stays one expression:
   // a named J⁻ᵀ times e rounds differently, and moved 3 lengths of 100,000 by an ulp.)
   Eigen::Vector4d e = tangent_residuals<double>(x, pv, a2, vsv, vs4v);
