@@ -3,6 +3,7 @@
 // axial, or the hybrid blend of the axial "Frans" point and a fan of closest points); the tangent points solve a
 // damped least-squares system in that plane; the surface path is a polyline of rays from a centre in the plane.
 // OpenSim's iterations are reproduced step by step (its tolerances are loose, so an exact solver would differ).
+#include <algorithm>
 #include <array>
 #include <cmath>
 #include <cstring>
@@ -555,30 +556,33 @@ WrapVec3<WrapDualN<N>> fan_sum(const WrapVec3<WrapDualN<N>>& s, const WrapVec3<W
 // found by Newton on G rather than on Eberly's polynomial F = −G·P²Q²R²: the same root, but G is convex and strictly
 // decreasing on (−min a², ∞), with no near-double root near the interior's medial surface, so the step size bounds
 // the error (below). t(τ) is smooth along the segment, so each Newton starts from a cubic extrapolation of the four
-// samples before it (error O(h⁴), h = 1/300) and usually needs one or two steps. A sample's Newton depends on the
+// samples before it (error O(h⁴), h = 1/300) and nearly always needs one step. A sample's Newton depends on the
 // one before, so the 298 samples are cut into four runs solved side by side, one per SIMD lane: independent
 // chains the processor overlaps instead of waiting on each division in turn.
 // The roots go to a table first; the unit vectors (and, for moment arms, their Jacobians) are then summed over
 // the table four samples at a time, without branches.
 constexpr int kFanCount = kFanSamples - 2;   // samples k = 1 … 298 at τ = k/300, stored at index k − 1
 constexpr int kFanPadded = (kFanCount + 3) / 4 * 4;   // whole groups of four
-enum FanStatus : unsigned char {
-  kFanNone = 0,       // padding past the last sample
-  kFanSolved = 1,     // t is the root
-  kFanUnsolved = 2,   // OpenSim's Newton did not converge: c stays at the origin
-  kFanSpecial = 3,    // on a coordinate plane: closest_point's special case, summed apart
-};
 constexpr std::array<double, kFanPadded> kFanTau = [] {
   std::array<double, kFanPadded> tau{};
   for (int i = 0; i < kFanPadded; ++i) tau[static_cast<std::size_t>(i)] = static_cast<double>(i + 1) / kFanSamples;
+  return tau;
+}();
+// The same, by step of the four runs solved side by side (solve_fan_roots): lane l holds sample l·kFanRun + step.
+constexpr int kFanRun = (kFanCount + 3) / 4;
+constexpr int kFanFullSteps = kFanCount - 3 * kFanRun;   // the steps in which the last lane is still in its run
+constexpr std::array<std::array<double, 4>, kFanRun> kFanStepTau = [] {
+  std::array<std::array<double, 4>, kFanRun> tau{};
+  for (int step = 0; step < kFanRun; ++step)
+    for (int l = 0; l < 4; ++l) tau[static_cast<std::size_t>(step)][static_cast<std::size_t>(l)] = static_cast<double>(l * kFanRun + step + 1) / kFanSamples;
   return tau;
 }();
 struct FanRoots {
   std::array<double, kFanPadded> t;          // the root where solved, else 0 (harmless in the sums' loops)
   std::array<double, kFanPadded> solved;     // 1 where t is the root, else 0
   std::array<double, kFanPadded> counts;     // 1 where the sample is summed here (solved or unsolved), else 0
-  std::array<unsigned char, kFanPadded> status;
-  int special;                               // how many samples are kFanSpecial (usually none: no scan of status)
+  int special;                               // how many samples lie on a coordinate plane (closest_point's special
+  std::array<short, kFanCount> special_sample;   // case, summed apart): usually none; those samples, in order
 };
 
 // Four samples at a time in GCC vector types (SSE2 pairs in the default clone, AVX2 registers where the processor
@@ -594,6 +598,7 @@ inline D4 splat(double x) { return D4{x, x, x, x}; }
   return v;
 }
 [[gnu::always_inline]] inline D4 abs4(const D4& x) { return x < 0 ? -x : x; }
+[[gnu::always_inline]] inline bool any4(const M4& m) { return ((m[0] | m[1]) | (m[2] | m[3])) != 0; }
 [[gnu::always_inline]] inline D4 max4(const D4& a, const D4& b) { return a < b ? b : a; }   // std::max, lane by lane
 [[gnu::always_inline]] inline D4 sqrt4(const D4& x) {
   D4 r;
@@ -601,115 +606,136 @@ inline D4 splat(double x) { return D4{x, x, x, x}; }
   return r;
 }
 
+// Newton on G from t, on the lanes `newton` (the others step along and are not read), until every one of them has
+// taken a small step; `done`: the lanes whose last step was small (below).
+[[gnu::always_inline]] inline void fan_newton(const Vec3& sv, const double* a2, double pole, const D4* qn, const D4& lo, const M4& newton,
+                                            D4& t, M4& done) {
+  done = M4{0, 0, 0, 0};
+  // All lanes step until every lane's step is small (one more step at the root changes nothing).
+  for (int it = 0; it < 60; ++it) {
+    const D4 s0 = t + a2[0], s1 = t + a2[1], s2 = t + a2[2];
+    // G and G' times powers of P = s0·s1·s2, so that the step takes one division: with pᵢ = P/sᵢ and
+    // Aᵢ = aᵢqᵢpᵢ (= gᵢ·P), G·P² = ΣAᵢ² − P² and (−G'/2)·P³ = ΣAᵢ²pᵢ.
+    const D4 p0 = s1 * s2, p1 = s0 * s2, p2 = s0 * s1, P = s0 * p0;
+    const D4 A0 = sv[0] * qn[0] * p0, A1 = sv[1] * qn[1] * p1, A2 = sv[2] * qn[2] * p2;
+    // (Summed in pairs: the two halves of G·P² are ready together, one addition sooner.)
+    const D4 GP2 = (A0 * A0 + A1 * A1) + (A2 * A2 - P * P);
+    const D4 HP3 = A0 * A0 * p0 + A1 * A1 * p1 + A2 * A2 * p2;
+    const D4 dt = -(GP2 * (0.5 * P)) / HP3;
+    // An overshoot from the right is held at the midpoint between the bound and t (G is convex, so from
+    // there on Newton climbs monotonically).
+    const D4 next = t - dt, mid = 0.5 * (t + lo);
+    // Quadratic convergence with |G''/2G'| ≤ 1.5/(t − pole): after a step below 1e-8·(t − pole) the error is
+    // below 1.5e-16·(t − pole), i.e. every t + aᵢ² to machine precision.
+    done = (abs4(dt) <= 1e-8 * (t - pole)) & (next >= mid);
+    t = max4(next, mid);
+    const M4 finished = done | ~newton;
+    if ((finished[0] & finished[1] & finished[2] & finished[3]) != 0) break;
+  }
+}
+
 // The roots of the table: four runs of the fan side by side, one per lane.
 [[gnu::target_clones("avx2", "default")]] void solve_fan_roots(const Vec3& sv, const Vec3& r1, const Vec3& d, FanRoots& roots) {
-  constexpr int kLanes = 4, run = (kFanCount + kLanes - 1) / kLanes;
+  constexpr int kLanes = 4, run = kFanRun;
   const double a2[3] = {sv[0] * sv[0], sv[1] * sv[1], sv[2] * sv[2]};
   const double pole = -std::min({a2[0], a2[1], a2[2]});
-  // Every sample's entries are written below; only the padding is set here (no fill of the whole table).
-  for (int i = kFanCount; i < kFanPadded; ++i) {
+  // Every sample is taken as solved and counted, the padding as neither; the rare samples that are not are
+  // rewritten below (filling the weights whole is cheaper than writing them lane by lane).
+  for (int i = 0; i < kFanPadded; ++i) {
     const std::size_t ii = static_cast<std::size_t>(i);
-    roots.t[ii] = roots.solved[ii] = roots.counts[ii] = 0.0;
-    roots.status[ii] = kFanNone;
+    roots.solved[ii] = roots.counts[ii] = i < kFanCount ? 1.0 : 0.0;
   }
+  for (int i = kFanCount; i < kFanPadded; ++i) roots.t[static_cast<std::size_t>(i)] = 0.0;
   roots.special = 0;
   D4 h0 = splat(0.0), h1 = h0, h2 = h0, h3 = h0, known = h0;   // per lane: the last roots, newest first; how many
+  bool warm = false;   // every lane's known is 4 (what the short way below needs)
   const D4 zero = splat(0.0);
-  // Lane state stays in registers: the lanes are built and updated with vector operations (writing one lane of a
-  // vector and then reading it whole would stall on the store).
-  const D4 lane_first = D4{0.0, 1.0 * run, 2.0 * run, 3.0 * run};
-  for (int step = 0; step < run; ++step) {
-    const D4 index = lane_first + static_cast<double>(step);   // the samples' table indices (exact in doubles)
-    const M4 in_run = index < static_cast<double>(kFanCount);
-    const D4 tau = (index + 1.0) / static_cast<double>(kFanSamples);   // = kFanTau (the same division)
-    D4 q[3];
-    M4 on_plane = M4{0, 0, 0, 0};
-    for (int i = 0; i < 3; ++i) {
-      q[i] = r1[i] + tau * d[i];
-      on_plane |= abs4(q[i]) <= kRoundoff;
-    }
-    const M4 newton = in_run & ~on_plane;
-    // A lane past its run's end or on a coordinate plane steps along on a harmless point (half-way to the
-    // surface along the axes) and is not read.
-    D4 qn[3];
-    for (int i = 0; i < 3; ++i) qn[i] = newton ? q[i] : splat(0.5 * sv[i]);
-    known = newton ? known : zero;
-    // At the root every term of G is at most 1, so t ≥ aᵢ|qᵢ| − aᵢ² for each i: a bound > −min a² (q is off the
-    // coordinate planes) where G ≥ 0, from which Newton climbs monotonically to the root.
-    const D4 lo = max4(max4(sv[0] * abs4(qn[0]) - a2[0], sv[1] * abs4(qn[1]) - a2[1]), sv[2] * abs4(qn[2]) - a2[2]);
-    // Each step waits for the last one's root, so what lies between h0 and the next Newton is the fan's critical
-    // path: once every lane is warm, a branch instead of the warm-up's selects, and only 4·h0 − older after h0.
-    D4 t;
-    if ((known[0] >= 4) & (known[1] >= 4) & (known[2] >= 4) & (known[3] >= 4)) [[likely]] {
-      const D4 older = 6 * h1 - 4 * h2 + h3;
-      const D4 guess = 4 * h0 - older;
-      t = guess > lo ? guess : lo;
-    } else {
-      const D4 guess = known >= 4 ? 4 * h0 - 6 * h1 + 4 * h2 - h3
-                       : known == 3 ? 3 * h0 - 3 * h1 + h2
-                       : known == 2 ? 2 * h0 - h1
-                       : known == 1 ? h0
-                                    : lo;
-      t = guess > lo ? guess : lo;   // (also when the guess is NaN)
-    }
-    M4 done = M4{0, 0, 0, 0};
-    // All lanes step until every lane's step is small (one more step at the root changes nothing).
-    for (int it = 0; it < 60; ++it) {
-      const D4 s0 = t + a2[0], s1 = t + a2[1], s2 = t + a2[2];
-      // G and G' times powers of P = s0·s1·s2, so that the step takes one division: with pᵢ = P/sᵢ and
-      // Aᵢ = aᵢqᵢpᵢ (= gᵢ·P), G·P² = ΣAᵢ² − P² and (−G'/2)·P³ = ΣAᵢ²pᵢ.
-      const D4 p0 = s1 * s2, p1 = s0 * s2, p2 = s0 * s1, P = s0 * p0;
-      const D4 A0 = sv[0] * qn[0] * p0, A1 = sv[1] * qn[1] * p1, A2 = sv[2] * qn[2] * p2;
-      // (Summed in pairs: the two halves of G·P² are ready together, one addition sooner.)
-      const D4 GP2 = (A0 * A0 + A1 * A1) + (A2 * A2 - P * P);
-      const D4 HP3 = A0 * A0 * p0 + A1 * A1 * p1 + A2 * A2 * p2;
-      const D4 dt = -(GP2 * (0.5 * P)) / HP3;
-      // An overshoot from the right is held at the midpoint between the bound and t (G is convex, so from
-      // there on Newton climbs monotonically).
-      const D4 next = t - dt, mid = 0.5 * (t + lo);
-      // Quadratic convergence with |G''/2G'| ≤ 1.5/(t − pole): after a step below 1e-8·(t − pole) the error is
-      // below 1.5e-16·(t − pole), i.e. every t + aᵢ² to machine precision.
-      done = (abs4(dt) <= 1e-8 * (t - pole)) & (next >= mid);
-      t = max4(next, mid);
-      const M4 finished = done | ~newton;
-      if ((finished[0] & finished[1] & finished[2] & finished[3]) != 0) break;
-    }
+  // The lanes' bookkeeping after a step the short way did not finish: history, counts, the table, and OpenSim's
+  // own (cold, Eberly) iteration where the warm Newton did not end.
+  const auto finish_step = [&](int step, const D4* q, const M4& in_run, const M4& newton, const M4& done, const D4& t) {
     const M4 solved = newton & done;
     h3 = solved ? h2 : h3, h2 = solved ? h1 : h2, h1 = solved ? h0 : h1, h0 = solved ? t : h0;
     const D4 more = known + 1.0;
     known = solved ? (more < 4.0 ? more : splat(4.0)) : newton ? zero : known;
+    warm = (known[0] >= 4) & (known[1] >= 4) & (known[2] >= 4) & (known[3] >= 4);
     for (int l = 0; l < kLanes; ++l) {
+      if (!in_run[l]) continue;
       const int i = l * run + step;
-      if (i >= kFanCount) continue;
       const std::size_t ii = static_cast<std::size_t>(i);
       if (!newton[l]) {
-        roots.status[ii] = kFanSpecial;
+        roots.special_sample[static_cast<std::size_t>(roots.special++)] = static_cast<short>(i);
         roots.t[ii] = roots.solved[ii] = roots.counts[ii] = 0.0;
-        ++roots.special;
         continue;
       }
       if (done[l]) {
         roots.t[ii] = t[l];
-        roots.status[ii] = kFanSolved;
-        roots.solved[ii] = roots.counts[ii] = 1;
         continue;
       }
-      // OpenSim's own (cold, Eberly) iteration decides.
       const double x = q[0][l], y = q[1][l], z = q[2][l];
       double root = 0;
       if (ellipsoid_parameter(sv[0], sv[1], sv[2], x, y, z, root)) {
         double dF;
         root -= eberly_polynomial<double>(root, sv[0], sv[1], sv[2], x, y, z, dF) / dF;
         roots.t[ii] = root;
-        roots.status[ii] = kFanSolved;
-        roots.solved[ii] = roots.counts[ii] = 1;
-      } else {
-        roots.status[ii] = kFanUnsolved;
+      } else {   // c stays at the origin: counted, with zero reciprocals
         roots.t[ii] = roots.solved[ii] = 0.0;
-        roots.counts[ii] = 1;
       }
     }
+  };
+  // Lane state stays in registers: the lanes are built and updated with vector operations (writing one lane of a
+  // vector and then reading it whole would stall on the store).
+  const D4 lane_first = D4{0.0, 1.0 * run, 2.0 * run, 3.0 * run};
+  for (int step = 0; step < run; ++step) {
+    D4 tau;   // = kFanTau of the lanes' samples (the same divisions, done at compile time)
+    std::memcpy(&tau, &kFanStepTau[static_cast<std::size_t>(step)], sizeof tau);
+    D4 q[3], aq[3];
+    for (int i = 0; i < 3; ++i) q[i] = r1[i] + tau * d[i], aq[i] = abs4(q[i]);
+    const M4 on_plane = (aq[0] <= kRoundoff) | (aq[1] <= kRoundoff) | (aq[2] <= kRoundoff);
+    // At the root every term of G is at most 1, so t ≥ aᵢ|qᵢ| − aᵢ² for each i: a bound > −min a² (q is off the
+    // coordinate planes) where G ≥ 0, from which Newton climbs monotonically to the root.
+    // The short way, nearly every step: every lane warm, in its run and off the coordinate planes, and every
+    // lane's Newton finishing. It computes what the long way below computes there (the same guess, the same
+    // Newton), without its selects and lane by lane writes: the fan's loop is bound by the instructions it
+    // issues as much as by each Newton's division. Only 4·h0 − older lies between the last root and the next
+    // Newton (the fan's critical path).
+    if (warm && step < kFanFullSteps && !any4(on_plane)) [[likely]] {
+      const D4 lo = max4(max4(sv[0] * aq[0] - a2[0], sv[1] * aq[1] - a2[1]), sv[2] * aq[2] - a2[2]);
+      const D4 older = 6 * h1 - 4 * h2 + h3;
+      const D4 guess = 4 * h0 - older;
+      D4 t = guess > lo ? guess : lo;
+      const M4 all = M4{-1, -1, -1, -1};
+      M4 done;
+      fan_newton(sv, a2, pole, q, lo, all, t, done);
+      if ((done[0] & done[1] & done[2] & done[3]) != 0) [[likely]] {
+        h3 = h2, h2 = h1, h1 = h0, h0 = t;
+        for (int l = 0; l < kLanes; ++l) roots.t[static_cast<std::size_t>(l * run + step)] = t[l];
+        continue;
+      }
+      known = splat(4.0);   // (what every lane's count was)
+      finish_step(step, q, all, all, done, t);
+      continue;
+    }
+    // The long way: the warm-up of each run, its last steps, samples on a coordinate plane.
+    const D4 index = lane_first + static_cast<double>(step);   // the samples' table indices (exact in doubles)
+    const M4 in_run = index < static_cast<double>(kFanCount);
+    const M4 newton = in_run & ~on_plane;
+    // A lane past its run's end or on a coordinate plane steps along on a harmless point (half-way to the
+    // surface along the axes) and is not read.
+    D4 qn[3];
+    for (int i = 0; i < 3; ++i) qn[i] = newton ? q[i] : splat(0.5 * sv[i]);
+    known = newton ? known : zero;
+    const D4 lo = max4(max4(sv[0] * abs4(qn[0]) - a2[0], sv[1] * abs4(qn[1]) - a2[1]), sv[2] * abs4(qn[2]) - a2[2]);
+    const D4 guess = known >= 4 ? 4 * h0 - 6 * h1 + 4 * h2 - h3
+                     : known == 3 ? 3 * h0 - 3 * h1 + h2
+                     : known == 2 ? 2 * h0 - h1
+                     : known == 1 ? h0
+                                  : lo;
+    D4 t = guess > lo ? guess : lo;   // (also when the guess is NaN)
+    M4 done;
+    fan_newton(sv, a2, pole, qn, lo, newton, t, done);
+    finish_step(step, q, in_run, newton, done, t);
   }
+  std::sort(roots.special_sample.begin(), roots.special_sample.begin() + roots.special);   // (found lane by lane)
 }
 
 // The sums over the table, four samples at a time. Where a sample does not count its weights are zero: `solved`
@@ -806,9 +832,8 @@ Vec3 fan_sum(const Vec3& s, const Vec3& r1, const Vec3& d) {
   FanRoots roots;
   solve_fan_roots(s, r1, d, roots);
   Vec3 sum = fan_unit_sum(s, r1, d, roots);
-  for (int k = 0; k < kFanCount && roots.special > 0; ++k)
-    if (roots.status[static_cast<std::size_t>(k)] == kFanSpecial) {
-      const Vec3 q = r1 + kFanTau[static_cast<std::size_t>(k)] * d;
+  for (int sp = 0; sp < roots.special; ++sp) {
+      const Vec3 q = r1 + kFanTau[static_cast<std::size_t>(roots.special_sample[static_cast<std::size_t>(sp)])] * d;
       Vec3 c = Vec3::Zero();
       closest_point<double>(s, q, -1, c);
       const Vec3 u = c - q;
@@ -851,9 +876,8 @@ WrapVec3<WrapDualN<N>> fan_sum(const WrapVec3<WrapDualN<N>>& s, const WrapVec3<W
   solve_fan_roots(sv, r1v, dv, roots);
   Mat3 all, toward_r2;   // Σ ∂unit/∂q and Σ τ·∂unit/∂q
   Vec3 sum = fan_unit_sum_with_jacobians(sv, r1v, dv, roots, all, toward_r2);
-  for (int k = 0; k < kFanCount && roots.special > 0; ++k)
-    if (roots.status[static_cast<std::size_t>(k)] == kFanSpecial) {
-      const double tau = kFanTau[static_cast<std::size_t>(k)];
+  for (int sp = 0; sp < roots.special; ++sp) {
+      const double tau = kFanTau[static_cast<std::size_t>(roots.special_sample[static_cast<std::size_t>(sp)])];
       special_fan_sample(sv, Vec3(r1v + tau * dv), tau, sum, all, toward_r2);   // let the duals do it
     }
   // q = (1−τ)·r1 + τ·(r1 + d): chain to the derivatives of r1 and r1 + d.
@@ -920,9 +944,9 @@ void tangent_point(const S& pe, WrapVec3<S>& r, const WrapVec3<S>& p, const Wrap
     V4 xs;
     for (int i = 0; i < 4; ++i) xs[i] = S(x[i]);
     const WrapVec3<S> a2s = s.cwiseProduct(s);
-    const V4 e = tangent_residuals<S>(xs, p, a2s, vs, vs4);
+    const V4 residuals = tangent_residuals<S>(xs, p, a2s, vs, vs4);
     const Eigen::Matrix<S, 4, 4> Jt = tangent_jacobian<S>(xs, p, a2s, vs).transpose();
-    xs -= Jt.inverse() * e;
+    xs -= Jt.inverse() * residuals;
     r = xs.template head<3>();
   }
 }
