@@ -557,8 +557,11 @@ WrapVec3<WrapDualN<N>> fan_sum(const WrapVec3<WrapDualN<N>>& s, const WrapVec3<W
 // decreasing on (−min a², ∞), with no near-double root near the interior's medial surface, so the step size bounds
 // the error (below). t(τ) is smooth along the segment, so each Newton starts from a cubic extrapolation of the four
 // samples before it (error O(h⁴), h = 1/300) and nearly always needs one step. A sample's Newton depends on the
-// one before, so the 298 samples are cut into four runs solved side by side, one per SIMD lane: independent
-// chains the processor overlaps instead of waiting on each division in turn.
+// one before, so the 298 samples are cut into eight runs solved side by side, four per SIMD vector: independent
+// chains the processor overlaps instead of waiting on each division in turn. Where the runs begin is a choice:
+// the same roots, each converged to machine precision from its own start, so a different cut moves results by
+// rounding only (eight runs instead of four moved lengths by ≤ 2.1e-15 m, moment arms by ≤ 5e-14 m/rad over the
+// glenohumeral sweep and by ≤ 1.4e-12 m/rad, 4e-13 of its value, over 18,000 random poses).
 // The roots go to a table first; the unit vectors (and, for moment arms, their Jacobians) are then summed over
 // the table four samples at a time, without branches.
 constexpr int kFanCount = kFanSamples - 2;   // samples k = 1 … 298 at τ = k/300, stored at index k − 1
@@ -568,13 +571,16 @@ constexpr std::array<double, kFanPadded> kFanTau = [] {
   for (int i = 0; i < kFanPadded; ++i) tau[static_cast<std::size_t>(i)] = static_cast<double>(i + 1) / kFanSamples;
   return tau;
 }();
-// The same, by step of the four runs solved side by side (solve_fan_roots): lane l holds sample l·kFanRun + step.
-constexpr int kFanRun = (kFanCount + 3) / 4;
-constexpr int kFanFullSteps = kFanCount - 3 * kFanRun;   // the steps in which the last lane is still in its run
-constexpr std::array<std::array<double, 4>, kFanRun> kFanStepTau = [] {
-  std::array<std::array<double, 4>, kFanRun> tau{};
+// The fan's runs (solve_fan_roots): eight, as two vectors of four lanes; run r holds samples r·kFanRun + step.
+constexpr int kFanBanks = 2, kFanRuns = 4 * kFanBanks;
+constexpr int kFanRun = (kFanCount + kFanRuns - 1) / kFanRuns;
+constexpr int kFanFullSteps = kFanCount - (kFanRuns - 1) * kFanRun;   // the steps in which the last run is still going
+// The runs' sample positions τ by step (the same divisions as kFanTau, done at compile time).
+constexpr std::array<std::array<double, kFanRuns>, kFanRun> kFanStepTau = [] {
+  std::array<std::array<double, kFanRuns>, kFanRun> tau{};
   for (int step = 0; step < kFanRun; ++step)
-    for (int l = 0; l < 4; ++l) tau[static_cast<std::size_t>(step)][static_cast<std::size_t>(l)] = static_cast<double>(l * kFanRun + step + 1) / kFanSamples;
+    for (int r = 0; r < kFanRuns; ++r)
+      tau[static_cast<std::size_t>(step)][static_cast<std::size_t>(r)] = static_cast<double>(r * kFanRun + step + 1) / kFanSamples;
   return tau;
 }();
 struct FanRoots {
@@ -634,108 +640,126 @@ inline D4 splat(double x) { return D4{x, x, x, x}; }
   }
 }
 
-// The roots of the table: four runs of the fan side by side, one per lane.
-[[gnu::target_clones("avx2", "default")]] void solve_fan_roots(const Vec3& sv, const Vec3& r1, const Vec3& d, FanRoots& roots) {
+// Four runs of the fan, one per lane: the last roots (newest first) and how many of them each lane has (up to 4);
+// `uniform`: that count where every lane has the same (what the short way of fan_step needs), else −1.
+struct FanLanes {
+  D4 h0, h1, h2, h3, known;
+  int uniform;
+};
+
+// One step of four runs (bank b: runs 4b … 4b + 3) into the table.
+[[gnu::always_inline]] inline void fan_step(FanLanes& L, int bank, int step, const Vec3& sv, const double* a2, double pole, const Vec3& r1,
+                                            const Vec3& d, FanRoots& roots) {
   constexpr int kLanes = 4, run = kFanRun;
+  const int first_run = kLanes * bank;
+  D4 tau;
+  std::memcpy(&tau, &kFanStepTau[static_cast<std::size_t>(step)][static_cast<std::size_t>(first_run)], sizeof tau);
+  D4 q[3], aq[3];
+  for (int i = 0; i < 3; ++i) q[i] = r1[i] + tau * d[i], aq[i] = abs4(q[i]);
+  const M4 on_plane = (aq[0] <= kRoundoff) | (aq[1] <= kRoundoff) | (aq[2] <= kRoundoff);
+  // At the root every term of G is at most 1, so t ≥ aᵢ|qᵢ| − aᵢ² for each i: a bound > −min a² (q is off the
+  // coordinate planes) where G ≥ 0, from which Newton climbs monotonically to the root.
+  // The short way, nearly every step: every lane with the same count of roots before it (the warm-up of all
+  // runs is in step), in its run and off the coordinate planes, and every lane's Newton finishing. It computes
+  // what the long way below computes there (the same guess, the same Newton), without its selects and lane by
+  // lane writes: the fan's loop is bound by the instructions it issues as much as by each Newton's division.
+  M4 in_run, newton, done;
+  D4 t;
+  if (L.uniform >= 0 && (first_run + kLanes - 1) * run + step < kFanCount && !any4(on_plane)) [[likely]] {
+    const D4 lo = max4(max4(sv[0] * aq[0] - a2[0], sv[1] * aq[1] - a2[1]), sv[2] * aq[2] - a2[2]);
+    D4 guess;
+    switch (L.uniform) {
+      case 4: guess = 4 * L.h0 - (6 * L.h1 - 4 * L.h2 + L.h3); break;   // (only 4·h0 − older after h0: the critical path)
+      case 3: guess = 3 * L.h0 - 3 * L.h1 + L.h2; break;
+      case 2: guess = 2 * L.h0 - L.h1; break;
+      case 1: guess = L.h0; break;
+      default: guess = lo;
+    }
+    t = guess > lo ? guess : lo;   // (also when the guess is NaN)
+    in_run = newton = M4{-1, -1, -1, -1};
+    fan_newton(sv, a2, pole, q, lo, newton, t, done);
+    if ((done[0] & done[1] & done[2] & done[3]) != 0) [[likely]] {
+      L.h3 = L.h2, L.h2 = L.h1, L.h1 = L.h0, L.h0 = t;
+      L.uniform = L.uniform < 4 ? L.uniform + 1 : 4;
+      for (int l = 0; l < kLanes; ++l) roots.t[static_cast<std::size_t>((first_run + l) * run + step)] = t[l];
+      return;
+    }
+    L.known = splat(static_cast<double>(L.uniform));   // (what every lane's count was)
+  } else {
+    if (L.uniform >= 0) L.known = splat(static_cast<double>(L.uniform));
+    // The long way: the warm-up of each run, its last steps, samples on a coordinate plane.
+    const D4 index = D4{0.0, 1.0 * run, 2.0 * run, 3.0 * run} + static_cast<double>(first_run * run + step);   // (exact)
+    in_run = index < static_cast<double>(kFanCount);
+    newton = in_run & ~on_plane;
+    // A lane past its run's end or on a coordinate plane steps along on a harmless point (half-way to the
+    // surface along the axes) and is not read.
+    D4 qn[3];
+    for (int i = 0; i < 3; ++i) qn[i] = newton ? q[i] : splat(0.5 * sv[i]);
+    L.known = newton ? L.known : splat(0.0);
+    const D4 lo = max4(max4(sv[0] * abs4(qn[0]) - a2[0], sv[1] * abs4(qn[1]) - a2[1]), sv[2] * abs4(qn[2]) - a2[2]);
+    const D4 guess = L.known >= 4 ? 4 * L.h0 - 6 * L.h1 + 4 * L.h2 - L.h3
+                     : L.known == 3 ? 3 * L.h0 - 3 * L.h1 + L.h2
+                     : L.known == 2 ? 2 * L.h0 - L.h1
+                     : L.known == 1 ? L.h0
+                                    : lo;
+    t = guess > lo ? guess : lo;   // (also when the guess is NaN)
+    fan_newton(sv, a2, pole, qn, lo, newton, t, done);
+  }
+  // The lanes' bookkeeping: history, counts, the table, and OpenSim's own (cold, Eberly) iteration where the warm
+  // Newton did not end.
+  const M4 solved = newton & done;
+  L.h3 = solved ? L.h2 : L.h3, L.h2 = solved ? L.h1 : L.h2, L.h1 = solved ? L.h0 : L.h1, L.h0 = solved ? t : L.h0;
+  const D4 more = L.known + 1.0;
+  L.known = solved ? (more < 4.0 ? more : splat(4.0)) : newton ? splat(0.0) : L.known;
+  const bool same = (L.known[0] == L.known[1]) & (L.known[0] == L.known[2]) & (L.known[0] == L.known[3]);
+  L.uniform = same ? static_cast<int>(L.known[0]) : -1;
+  for (int l = 0; l < kLanes; ++l) {
+    if (!in_run[l]) continue;
+    const int i = (first_run + l) * run + step;
+    const std::size_t ii = static_cast<std::size_t>(i);
+    if (!newton[l]) {
+      roots.special_sample[static_cast<std::size_t>(roots.special++)] = static_cast<short>(i);
+      roots.t[ii] = roots.solved[ii] = roots.counts[ii] = 0.0;
+      continue;
+    }
+    if (done[l]) {
+      roots.t[ii] = t[l];
+      continue;
+    }
+    const double x = q[0][l], y = q[1][l], z = q[2][l];
+    double root = 0;
+    if (ellipsoid_parameter(sv[0], sv[1], sv[2], x, y, z, root)) {
+      double dF;
+      root -= eberly_polynomial<double>(root, sv[0], sv[1], sv[2], x, y, z, dF) / dF;
+      roots.t[ii] = root;
+    } else {   // c stays at the origin: counted, with zero reciprocals
+      roots.t[ii] = roots.solved[ii] = 0.0;
+    }
+  }
+}
+
+// The roots of the table: eight runs of the fan side by side, as two vectors of four lanes stepped in turn. Each
+// run's Newton waits for its last root (the guess), so one vector's steps form a chain of dependent divisions;
+// two vectors give the processor two chains to overlap.
+[[gnu::target_clones("avx2", "default")]] void solve_fan_roots(const Vec3& sv, const Vec3& r1, const Vec3& d, FanRoots& roots) {
   const double a2[3] = {sv[0] * sv[0], sv[1] * sv[1], sv[2] * sv[2]};
   const double pole = -std::min({a2[0], a2[1], a2[2]});
   // Every sample is taken as solved and counted, the padding as neither; the rare samples that are not are
-  // rewritten below (filling the weights whole is cheaper than writing them lane by lane).
+  // rewritten by fan_step (filling the weights whole is cheaper than writing them lane by lane).
   for (int i = 0; i < kFanPadded; ++i) {
     const std::size_t ii = static_cast<std::size_t>(i);
     roots.solved[ii] = roots.counts[ii] = i < kFanCount ? 1.0 : 0.0;
   }
   for (int i = kFanCount; i < kFanPadded; ++i) roots.t[static_cast<std::size_t>(i)] = 0.0;
   roots.special = 0;
-  D4 h0 = splat(0.0), h1 = h0, h2 = h0, h3 = h0, known = h0;   // per lane: the last roots, newest first; how many
-  bool warm = false;   // every lane's known is 4 (what the short way below needs)
-  const D4 zero = splat(0.0);
-  // The lanes' bookkeeping after a step the short way did not finish: history, counts, the table, and OpenSim's
-  // own (cold, Eberly) iteration where the warm Newton did not end.
-  const auto finish_step = [&](int step, const D4* q, const M4& in_run, const M4& newton, const M4& done, const D4& t) {
-    const M4 solved = newton & done;
-    h3 = solved ? h2 : h3, h2 = solved ? h1 : h2, h1 = solved ? h0 : h1, h0 = solved ? t : h0;
-    const D4 more = known + 1.0;
-    known = solved ? (more < 4.0 ? more : splat(4.0)) : newton ? zero : known;
-    warm = (known[0] >= 4) & (known[1] >= 4) & (known[2] >= 4) & (known[3] >= 4);
-    for (int l = 0; l < kLanes; ++l) {
-      if (!in_run[l]) continue;
-      const int i = l * run + step;
-      const std::size_t ii = static_cast<std::size_t>(i);
-      if (!newton[l]) {
-        roots.special_sample[static_cast<std::size_t>(roots.special++)] = static_cast<short>(i);
-        roots.t[ii] = roots.solved[ii] = roots.counts[ii] = 0.0;
-        continue;
-      }
-      if (done[l]) {
-        roots.t[ii] = t[l];
-        continue;
-      }
-      const double x = q[0][l], y = q[1][l], z = q[2][l];
-      double root = 0;
-      if (ellipsoid_parameter(sv[0], sv[1], sv[2], x, y, z, root)) {
-        double dF;
-        root -= eberly_polynomial<double>(root, sv[0], sv[1], sv[2], x, y, z, dF) / dF;
-        roots.t[ii] = root;
-      } else {   // c stays at the origin: counted, with zero reciprocals
-        roots.t[ii] = roots.solved[ii] = 0.0;
-      }
-    }
-  };
   // Lane state stays in registers: the lanes are built and updated with vector operations (writing one lane of a
   // vector and then reading it whole would stall on the store).
-  const D4 lane_first = D4{0.0, 1.0 * run, 2.0 * run, 3.0 * run};
-  for (int step = 0; step < run; ++step) {
-    D4 tau;   // = kFanTau of the lanes' samples (the same divisions, done at compile time)
-    std::memcpy(&tau, &kFanStepTau[static_cast<std::size_t>(step)], sizeof tau);
-    D4 q[3], aq[3];
-    for (int i = 0; i < 3; ++i) q[i] = r1[i] + tau * d[i], aq[i] = abs4(q[i]);
-    const M4 on_plane = (aq[0] <= kRoundoff) | (aq[1] <= kRoundoff) | (aq[2] <= kRoundoff);
-    // At the root every term of G is at most 1, so t ≥ aᵢ|qᵢ| − aᵢ² for each i: a bound > −min a² (q is off the
-    // coordinate planes) where G ≥ 0, from which Newton climbs monotonically to the root.
-    // The short way, nearly every step: every lane warm, in its run and off the coordinate planes, and every
-    // lane's Newton finishing. It computes what the long way below computes there (the same guess, the same
-    // Newton), without its selects and lane by lane writes: the fan's loop is bound by the instructions it
-    // issues as much as by each Newton's division. Only 4·h0 − older lies between the last root and the next
-    // Newton (the fan's critical path).
-    if (warm && step < kFanFullSteps && !any4(on_plane)) [[likely]] {
-      const D4 lo = max4(max4(sv[0] * aq[0] - a2[0], sv[1] * aq[1] - a2[1]), sv[2] * aq[2] - a2[2]);
-      const D4 older = 6 * h1 - 4 * h2 + h3;
-      const D4 guess = 4 * h0 - older;
-      D4 t = guess > lo ? guess : lo;
-      const M4 all = M4{-1, -1, -1, -1};
-      M4 done;
-      fan_newton(sv, a2, pole, q, lo, all, t, done);
-      if ((done[0] & done[1] & done[2] & done[3]) != 0) [[likely]] {
-        h3 = h2, h2 = h1, h1 = h0, h0 = t;
-        for (int l = 0; l < kLanes; ++l) roots.t[static_cast<std::size_t>(l * run + step)] = t[l];
-        continue;
-      }
-      known = splat(4.0);   // (what every lane's count was)
-      finish_step(step, q, all, all, done, t);
-      continue;
-    }
-    // The long way: the warm-up of each run, its last steps, samples on a coordinate plane.
-    const D4 index = lane_first + static_cast<double>(step);   // the samples' table indices (exact in doubles)
-    const M4 in_run = index < static_cast<double>(kFanCount);
-    const M4 newton = in_run & ~on_plane;
-    // A lane past its run's end or on a coordinate plane steps along on a harmless point (half-way to the
-    // surface along the axes) and is not read.
-    D4 qn[3];
-    for (int i = 0; i < 3; ++i) qn[i] = newton ? q[i] : splat(0.5 * sv[i]);
-    known = newton ? known : zero;
-    const D4 lo = max4(max4(sv[0] * abs4(qn[0]) - a2[0], sv[1] * abs4(qn[1]) - a2[1]), sv[2] * abs4(qn[2]) - a2[2]);
-    const D4 guess = known >= 4 ? 4 * h0 - 6 * h1 + 4 * h2 - h3
-                     : known == 3 ? 3 * h0 - 3 * h1 + h2
-                     : known == 2 ? 2 * h0 - h1
-                     : known == 1 ? h0
-                                  : lo;
-    D4 t = guess > lo ? guess : lo;   // (also when the guess is NaN)
-    M4 done;
-    fan_newton(sv, a2, pole, qn, lo, newton, t, done);
-    finish_step(step, q, in_run, newton, done, t);
+  FanLanes a{splat(0.0), splat(0.0), splat(0.0), splat(0.0), splat(0.0), 0}, b = a;
+  for (int step = 0; step < kFanRun; ++step) {
+    fan_step(a, 0, step, sv, a2, pole, r1, d, roots);
+    fan_step(b, 1, step, sv, a2, pole, r1, d, roots);
   }
-  std::sort(roots.special_sample.begin(), roots.special_sample.begin() + roots.special);   // (found lane by lane)
+  std::sort(roots.special_sample.begin(), roots.special_sample.begin() + roots.special);   // (found run by run)
 }
 
 // The sums over the table, four samples at a time. Where a sample does not count its weights are zero: `solved`
