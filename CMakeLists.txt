@@ -76,6 +76,12 @@ set(CW_WRAP_INLINING "--param=inline-unit-growth=400;--param=large-function-grow
 set_property(SOURCE src/model/wrap_ellipsoid.cpp APPEND PROPERTY COMPILE_OPTIONS ${CW_WRAP_INLINING})
 set_property(SOURCE src/model/wrap_cylinder.cpp src/model/wrap_sphere.cpp src/model/geometry_path.cpp PROPERTY COMPILE_OPTIONS
              ${CW_WRAP_INLINING})
+# The path builder and the kinematics under it (the wrap frames, point Jacobians and dual seeds around each wrap,
+# the body poses) gain the same way: -O3 and -fno-math-errno for both, and the larger limits for kinematics.cpp
+# too, where Eigen's transform products and inverses, and the Jacobian walks' products, stayed calls (3-4 % of
+# the rotator cuff's moment-arm time). Same operations, same numbers (the path sweeps: not one value differs).
+set_property(SOURCE src/model/geometry_path.cpp src/model/kinematics.cpp APPEND PROPERTY COMPILE_OPTIONS "-O3;-fno-math-errno")
+set_property(SOURCE src/model/kinematics.cpp APPEND PROPERTY COMPILE_OPTIONS ${CW_WRAP_INLINING})
 
 # ---- the server ---------------------------------------------------------------------------------
 file(GLOB_RECURSE CW_SERVER_SOURCES CONFIGURE_DEPENDS server/*.cpp)
