@@ -980,6 +980,34 @@ void tangent_point(const S& pe, WrapVec3<S>& r, const WrapVec3<S>& p, const Wrap
 // the ray's root on the surface (|s_j/s|² = 1, so dλ = −(λ·w·dρ + w·da0)/(w·ρ), w = s_j/s²). With ∂L/∂s_j =
 // u_j − u_{j+1} (u: the segments' unit vectors) each point adds h = g − κw (κ = g·ρ/w·ρ) to ∂L/∂a0, λh to ∂L/∂ρ;
 // then one dot product with the derivatives of a0, b1, y, φ, r1, r2 (few, computed as dual numbers) gives dL.
+// cos(jφ) and sin(jφ) of the polyline's rays, j = 1, 2, … in turn: libm's at every fourth j, and in between that
+// anchor turned by the fixed angles φ, 2φ, 3φ (angle addition). Each is then within a few units in the last place
+// of libm's own, for a third of the calls (sincos was 3 % of the moment-arm benchmarks). Short polylines take
+// libm's throughout.
+class RayAngles {
+ public:
+  RayAngles(double phi, int n) : phi_(phi), turned_(n > 8) {
+    if (turned_)
+      for (int m = 1; m < 4; ++m) cos_m_[m] = std::cos(m * phi), sin_m_[m] = std::sin(m * phi);
+  }
+  void at(int j, double& c, double& s) {
+    const int m = (j - 1) % 4;
+    if (!turned_ || m == 0) {
+      c = cos_a_ = std::cos(j * phi_);
+      s = sin_a_ = std::sin(j * phi_);
+      return;
+    }
+    c = cos_a_ * cos_m_[m] - sin_a_ * sin_m_[m];
+    s = sin_a_ * cos_m_[m] + cos_a_ * sin_m_[m];
+  }
+
+ private:
+  double phi_;
+  bool turned_;
+  double cos_a_ = 1, sin_a_ = 0;   // the last anchor's
+  std::array<double, 4> cos_m_{}, sin_m_{};
+};
+
 // The same polyline as surface_distance's plain-number loop, point for point.
 template <typename D>
 D polyline_with_derivative(const WrapVec3<D>& r1, const WrapVec3<D>& r2, const WrapVec3<D>& s, const WrapVec3<D>& a0, int imax,
@@ -1014,8 +1042,10 @@ D polyline_with_derivative(const WrapVec3<D>& r1, const WrapVec3<D>& r2, const W
   };
   Vec3 previous = r1v, u_previous = Vec3::Zero(), u_first = Vec3::Zero(), sec = r2v, pen = r1v;
   points = n + 1;
+  RayAngles angles(phi, n);
   for (int j = 1; j < n; ++j) {
-    const double c = std::cos(j * phi), sn = std::sin(j * phi);
+    double c, sn;
+    angles.at(j, c, sn);
     const Vec3 rho = c * b1v + sn * yv;
     const Vec3 rs = rho.cwiseQuotient(sv);
     const double A = rs.squaredNorm(), B = 2 * rs.dot(as);
@@ -1073,8 +1103,11 @@ S surface_distance(const WrapVec3<S>& r1, const WrapVec3<S>& r2, const WrapVec3<
   S length(0.0);
   V previous = r1;
   points = n + 1;
+  RayAngles angles(scalar_value(dphi), n);
   for (int j = 1; j < n; ++j) {
-    const V rho = cos(j * dphi) * b1 + sin(j * dphi) * y;
+    double c, sn;
+    angles.at(j, c, sn);
+    const V rho = c * b1 + sn * y;
     const V rs = rho.cwiseQuotient(s), as = a0.cwiseQuotient(s);
     const S A = rs.squaredNorm(), B = 2 * rs.dot(as), C = as.squaredNorm() - 1;
     const S lambda = (-B + sqrt(B * B - 4 * A * C)) / (2 * A);
