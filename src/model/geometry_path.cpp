@@ -150,35 +150,49 @@ void seed_columns(const Jacobian& node, const Mat3& Rt, const PathColumns& colum
     seed.col(k) = Rt.lazyProduct(node.col(static_cast<Eigen::Index>(columns.index[static_cast<std::size_t>(k)])));
 }
 
-// seed_columns with J_fixed of `point` held in `body` (below columns.stop_body) found lane by lane from the
-// coordinate maps, as body_point_jacobians finds it (the same sums: a map's product added to the zero it starts
-// from), without a 3 × nq Jacobian to zero and fill for the few columns read. Needs coordinate_motion_ready.
+// The coordinate maps of the columns whose joints lie between a wrap body and columns.stop_body (lane k: column
+// k's map, null where its joint is not on that chain): found once per wrap, for all its candidates' ends. Needs
+// coordinate_motion_ready (so no coordinate is shared between joints: each lane meets one map at most).
 template <int N>
-void seed_moving_columns(const Model& model, const Data& d, int body, const Vec3& point, const Jacobian& node, const Mat3& Rt,
-                         const PathColumns& columns, Eigen::Matrix<double, 3, N>& seed) {
-  Eigen::Matrix<double, 3, N> fixed = Eigen::Matrix<double, 3, N>::Zero();
+using ColumnMaps = std::array<const Eigen::Matrix<double, 3, 4>*, static_cast<std::size_t>(N)>;
+template <int N>
+ColumnMaps<N> wrap_body_maps(const Model& model, const Data& d, int body, const PathColumns& columns) {
+  ColumnMaps<N> maps{};
   for (int b = body; b != columns.stop_body && b != 0;) {
     const Joint& j = model.joints[static_cast<std::size_t>(model.bodies[static_cast<std::size_t>(b)].parent_joint)];
     for (int c : j.coordinates) {
       int k = 0;
       while (k < columns.count && columns.index[static_cast<std::size_t>(k)] != c) ++k;
-      if (k == columns.count) continue;   // (not a column: none of the path's Jacobians is read there)
-      const auto& m = d.coordinate_motion[static_cast<std::size_t>(c)];
-      for (int r = 0; r < 3; ++r) fixed(r, k) += m(r, 0) * point[0] + m(r, 1) * point[1] + m(r, 2) * point[2] + m(r, 3);
+      if (k < columns.count) maps[static_cast<std::size_t>(k)] = &d.coordinate_motion[static_cast<std::size_t>(c)];
     }
     b = j.parent_body;
   }
-  seed.setZero();
-  for (int k = 0; k < columns.count; ++k)
-    seed.col(k) = Rt.lazyProduct(Vec3(node.col(static_cast<Eigen::Index>(columns.index[static_cast<std::size_t>(k)])) - fixed.col(k)));
+  return maps;
 }
 
-// The wrap of one segment (ends n1, n2; x1, x2 in the wrap frame), with dual numbers seeded as above.
+// seed_columns with J_fixed of `point` held in the wrap body found lane by lane from its maps, as
+// body_point_jacobians finds it (the same sums: a map's product added to the zero it starts from), without a
+// 3 × nq Jacobian to zero and fill for the few columns read.
+template <int N>
+void seed_moving_columns(const ColumnMaps<N>& maps, const Vec3& point, const Jacobian& node, const Mat3& Rt,
+                         const PathColumns& columns, Eigen::Matrix<double, 3, N>& seed) {
+  seed.setZero();
+  for (int k = 0; k < columns.count; ++k) {
+    Vec3 fixed = Vec3::Zero();
+    if (const auto* m = maps[static_cast<std::size_t>(k)])
+      for (int r = 0; r < 3; ++r) fixed[r] += (*m)(r, 0) * point[0] + (*m)(r, 1) * point[1] + (*m)(r, 2) * point[2] + (*m)(r, 3);
+    seed.col(k) = Rt.lazyProduct(Vec3(node.col(static_cast<Eigen::Index>(columns.index[static_cast<std::size_t>(k)])) - fixed));
+  }
+}
+
+// The wrap of one segment (ends n1, n2; x1, x2 in the wrap frame), with dual numbers seeded as above. `maps`: the
+// wrap body's (wrap_body_maps) when coordinate_motion_ready for it, else null (the same for every candidate of a
+// wrap: the caller finds them once).
 template <int N>
 BasicWrapResult<Dual<N>> wrap_segment_with_derivatives(const Model& model, Data& d, const WrapObject& wo, const PathWrap& pw,
                                                        const PathNode& n1, const PathNode& n2, const Vec3& x1, const Vec3& x2,
                                                        const Transform& ground_wrap, const Eigen::VectorXd& q,
-                                                       const PathColumns& columns, bool single_wrap) {
+                                                       const PathColumns& columns, const ColumnMaps<N>* maps, bool single_wrap) {
   WrapVec3<Dual<N>> p1, p2;
   if constexpr (N == 6) {
     for (int i = 0; i < 3; ++i) {
@@ -195,9 +209,9 @@ BasicWrapResult<Dual<N>> wrap_segment_with_derivatives(const Model& model, Data&
     if (wo.body == columns.stop_body) {
       seed_columns<N>(node1, Rt, columns, s1);
       seed_columns<N>(node2, Rt, columns, s2);
-    } else if (coordinate_motion_ready(model, d, q, wo.body, columns.stop_body)) {
-      seed_moving_columns<N>(model, d, wo.body, n1.ground, node1, Rt, columns, s1);
-      seed_moving_columns<N>(model, d, wo.body, n2.ground, node2, Rt, columns, s2);
+    } else if (maps) {
+      seed_moving_columns<N>(*maps, n1.ground, node1, Rt, columns, s1);
+      seed_moving_columns<N>(*maps, n2.ground, node2, Rt, columns, s2);
     } else {
       Jacobian& fixed1 = d.point_jacobian_a;
       Jacobian& fixed2 = d.point_jacobian_b;
@@ -357,6 +371,12 @@ int build_path(const Model& model, const Data& data, const GeometryPath& path, c
       if (start < 0 || end < 0) return pass + 1;   // no active point in the range: OpenSim stops applying wraps here
       const Transform ground_wrap = data.body_pose[static_cast<std::size_t>(wo.body)] * wo.pose;
       const Transform wrap_ground = ground_wrap.inverse();
+      // The wrap body's coordinate maps for its candidates' dual seeds (none of this changes while the path is built).
+      ColumnMaps<N> body_maps;
+      const bool maps_ready = derivatives && N != 6 && wo.body != columns->stop_body &&
+                              coordinate_motion_ready(model, *derivatives, q, wo.body, columns->stop_body);
+      if (maps_ready) body_maps = wrap_body_maps<N>(model, *derivatives, wo.body, *columns);
+      const ColumnMaps<N>* maps = maps_ready ? &body_maps : nullptr;
       WrapResult best;
       BasicWrapResult<Dual<N>> best_with_derivatives;
       Vec3 best_x1, best_x2;
@@ -373,7 +393,7 @@ int build_path(const Model& model, const Data& data, const GeometryPath& path, c
         // (Made in place: a default result and a copy into it would move 2 × 49 doubles per candidate.)
         const BasicWrapResult<Dual<N>> wd =
             dual_candidates
-                ? wrap_segment_with_derivatives<N>(model, *derivatives, wo, pw, n1, n2, x1, x2, ground_wrap, q, *columns, wraps == 1)
+                ? wrap_segment_with_derivatives<N>(model, *derivatives, wo, pw, n1, n2, x1, x2, ground_wrap, q, *columns, maps, wraps == 1)
                 : BasicWrapResult<Dual<N>>{};
         const WrapResult wr = dual_candidates ? values_of<N>(wd) : wrap_segment<double>(wo, pw, x1, x2, wraps == 1);
         if (i < 2) result[static_cast<std::size_t>(i)] = wr.code;
@@ -396,7 +416,7 @@ int build_path(const Model& model, const Data& data, const GeometryPath& path, c
         best_with_derivatives =
             wrap_segment_with_derivatives<N>(model, *derivatives, wo, pw, nodes[static_cast<std::size_t>(best_after)],
                                              nodes[static_cast<std::size_t>(best_after + 1)], best_x1, best_x2, ground_wrap, q, *columns,
-                                             wraps == 1);
+                                             maps, wraps == 1);
       PathNode t1, t2;
       t1.body = t2.body = wo.body;
       t1.local = wo.pose * best.r1;
@@ -415,6 +435,7 @@ int build_path(const Model& model, const Data& data, const GeometryPath& path, c
       nodes.insert(nodes.begin() + best_after + 1, {t1, t2});
       if (wi < kStamped) changed_at[static_cast<std::size_t>(wi)] = clock;
     }
+    if (pass + 1 == passes) break;   // (the last pass returns `passes` whatever its length, and no swap follows it)
     const double length = path_nodes_length(nodes);
     if (std::abs(length - last) < 0.0005) return pass + 1;
     last = length;
