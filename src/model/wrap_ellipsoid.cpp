@@ -810,36 +810,101 @@ struct FanGroup {
 // symmetric (it is minus the Hessian of the distance to the surface): six sums instead of nine, no projection.
 // A sample whose Newton failed (c at the origin) has ∂c/∂q = 0: its reciprocals are 0, so α = 0 and v = 0, and
 // the formula gives (eeᵀ − I)/n, its projection exactly.
+//
+// Each group is a chain of the divider's operations with products on either side: 1/P, then √(u·u), 1/n and
+// 1/(n·H) (they need it), then the Jacobian sums. Done group by group, the chain of one group filled the
+// processor's window and the divider and the multipliers took turns. Instead the groups go through three stages at
+// once, each stage kFanLead groups ahead of the next (one ahead was 12 % slower): stage A (the reciprocals, u, v,
+// α − 1 and H), stage B (1/n and 1/(n·H)), stage C (e, the sums of e, ∂e and τ·∂e), handed over in a ring of groups
+// on the stack. (The 15 running sums live in memory either way; each value written to the ring costs a store, so
+// stage B writes only its two reciprocals: e written back there was 5 % slower.) Every expression and the order of
+// every sum are those of the loop before — only the first terms of u·u and H are no longer added to a zero, which
+// changes nothing (a square or H's term is never −0) — so the results are the same bit for bit.
+struct FanStages {
+  static constexpr int kRing = 8;   // ≥ 2·kFanLead + 1, a power of two
+  struct Group {
+    D4 u[3], diag[3], v[3];   // u = c − q, α − 1, v
+    D4 uu_inv_n;              // u·u; from stage B on 1/n (0 where the sample does not count)
+    D4 H_v_scale;             // H; from stage B on 1/(n·H) (0 where unsolved)
+  };
+  Group ring[kRing];
+};
+constexpr int kFanLead = 2;
 [[gnu::target_clones("avx2", "default")]] Vec3 fan_unit_sum_with_jacobians(const Vec3& sv, const Vec3& r1, const Vec3& d,
                                                                           const FanRoots& roots, Mat3& all, Mat3& toward_r2) {
   const double a2[3] = {sv[0] * sv[0], sv[1] * sv[1], sv[2] * sv[2]};
   constexpr int kUpper = 6;   // (0,0) (1,1) (2,2) (0,1) (0,2) (1,2)
   constexpr int kRow[kUpper] = {0, 1, 2, 0, 0, 1}, kCol[kUpper] = {0, 1, 2, 1, 2, 2};
+  constexpr int kGroups = kFanPadded / 4;
+  static_assert(FanStages::kRing >= 2 * kFanLead + 1 && kGroups > 2 * kFanLead);
+  FanStages stages;
   D4 acc[3], acc_all[kUpper], acc_tau[kUpper];
   for (int i = 0; i < 3; ++i) acc[i] = splat(0.0);
   for (int m = 0; m < kUpper; ++m) acc_all[m] = acc_tau[m] = splat(0.0);
-  for (int k = 0; k < kFanPadded; k += 4) {
-    const FanGroup g = fan_group(a2, r1, d, roots, k);
-    const D4 tau = load4(&kFanTau[static_cast<std::size_t>(k)]), solved = load4(&roots.solved[static_cast<std::size_t>(k)]);
-    D4 e[3], en[3], v[3], vn[3], diag[3], H = splat(0.0);
+  const auto group = [&](int g) __attribute__((always_inline)) -> FanStages::Group& { return stages.ring[g % FanStages::kRing]; };
+  const auto stage_a = [&](int g) __attribute__((always_inline)) {
+    const std::size_t k = static_cast<std::size_t>(4 * g);
+    FanStages::Group& p = group(g);
+    const D4 tau = load4(&kFanTau[k]), t = load4(&roots.t[k]), solved = load4(&roots.solved[k]);
+    const D4 s0 = t + a2[0], s1 = t + a2[1], s2 = t + a2[2];
+    const D4 r = solved / (s0 * s1 * s2);   // t is the root or 0: every s > 0
+    const D4 inv[3] = {s1 * s2 * r, s0 * s2 * r, s0 * s1 * r};
+    D4 uu, H;
     for (int i = 0; i < 3; ++i) {
-      e[i] = g.u[i] * g.inv_n;
-      en[i] = e[i] * g.inv_n;
-      diag[i] = (a2[i] * g.inv[i] - 1) * g.inv_n;
-      v[i] = a2[i] * g.q[i] * g.inv[i] * g.inv[i];
-      const D4 gi = sv[i] * g.q[i] * g.inv[i];
-      H += gi * gi * g.inv[i];
+      const D4 q = r1[i] + tau * d[i];
+      const D4 c = a2[i] * q * inv[i];
+      p.u[i] = c - q;
+      p.diag[i] = a2[i] * inv[i] - 1;
+      p.v[i] = c * inv[i];
+      const D4 gi = sv[i] * q * inv[i];
+      const D4 uu_i = p.u[i] * p.u[i], H_i = gi * gi * inv[i];
+      uu = i == 0 ? uu_i : uu + uu_i;
+      H = i == 0 ? H_i : H + H_i;
+    }
+    p.uu_inv_n = uu;
+    p.H_v_scale = H;
+  };
+  const auto stage_b = [&](int g) __attribute__((always_inline)) {
+    const std::size_t k = static_cast<std::size_t>(4 * g);
+    FanStages::Group& p = group(g);
+    const D4 solved = load4(&roots.solved[k]), counts = load4(&roots.counts[k]);
+    const D4 n = sqrt4(p.uu_inv_n), one = splat(1.0), zero = splat(0.0);
+    const auto big = n >= splat(std::numeric_limits<double>::epsilon());
+    const D4 inv_n = (big ? counts : zero) / (big ? n : one);
+    p.uu_inv_n = inv_n;
+    p.H_v_scale = inv_n / (p.H_v_scale + (1 - solved));   // (unsolved: H = 0 and v = 0)
+  };
+  const auto stage_c = [&](int g) __attribute__((always_inline)) {
+    const D4 tau = load4(&kFanTau[static_cast<std::size_t>(4 * g)]);
+    const FanStages::Group& p = group(g);
+    D4 e[3], en[3], vn[3];
+    for (int i = 0; i < 3; ++i) {
+      e[i] = p.u[i] * p.uu_inv_n;
+      en[i] = e[i] * p.uu_inv_n;
+      vn[i] = p.v[i] * p.H_v_scale;
       acc[i] += e[i];
     }
-    const D4 v_scale = g.inv_n / (H + (1 - solved));   // (unsolved: H = 0 and v = 0)
-    for (int i = 0; i < 3; ++i) vn[i] = v[i] * v_scale;
     for (int m = 0; m < kUpper; ++m) {
       const int i = kRow[m], j = kCol[m];
-      D4 de = e[i] * en[j] - v[i] * vn[j];
-      if (i == j) de += diag[i];
+      D4 de = e[i] * en[j] - p.v[i] * vn[j];
+      if (i == j) de += p.diag[i] * p.uu_inv_n;
       acc_all[m] += de;
       acc_tau[m] += tau * de;
     }
+  };
+  // (Filled and drained apart, so that the steady loop has no branches.)
+  for (int g = 0; g < 2 * kFanLead; ++g) {
+    stage_a(g);
+    if (g >= kFanLead) stage_b(g - kFanLead);
+  }
+  for (int g = 0; g + 2 * kFanLead < kGroups; ++g) {
+    stage_a(g + 2 * kFanLead);
+    stage_b(g + kFanLead);
+    stage_c(g);
+  }
+  for (int g = kGroups - 2 * kFanLead; g < kGroups; ++g) {
+    if (g + kFanLead < kGroups) stage_b(g + kFanLead);
+    stage_c(g);
   }
   Vec3 sum;
   auto total = [](const D4& x) { return (x[0] + x[1]) + (x[2] + x[3]); };
