@@ -185,6 +185,46 @@ void seed_moving_columns(const ColumnMaps<N>& maps, const Vec3& point, const Jac
   }
 }
 
+// Point Jacobians for path_length_derivative, which reads the path's columns alone: body_point_jacobian(s) with
+// the same sums in the same order, but only those columns zeroed first (a 3 × nq zeroing per node was ~2 % of the
+// rotator cuff's moment-arm time). The other columns keep what earlier paths left there. False (nothing written)
+// where it cannot: columns not listed, or the maps not ready for `body` (body_point_jacobian's general path).
+void zero_columns(Jacobian& j, const PathColumns& columns) {
+  for (int k = 0; k < columns.count; ++k) j.col(static_cast<Eigen::Index>(columns.index[static_cast<std::size_t>(k)])).setZero();
+}
+bool column_point_jacobian(const Model& model, const Data& data, int body, const Vec3& point, const Eigen::VectorXd& q,
+                           const PathColumns& columns, Jacobian& out) {
+  if (columns.count < 0 || (body != columns.stop_body && !coordinate_motion_ready(model, data, q, body, columns.stop_body))) return false;
+  zero_columns(out, columns);
+  for (int b = body; b != columns.stop_body && b != 0;) {   // (the path's columns hold every coordinate walked)
+    const Joint& j = model.joints[static_cast<std::size_t>(model.bodies[static_cast<std::size_t>(b)].parent_joint)];
+    for (int c : j.coordinates) {
+      const auto& m = data.coordinate_motion[static_cast<std::size_t>(c)];
+      out.col(c).noalias() += m.leftCols<3>() * point + m.col(3);   // (body_point_jacobian's expression)
+    }
+    b = j.parent_body;
+  }
+  return true;
+}
+bool column_point_jacobians(const Model& model, const Data& data, int body, const Vec3* points, int count, const Eigen::VectorXd& q,
+                            const PathColumns& columns, Jacobian* const* out) {
+  if (columns.count < 0 || (body != columns.stop_body && !coordinate_motion_ready(model, data, q, body, columns.stop_body))) return false;
+  for (int k = 0; k < count; ++k) zero_columns(*out[k], columns);
+  for (int b = body; b != columns.stop_body && b != 0;) {
+    const Joint& j = model.joints[static_cast<std::size_t>(model.bodies[static_cast<std::size_t>(b)].parent_joint)];
+    for (int c : j.coordinates) {
+      const auto& m = data.coordinate_motion[static_cast<std::size_t>(c)];
+      for (int k = 0; k < count; ++k) {   // (body_point_jacobians' sums)
+        const Vec3& x = points[k];
+        double* o = out[k]->col(c).data();
+        for (int r = 0; r < 3; ++r) o[r] += m(r, 0) * x[0] + m(r, 1) * x[1] + m(r, 2) * x[2] + m(r, 3);
+      }
+    }
+    b = j.parent_body;
+  }
+  return true;
+}
+
 // The wrap of one segment (ends n1, n2; x1, x2 in the wrap frame), with dual numbers seeded as above. `maps`: the
 // wrap body's (wrap_body_maps) when coordinate_motion_ready for it, else null (the same for every candidate of a
 // wrap: the caller finds them once).
@@ -244,19 +284,24 @@ WrapResult values_of(const BasicWrapResult<Dual<N>>& w) {
 // few columns (PathColumns), for which that is cheaper than forming the ground-frame blocks R·∂r/∂x·Rᵀ first.
 // Columns where neither end moves relative to the wrap body add nothing.
 // With narrow duals the wrap's derivatives are d/dq of the columns already: J_t = J_fixed(t) + R·dr/dq.
+// `columns_only`: the Jacobians and the arc gradient zeroed in the path's columns alone (column_point_jacobians).
 template <int N>
 void differentiate_wrap(const Model& model, Data& d, const WrapObject& wo, const BasicWrapResult<Dual<N>>& wr,
                         const Transform& ground_wrap, const PathNode& n1, const PathNode& n2, const Eigen::VectorXd& q, PathNode& t1,
-                        PathNode& t2, int wrap_index, const PathColumns& columns) {
+                        PathNode& t2, int wrap_index, const PathColumns& columns, bool columns_only) {
   const Mat3 R = ground_wrap.linear();
   Jacobian& j1 = d.node_jacobians[static_cast<std::size_t>(t1.slot)];
   Jacobian& j2 = d.node_jacobians[static_cast<std::size_t>(t2.slot)];
   Eigen::RowVectorXd& arc = d.arc_gradients[static_cast<std::size_t>(wrap_index)];
-  arc.setZero();
+  if (columns_only && columns.count >= 0)
+    for (int k = 0; k < columns.count; ++k) arc[columns.index[static_cast<std::size_t>(k)]] = 0.0;
+  else
+    arc.setZero();
   if constexpr (N != 6) {
     const std::array<Vec3, 2> fixed_points{t1.ground, t2.ground};
     const std::array<Jacobian*, 2> fixed_out{&j1, &j2};
-    body_point_jacobians(model, d, wo.body, fixed_points.data(), 2, q, fixed_out.data(), columns.stop_body);
+    if (!columns_only || !column_point_jacobians(model, d, wo.body, fixed_points.data(), 2, q, columns, fixed_out.data()))
+      body_point_jacobians(model, d, wo.body, fixed_points.data(), 2, q, fixed_out.data(), columns.stop_body);
     for (int k = 0; k < columns.count; ++k) {
       const auto c = static_cast<Eigen::Index>(columns.index[static_cast<std::size_t>(k)]);
       const Vec3 dr1(wr.r1[0].derivatives()[k], wr.r1[1].derivatives()[k], wr.r1[2].derivatives()[k]);
@@ -279,7 +324,8 @@ void differentiate_wrap(const Model& model, Data& d, const WrapObject& wo, const
     // The four points' motion with the wrap body (end nodes held in it, then the tangent points), in one walk.
     const std::array<Vec3, 4> fixed_points{n1.ground, n2.ground, t1.ground, t2.ground};
     const std::array<Jacobian*, 4> fixed_out{&rel1, &rel2, &j1, &j2};
-    body_point_jacobians(model, d, wo.body, fixed_points.data(), 4, q, fixed_out.data(), columns.stop_body);
+    if (!columns_only || !column_point_jacobians(model, d, wo.body, fixed_points.data(), 4, q, columns, fixed_out.data()))
+      body_point_jacobians(model, d, wo.body, fixed_points.data(), 4, q, fixed_out.data(), columns.stop_body);
     for_each_column(columns, nq, [&](Eigen::Index c) {
       const Vec3 in1 = node1.col(c) - rel1.col(c), in2 = node2.col(c) - rel2.col(c);   // d(segment ends)/dq_c, relative
       if (in1.isZero(0.0) && in2.isZero(0.0)) return;
@@ -294,10 +340,11 @@ void differentiate_wrap(const Model& model, Data& d, const WrapObject& wo, const
   }
 }
 
-// N: the dual width of derivative mode (above); no duals without `derivatives`.
+// N: the dual width of derivative mode (above); no duals without `derivatives`. `columns_only`: the Jacobians
+// are path_length_derivative's, read in the path's columns alone (column_point_jacobians).
 template <int N>
 int build_path(const Model& model, const Data& data, const GeometryPath& path, const Eigen::VectorXd& q,
-               std::vector<PathNode>& nodes, Data* derivatives, const PathColumns* columns) {
+               std::vector<PathNode>& nodes, Data* derivatives, const PathColumns* columns, bool columns_only) {
   nodes.clear();
   const int stop_body = columns ? columns->stop_body : 0;
   for (std::size_t i = 0; i < path.points.size(); ++i) {
@@ -311,7 +358,8 @@ int build_path(const Model& model, const Data& data, const GeometryPath& path, c
     if (derivatives) {
       n.slot = static_cast<int>(i);
       Jacobian& j = derivatives->node_jacobians[i];
-      body_point_jacobian(model, data, p.body, n.ground, q, j, stop_body);
+      if (!columns_only || !column_point_jacobian(model, data, p.body, n.ground, q, *columns, j))
+        body_point_jacobian(model, data, p.body, n.ground, q, j, stop_body);
       add_moving_point_jacobian(data, p, q, j);
     }
     nodes.push_back(n);
@@ -430,7 +478,8 @@ int build_path(const Model& model, const Data& data, const GeometryPath& path, c
       if (derivatives) {
         t1.slot = points + 2 * wi, t2.slot = points + 2 * wi + 1;
         differentiate_wrap<N>(model, *derivatives, wo, best_with_derivatives, ground_wrap, nodes[static_cast<std::size_t>(best_after)],
-                              nodes[static_cast<std::size_t>(best_after + 1)], q, t1, t2, wi, *columns);
+                              nodes[static_cast<std::size_t>(best_after + 1)], q, t1, t2, wi, *columns,
+                              columns_only);
       }
       nodes.insert(nodes.begin() + best_after + 1, {t1, t2});
       if (wi < kStamped) changed_at[static_cast<std::size_t>(wi)] = clock;
@@ -454,30 +503,32 @@ int build_path(const Model& model, const Data& data, const GeometryPath& path, c
 
 int compute_path(const Model& model, const Data& data, const GeometryPath& path, const Eigen::VectorXd& q,
                  std::vector<PathNode>& nodes) {
-  return build_path<6>(model, data, path, q, nodes, nullptr, nullptr);
+  return build_path<6>(model, data, path, q, nodes, nullptr, nullptr, false);
 }
 
 namespace {
 int build_path_with_jacobians(const Model& model, Data& data, const GeometryPath& path, const Eigen::VectorXd& q,
-                              const PathColumns& columns) {
+                              const PathColumns& columns, bool columns_only) {
   update_coordinate_motion(model, data, q, columns);
   // (A path whose columns are listed and few takes the narrow duals.)
   if (columns.count >= 1 && columns.count <= kNarrowDual)
-    return build_path<kNarrowDual>(model, data, path, q, data.path_nodes, &data, &columns);
-  return build_path<6>(model, data, path, q, data.path_nodes, &data, &columns);
+    return build_path<kNarrowDual>(model, data, path, q, data.path_nodes, &data, &columns, columns_only);
+  return build_path<6>(model, data, path, q, data.path_nodes, &data, &columns, columns_only);
 }
 }  // namespace
 
 int compute_path_with_jacobians(const Model& model, Data& data, const GeometryPath& path, const Eigen::VectorXd& q) {
   PathColumns scratch;
-  return build_path_with_jacobians(model, data, path, q, columns_of(model, data, path, scratch));
+  return build_path_with_jacobians(model, data, path, q, columns_of(model, data, path, scratch), false);
 }
 
 double path_length_derivative(const Model& model, Data& data, const GeometryPath& path, const Eigen::VectorXd& q,
                               Eigen::Ref<Eigen::VectorXd> dl_dq) {
   PathColumns scratch;
   const PathColumns& columns = columns_of(model, data, path, scratch);
-  build_path_with_jacobians(model, data, path, q, columns);
+  // (data.node_jacobians and arc_gradients as its workspace: only the path's columns are read, so only those are
+  // zeroed; compute_path_with_jacobians gives them whole.)
+  build_path_with_jacobians(model, data, path, q, columns, true);
   const auto& nodes = data.path_nodes;
   const auto nq = static_cast<Eigen::Index>(q.size());
   dl_dq.setZero();
