@@ -1040,40 +1040,82 @@ void tangent_point(const S& pe, WrapVec3<S>& r, const WrapVec3<S>& p, const Wrap
   }
 }
 
+// cos(jφ) and sin(jφ) of the polyline's rays, j = 1, 2, … in turn: libm's at every fourth j (j = 1, 5, 9, …), and
+// in between that anchor turned by the fixed angles φ, 2φ, 3φ (angle addition). Each is then within a few units in
+// the last place of libm's own, for about a third of the calls (sincos was 3 % of the moment-arm benchmarks).
+// Polylines of 8 rays or fewer take libm's throughout.
+struct RayTurns {
+  bool turned;
+  D4 cos_m, sin_m;   // lane m: cos(mφ), sin(mφ) (lane 0: 1 and 0, the anchor itself)
+};
+inline RayTurns ray_turns(double phi, int n) {
+  RayTurns t{n > 8, D4{1, 0, 0, 0}, D4{0, 0, 0, 0}};
+  if (t.turned)
+    for (int m = 1; m < 4; ++m) t.cos_m[m] = std::cos(m * phi), t.sin_m[m] = std::sin(m * phi);
+  return t;
+}
+
+// The surface polyline's points and segments, four at a time. Ray j (1 … n − 1; n ≤ 499): its angle's cos and sin,
+// the ray ρ_j = cos(jφ)·b1 + sin(jφ)·y, its root λ_j on the surface (|(a0 + λρ)/s|² = 1) and the point
+// s_j = a0 + λ_j·ρ_j; s_0 = r1 and s_n = r2. Segment k (1 … n): s_k − s_{k−1}, its length and unit vector (0 for
+// a point repeated). Lane for lane the operations of the scalar loop they replace, in its order: the same numbers.
+struct Polyline {
+  static constexpr int kCapacity = 504;   // 499 segments and their n + 1 points, in whole groups of four
+  int n;
+  std::array<double, kCapacity> c, sn, lambda, length;
+  std::array<double, kCapacity> rho[3], point[3], u[3];
+};
+[[gnu::always_inline]] inline void store4(double* p, const D4& v) { std::memcpy(p, &v, sizeof v); }
+
+// with_units: the unit vectors too (derivative mode), else the lengths alone.
+[[gnu::target_clones("avx2", "default")]] void polyline_points(const Vec3& r1, const Vec3& r2, const Vec3& sv, const Vec3& a0, const Vec3& b1,
+                                                              const Vec3& y, double phi, int n, bool with_units, Polyline& p) {
+  p.n = n;
+  const Vec3 as = a0.cwiseQuotient(sv);
+  const double C = as.squaredNorm() - 1;
+  const RayTurns turns = ray_turns(phi, n);
+  for (int i = 0; i < 3; ++i) p.point[i][0] = r1[i], p.point[i][static_cast<std::size_t>(n)] = r2[i];
+  for (int j0 = 1; j0 < n; j0 += 4) {
+    D4 c, s;
+    if (turns.turned) {
+      const double ca = std::cos(j0 * phi), sa = std::sin(j0 * phi);
+      c = ca * turns.cos_m - sa * turns.sin_m;
+      s = sa * turns.cos_m + ca * turns.sin_m;
+      c[0] = ca, s[0] = sa;   // (the anchor itself, exactly)
+    } else {
+      for (int m = 0; m < 4; ++m) c[m] = std::cos((j0 + m) * phi), s[m] = std::sin((j0 + m) * phi);
+    }
+    D4 rho[3], rs[3];
+    for (int i = 0; i < 3; ++i) rho[i] = c * b1[i] + s * y[i], rs[i] = rho[i] / sv[i];
+    const D4 A = (rs[0] * rs[0] + rs[1] * rs[1]) + rs[2] * rs[2];
+    const D4 B = 2 * ((rs[0] * as[0] + rs[1] * as[1]) + rs[2] * as[2]);
+    const D4 lambda = (-B + sqrt4(B * B - 4 * A * C)) / (2 * A);
+    const std::size_t j = static_cast<std::size_t>(j0);
+    store4(&p.c[j], c), store4(&p.sn[j], s), store4(&p.lambda[j], lambda);
+    for (int i = 0; i < 3; ++i) store4(&p.rho[i][j], rho[i]), store4(&p.point[i][j], a0[i] + lambda * rho[i]);
+  }
+  // (The last group of rays ran on past n − 1 and wrote over s_n: put it back, and s_n again after it, so that
+  // the last group of segments reads only points written.)
+  for (int i = 0; i < 3; ++i)
+    for (int t = 0; t < 4; ++t) p.point[i][static_cast<std::size_t>(n + t)] = r2[i];
+  for (int k0 = 1; k0 <= n; k0 += 4) {
+    const std::size_t k = static_cast<std::size_t>(k0);
+    D4 seg[3];
+    for (int i = 0; i < 3; ++i) seg[i] = load4(&p.point[i][k]) - load4(&p.point[i][k - 1]);
+    const D4 len = sqrt4((seg[0] * seg[0] + seg[1] * seg[1]) + seg[2] * seg[2]);
+    store4(&p.length[k], len);
+    if (!with_units) continue;
+    const D4 zero = splat(0.0), inv = 1 / (len > 0 ? len : splat(1.0));
+    for (int i = 0; i < 3; ++i) store4(&p.u[i][k], len > 0 ? seg[i] * inv : zero);
+  }
+}
+
 // The surface polyline with dual numbers, differentiated in reverse instead of carried forward through up to
 // 499 points: L = Σ|s_j − s_{j−1}| (s_0 = r1, s_n = r2) with s_j = a0 + λ_j·ρ_j, ρ_j = cos(jφ)·b1 + sin(jφ)·y and λ_j
 // the ray's root on the surface (|s_j/s|² = 1, so dλ = −(λ·w·dρ + w·da0)/(w·ρ), w = s_j/s²). With ∂L/∂s_j =
 // u_j − u_{j+1} (u: the segments' unit vectors) each point adds h = g − κw (κ = g·ρ/w·ρ) to ∂L/∂a0, λh to ∂L/∂ρ;
 // then one dot product with the derivatives of a0, b1, y, φ, r1, r2 (few, computed as dual numbers) gives dL.
-// cos(jφ) and sin(jφ) of the polyline's rays, j = 1, 2, … in turn: libm's at every fourth j, and in between that
-// anchor turned by the fixed angles φ, 2φ, 3φ (angle addition). Each is then within a few units in the last place
-// of libm's own, for a third of the calls (sincos was 3 % of the moment-arm benchmarks). Short polylines take
-// libm's throughout.
-class RayAngles {
- public:
-  RayAngles(double phi, int n) : phi_(phi), turned_(n > 8) {
-    if (turned_)
-      for (int m = 1; m < 4; ++m) cos_m_[m] = std::cos(m * phi), sin_m_[m] = std::sin(m * phi);
-  }
-  void at(int j, double& c, double& s) {
-    const int m = (j - 1) % 4;
-    if (!turned_ || m == 0) {
-      c = cos_a_ = std::cos(j * phi_);
-      s = sin_a_ = std::sin(j * phi_);
-      return;
-    }
-    c = cos_a_ * cos_m_[m] - sin_a_ * sin_m_[m];
-    s = sin_a_ * cos_m_[m] + cos_a_ * sin_m_[m];
-  }
-
- private:
-  double phi_;
-  bool turned_;
-  double cos_a_ = 1, sin_a_ = 0;   // the last anchor's
-  std::array<double, 4> cos_m_{}, sin_m_{};
-};
-
-// The same polyline as surface_distance's plain-number loop, point for point.
+// The points and segments are polyline_points', as in plain numbers: the same polyline, point for point.
 template <typename D>
 D polyline_with_derivative(const WrapVec3<D>& r1, const WrapVec3<D>& r2, const WrapVec3<D>& s, const WrapVec3<D>& a0, int imax,
                            const WrapVec3<D>& b1, const WrapVec3<D>& y, const D& dphi, int n, int& points, WrapVec3<D>& second,
@@ -1082,56 +1124,28 @@ D polyline_with_derivative(const WrapVec3<D>& r1, const WrapVec3<D>& r2, const W
   const Vec3 r1v = values(r1), r2v = values(r2), sv = values(s), a0v = values(a0), b1v = values(b1), yv = values(y);
   const double phi = dphi.value();
   const Vec3 inv_s2 = sv.cwiseProduct(sv).cwiseInverse();
-  const Vec3 as = a0v.cwiseQuotient(sv);
-  const double C = as.squaredNorm() - 1;
+  Polyline p;
+  polyline_points(r1v, r2v, sv, a0v, b1v, yv, phi, n, true, p);
+  double length = 0;
+  for (int k = 1; k <= n; ++k) length += p.length[static_cast<std::size_t>(k)];
+  // Point j's share of the gradient: ∂L/∂s_j = g = u_j − u_{j+1}.
   Vec3 g_a0 = Vec3::Zero(), g_b1 = Vec3::Zero(), g_y = Vec3::Zero();
-  double g_phi = 0, length = 0;
-  // The previous point, whose gradient waits for the next segment's direction.
-  struct Point {
-    int j;
-    double c, sn, lambda;
-    Vec3 rho, w;
-  } pending{};
-  auto unit_of = [](const Vec3& v, double& len) {   // (the unit vectors only enter the derivative: one division)
-    len = v.norm();
-    return len > 0 ? Vec3(v * (1 / len)) : Vec3(Vec3::Zero());
-  };
-  auto settle = [&](const Point& p, const Vec3& g) {
-    const double kappa = g.dot(p.rho) / p.w.dot(p.rho);
-    const Vec3 h = g - kappa * p.w;
+  double g_phi = 0;
+  const auto column = [](const std::array<double, Polyline::kCapacity>* x, std::size_t j) { return Vec3(x[0][j], x[1][j], x[2][j]); };
+  for (int jj = 1; jj < n; ++jj) {
+    const std::size_t j = static_cast<std::size_t>(jj);
+    const Vec3 g = column(p.u, j) - column(p.u, j + 1), rho = column(p.rho, j), w = column(p.point, j).cwiseProduct(inv_s2);
+    const double kappa = g.dot(rho) / w.dot(rho);
+    const Vec3 h = g - kappa * w;
     g_a0 += h;
-    const Vec3 grho = p.lambda * h;
-    g_b1 += p.c * grho;
-    g_y += p.sn * grho;
-    g_phi += p.j * grho.dot(yv * p.c - b1v * p.sn);
-  };
-  Vec3 previous = r1v, u_previous = Vec3::Zero(), u_first = Vec3::Zero(), sec = r2v, pen = r1v;
-  points = n + 1;
-  RayAngles angles(phi, n);
-  for (int j = 1; j < n; ++j) {
-    double c, sn;
-    angles.at(j, c, sn);
-    const Vec3 rho = c * b1v + sn * yv;
-    const Vec3 rs = rho.cwiseQuotient(sv);
-    const double A = rs.squaredNorm(), B = 2 * rs.dot(as);
-    const double lambda = (-B + std::sqrt(B * B - 4 * A * C)) / (2 * A);
-    const Vec3 sj = a0v + lambda * rho;
-    if (j == 1) sec = sj;
-    if (j == n - 1) pen = sj;
-    double len;
-    const Vec3 u = unit_of(Vec3(sj - previous), len);
-    length += len;
-    if (j == 1) u_first = u;
-    else settle(pending, u_previous - u);
-    pending = Point{j, c, sn, lambda, rho, sj.cwiseProduct(inv_s2)};
-    u_previous = u;
-    previous = sj;
+    const Vec3 grho = p.lambda[j] * h;
+    g_b1 += p.c[j] * grho;
+    g_y += p.sn[j] * grho;
+    g_phi += jj * grho.dot(yv * p.c[j] - b1v * p.sn[j]);
   }
-  double len;
-  const Vec3 u_last = unit_of(Vec3(r2v - previous), len);
-  length += len;
-  if (n > 1) settle(pending, u_previous - u_last);
-  else u_first = u_last;
+  points = n + 1;
+  const Vec3 u_first = column(p.u, 1), u_last = column(p.u, static_cast<std::size_t>(n));
+  const Vec3 sec = n > 1 ? column(p.point, 1) : r2v, pen = n > 1 ? column(p.point, static_cast<std::size_t>(n - 1)) : r1v;
   Grad<D> dl = g_phi * dphi.derivatives() + g_a0[imax] * a0[imax].derivatives();
   for (int i = 0; i < 3; ++i)
     dl += g_b1[i] * b1[i].derivatives() + g_y[i] * y[i].derivatives() - u_first[i] * r1[i].derivatives() + u_last[i] * r2[i].derivatives();
@@ -1164,27 +1178,19 @@ S surface_distance(const WrapVec3<S>& r1, const WrapVec3<S>& r2, const WrapVec3<
   const S dphi = far_side ? S(-(2 * std::numbers::pi - phi0) / n) : S(phi0 / n);
   if constexpr (wrap_dual_width<S> > 0) {
     return polyline_with_derivative<S>(r1, r2, s, a0, imax, b1, y, dphi, n, points, second, penultimate);
+  } else {
+    Polyline p;
+    polyline_points(r1, r2, s, a0, b1, y, dphi, n, false, p);
+    S length(0.0);
+    for (int k = 1; k <= n; ++k) length += p.length[static_cast<std::size_t>(k)];
+    points = n + 1;
+    if (n == 1) {
+      second = r2, penultimate = r1;
+    } else {
+      for (int i = 0; i < 3; ++i) second[i] = p.point[i][1], penultimate[i] = p.point[i][static_cast<std::size_t>(n - 1)];
+    }
+    return length;
   }
-  S length(0.0);
-  V previous = r1;
-  points = n + 1;
-  RayAngles angles(scalar_value(dphi), n);
-  for (int j = 1; j < n; ++j) {
-    double c, sn;
-    angles.at(j, c, sn);
-    const V rho = c * b1 + sn * y;
-    const V rs = rho.cwiseQuotient(s), as = a0.cwiseQuotient(s);
-    const S A = rs.squaredNorm(), B = 2 * rs.dot(as), C = as.squaredNorm() - 1;
-    const S lambda = (-B + sqrt(B * B - 4 * A * C)) / (2 * A);
-    const V sj = a0 + lambda * rho;
-    if (j == 1) second = sj;
-    if (j == n - 1) penultimate = sj;
-    length += (sj - previous).norm();
-    previous = sj;
-  }
-  length += (r2 - previous).norm();
-  if (n == 1) second = r2, penultimate = r1;
-  return length;
 }
 
 }  // namespace
