@@ -82,6 +82,10 @@ set_property(SOURCE src/model/wrap_cylinder.cpp src/model/wrap_sphere.cpp src/mo
 # the rotator cuff's moment-arm time). Same operations, same numbers (the path sweeps: not one value differs).
 set_property(SOURCE src/model/geometry_path.cpp src/model/kinematics.cpp APPEND PROPERTY COMPILE_OPTIONS "-O3;-fno-math-errno")
 set_property(SOURCE src/model/kinematics.cpp APPEND PROPERTY COMPILE_OPTIONS ${CW_WRAP_INLINING})
+# And the joints' motion and the functions that drive them (forward kinematics' share of every path benchmark):
+# about 1 % of the moment-arm benchmarks, the same numbers.
+set_property(SOURCE src/model/joint_motion.cpp src/model/function.cpp APPEND PROPERTY COMPILE_OPTIONS "-O3;-fno-math-errno"
+             ${CW_WRAP_INLINING})
 
 # ---- the server ---------------------------------------------------------------------------------
 file(GLOB_RECURSE CW_SERVER_SOURCES CONFIGURE_DEPENDS server/*.cpp)
