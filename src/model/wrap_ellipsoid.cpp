@@ -1310,6 +1310,13 @@ BasicWrapResult<S> wrap_ellipsoid(const WrapObject& o, const PathWrap& wrap, con
   return out;
 }
 
+template <typename S>
+WrapVec3<S> ellipsoid_fan_sum(const WrapVec3<S>& semi_axes, const WrapVec3<S>& r1, const WrapVec3<S>& d) {
+  return fan_sum(semi_axes, r1, d);
+}
+template WrapVec3<double> ellipsoid_fan_sum(const WrapVec3<double>&, const WrapVec3<double>&, const WrapVec3<double>&);
+template WrapVec3<WrapDual> ellipsoid_fan_sum(const WrapVec3<WrapDual>&, const WrapVec3<WrapDual>&, const WrapVec3<WrapDual>&);
+
 template BasicWrapResult<double> wrap_ellipsoid(const WrapObject&, const PathWrap&, const WrapVec3<double>&, const WrapVec3<double>&);
 template BasicWrapResult<WrapDual> wrap_ellipsoid(const WrapObject&, const PathWrap&, const WrapVec3<WrapDual>&, const WrapVec3<WrapDual>&);
 template BasicWrapResult<WrapDualN<4>> wrap_ellipsoid(const WrapObject&, const PathWrap&, const WrapVec3<WrapDualN<4>>&,

@@ -54,6 +54,13 @@ template <typename S>
 BasicWrapResult<S> wrap_cylinder(const WrapObject& object, const WrapVec3<S>& p1, const WrapVec3<S>& p2, bool single_wrap);
 template <typename S>
 BasicWrapResult<S> wrap_ellipsoid(const WrapObject& object, const PathWrap& wrap, const WrapVec3<S>& p1, const WrapVec3<S>& p2);
+// The hybrid method's fan (part of wrap_ellipsoid, OpenSim's WrapEllipsoid): the sum over k = 1 … 298 of the unit
+// vectors from q_k = r1 + (k/300)·d to their closest points on the ellipsoid of semi-axes s (a point whose Newton
+// does not converge contributes from the origin, as in OpenSim); with dual numbers also its derivative through r1
+// and d (s held constant). On its own so that tests can check it sample by sample: wrap_ellipsoid.cpp solves it in
+// vector lanes with shortcuts. Instantiated for double and WrapDual.
+template <typename S>
+WrapVec3<S> ellipsoid_fan_sum(const WrapVec3<S>& semi_axes, const WrapVec3<S>& r1, const WrapVec3<S>& d);
 
 // Dispatch on the object's shape (a torus is refused: not used by any supported model).
 template <typename S>
