@@ -34,6 +34,13 @@ template <typename S>
 double sign_of(const S& x) { return scalar_value(x) >= 0 ? 1.0 : -1.0; }
 template <typename S>
 bool near_zero(const S& x) { return std::abs(scalar_value(x)) <= kRoundoff; }
+// A sum of three values in the order Eigen reduces a 3-vector of S — (a + b) + c for doubles (vectorised), a + (b + c)
+// for dual numbers (unrolled by halves) — so that a norm or dot product taken on values is exactly the value of S's.
+template <typename S>
+double sum3(double a, double b, double c) {
+  if constexpr (wrap_dual_width<S> == 0) return (a + b) + c;
+  else return a + (b + c);
+}
 // The derivative part of a dual scalar S (N = wrap_dual_width<S> directions).
 template <typename S>
 using Grad = Eigen::Matrix<double, wrap_dual_width<S>, 1>;
@@ -1160,13 +1167,16 @@ S surface_distance(const WrapVec3<S>& r1, const WrapVec3<S>& r2, const WrapVec3<
                    bool far_side, int& points, WrapVec3<S>& second, WrapVec3<S>& penultimate) {
   using std::acos, std::cos, std::sin, std::sqrt, std::abs;
   using V = WrapVec3<S>;
-  const S chord_model = (r1 - r2).norm() / factor;
+  // (The chord decides and counts: its value alone, as S's value.)
+  double chord[3];
+  for (int i = 0; i < 3; ++i) chord[i] = scalar_value(r1[i]) - scalar_value(r2[i]);
+  const double chord_model = std::sqrt(sum3<S>(chord[0] * chord[0], chord[1] * chord[1], chord[2] * chord[2])) / factor;
   if (chord_model < 0.001) {
     points = 2;
     second = r2, penultimate = r1;
     return (r1 - r2).norm();
   }
-  const int n = std::min(static_cast<int>(scalar_value(chord_model) / 0.001), 499);
+  const int n = std::min(static_cast<int>(chord_model / 0.001), 499);
   int imax = 0;
   for (int i = 1; i < 3; ++i)
     if (abs(vs[i]) > abs(vs[imax])) imax = i;
@@ -1202,39 +1212,73 @@ BasicWrapResult<S> wrap_ellipsoid(const WrapObject& o, const PathWrap& wrap, con
   BasicWrapResult<S> out;
   // Work in units where the semi-axes sum to 3.
   const double factor = 3.0 / o.dimensions.sum();
-  const V p1 = factor * P1, p2 = factor * P2, s = factor * o.dimensions.cast<S>();
-  const S p1e = p1.cwiseQuotient(s).squaredNorm() - 1, p2e = p2.cwiseQuotient(s).squaredNorm() - 1;
+  // (Tests that only decide are taken on the values. Most calls end in them — an end point inside, or a segment
+  // that misses the surface — so they run first, in plain numbers, the very operations of S's values in their
+  // order, one coordinate at a time: a vector assembled from the values of dual numbers stalls on its stores.)
+  double x1[3], x2[3], sv[3];
+  for (int i = 0; i < 3; ++i) x1[i] = scalar_value(P1[i]) * factor, x2[i] = scalar_value(P2[i]) * factor, sv[i] = o.dimensions[i] * factor;
+  auto square = [](double a) { return a * a; };
+  const double p1e = sum3<S>(square(x1[0] / sv[0]), square(x1[1] / sv[1]), square(x1[2] / sv[2])) - 1;
+  const double p2e = sum3<S>(square(x2[0] / sv[0]), square(x2[1] / sv[1]), square(x2[2] / sv[2])) - 1;
   if (p1e < -kSurfaceTolerance || p2e < -kSurfaceTolerance) {
     out.code = WrapCode::inside_radius;
     return out;
   }
-  const V p1p2 = p1 - p2;
-  // (Tests that only decide are taken on the values.)
+  // The segment must cross the surface twice: x(l) = p2 + l (p1 − p2), 0 < l < 1.
+  {
+    double f1[3], f2[3];
+    for (int i = 0; i < 3; ++i) f1[i] = (x1[i] - x2[i]) / sv[i], f2[i] = x2[i] / sv[i];
+    const double A = sum3<S>(square(f1[0]), square(f1[1]), square(f1[2]));
+    const double B = sum3<S>(f1[0] * f2[0], f1[1] * f2[1], f1[2] * f2[2]) * 2;
+    const double C = sum3<S>(square(f2[0]), square(f2[1]), square(f2[2])) - 1, disc = B * B - A * 4 * C;
+    if (disc < 0) return out;
+    const double root = std::sqrt(disc);
+    const double l1 = (-B + root) / (A * 2), l2 = (-B - root) / (A * 2);
+    if (!(l1 > 0 && l1 < 1) || !(l2 > 0 && l2 < 1)) return out;
+  }
+  // Both on nearly one ray from the centre (after the crossings, the cheaper test: either ends with the same result).
+  {
+    const double n1 = std::sqrt(sum3<double>(square(x1[0]), square(x1[1]), square(x1[2])));
+    const double n2 = std::sqrt(sum3<double>(square(x2[0]), square(x2[1]), square(x2[2])));
+    double u1[3] = {0, 0, 0}, u2[3] = {0, 0, 0};
+    if (!(n1 < std::numeric_limits<double>::epsilon())) u1[0] = x1[0] / n1, u1[1] = x1[1] / n1, u1[2] = x1[2] / n1;
+    if (!(n2 < std::numeric_limits<double>::epsilon())) u2[0] = x2[0] / n2, u2[1] = x2[1] / n2, u2[2] = x2[2] / n2;
+    if (std::abs(sum3<double>(u1[0] * u2[0], u1[1] * u2[1], u1[2] * u2[2]) - 1) < kSurfaceTolerance) return out;
+  }
+  const V p1 = factor * P1, p2 = factor * P2, s = factor * o.dimensions.cast<S>();
   auto values = [](const V& w) { return Vec3(scalar_value(w[0]), scalar_value(w[1]), scalar_value(w[2])); };
   const Vec3 p1v = values(p1), p2v = values(p2);
-  if (std::abs(unit<double>(p1v).dot(unit<double>(p2v)) - 1) < kSurfaceTolerance) return out;   // both on nearly one ray from the centre
-  // The segment must cross the surface twice: x(l) = p2 + l (p1 − p2), 0 < l < 1.
+  const V p1p2 = p1 - p2;
   const V f1 = p1p2.cwiseQuotient(s), f2 = p2.cwiseQuotient(s);
   const S A = f1.squaredNorm(), B = 2 * f1.dot(f2), C = f2.squaredNorm() - 1, disc = B * B - 4 * A * C;
-  if (disc < 0) return out;
   const S root = sqrt(disc);
   const S l1 = (-B + root) / (2 * A), l2 = (-B - root) / (2 * A);
-  if (!(l1 > 0 && l1 < 1) || !(l2 > 0 && l2 < 1)) return out;
   V r1 = p2 + l1 * p1p2, r2 = p2 + l2 * p1p2;
   const V d = r2 - r1;
 
   // The axis-plane ("Frans") candidate: where the segment between the crossings meets the coordinate plane of
   // the axis the path is most aligned with (OpenSim computes all three planes' points; only this one is used).
-  const V mu = unit<S>(p1p2).cwiseAbs();
+  // The alignments |unit(p1 − p2)| only choose the axis, but the chosen one's: unit<S>'s value and derivative for
+  // that coordinate alone (the same operations).
+  double w[3], u[3] = {0, 0, 0};
+  for (int i = 0; i < 3; ++i) w[i] = scalar_value(p1p2[i]);
+  const double n = std::sqrt(sum3<double>(w[0] * w[0], w[1] * w[1], w[2] * w[2]));
+  const bool degenerate = n < std::numeric_limits<double>::epsilon();
+  if (!degenerate) u[0] = w[0] / n, u[1] = w[1] / n, u[2] = w[2] / n;
   int best = 0;
   for (int i = 1; i < 3; ++i)
-    if (mu[i] > mu[best]) best = i;
-  S mu_best = mu[best];
+    if (std::abs(u[i]) > std::abs(u[best])) best = i;
+  S mu_best(std::abs(u[best]));
+  if constexpr (wrap_dual_width<S> > 0) {
+    if (!degenerate) {
+      const Grad<S> along = u[0] * p1p2[0].derivatives() + u[1] * p1p2[1].derivatives() + u[2] * p1p2[2].derivatives();
+      const Grad<S> du = (1 / n) * (p1p2[best].derivatives() - u[best] * along);
+      mu_best.derivatives() = u[best] < 0 ? Grad<S>(-du) : du;
+    }
+  }
   std::array<V, 3> c1_axis;
   std::array<S, 3> t_axis{};
   t_axis[best] = -r1[best] / d[best];
-  c1_axis[best] = V::Zero();
-  closest_point<S>(s, V(r1 + t_axis[best] * d), best, c1_axis[best]);
 
   V c1 = V::Zero();
   S fan_weight = S(-std::numeric_limits<double>::infinity());
@@ -1250,7 +1294,12 @@ BasicWrapResult<S> wrap_ellipsoid(const WrapObject& o, const PathWrap& wrap, con
       else if (T > 1 - kBoundaryBlend) blend = (1 - T) / kBoundaryBlend;
       if (blend < 1) mu_best = kMinMu + blend * (mu_best - kMinMu);
     }
-    if (!hybrid || mu_best > kMinMu) c1 = c1_axis[best];
+    // (The axis-plane point itself only where it is used: alone or in the blend, not for a fan alone.)
+    if (!hybrid || mu_best > kMinMu) {
+      c1_axis[best] = V::Zero();
+      closest_point<S>(s, V(r1 + t_axis[best] * d), best, c1_axis[best]);
+      c1 = c1_axis[best];
+    }
     if (hybrid && mu_best < kMaxMu) {
       const V mid = r1 + 0.5 * d;
       const V g = mid + unit<S>(fan_sum(s, r1, d));
@@ -1288,8 +1337,8 @@ BasicWrapResult<S> wrap_ellipsoid(const WrapObject& o, const PathWrap& wrap, con
 
   const V vs = unit<S>(V(p1p2.cross(p1 - c1)));
   const S vs4 = -vs.dot(c1);
-  tangent_point<S>(p1e, r1, p1, s, vs, vs4);
-  tangent_point<S>(p2e, r2, p2, s, vs, vs4);
+  tangent_point<S>(S(p1e), r1, p1, s, vs, vs4);
+  tangent_point<S>(S(p2e), r2, p2, s, vs, vs4);
 
   int points = 0;
   V second, penultimate;
