@@ -581,7 +581,6 @@ constexpr std::array<double, kFanPadded> kFanTau = [] {
 // The fan's runs (solve_fan_roots): eight, as two vectors of four lanes; run r holds samples r·kFanRun + step.
 constexpr int kFanBanks = 2, kFanRuns = 4 * kFanBanks;
 constexpr int kFanRun = (kFanCount + kFanRuns - 1) / kFanRuns;
-constexpr int kFanFullSteps = kFanCount - (kFanRuns - 1) * kFanRun;   // the steps in which the last run is still going
 // The runs' sample positions τ by step (the same divisions as kFanTau, done at compile time).
 constexpr std::array<std::array<double, kFanRuns>, kFanRun> kFanStepTau = [] {
   std::array<std::array<double, kFanRuns>, kFanRun> tau{};
