@@ -185,46 +185,6 @@ void seed_moving_columns(const ColumnMaps<N>& maps, const Vec3& point, const Jac
   }
 }
 
-// Point Jacobians for path_length_derivative, which reads the path's columns alone: body_point_jacobian(s) with
-// the same sums in the same order, but only those columns zeroed first (a 3 × nq zeroing per node was ~2 % of the
-// rotator cuff's moment-arm time). The other columns keep what earlier paths left there. False (nothing written)
-// where it cannot: columns not listed, or the maps not ready for `body` (body_point_jacobian's general path).
-void zero_columns(Jacobian& j, const PathColumns& columns) {
-  for (int k = 0; k < columns.count; ++k) j.col(static_cast<Eigen::Index>(columns.index[static_cast<std::size_t>(k)])).setZero();
-}
-bool column_point_jacobian(const Model& model, const Data& data, int body, const Vec3& point, const Eigen::VectorXd& q,
-                           const PathColumns& columns, Jacobian& out) {
-  if (columns.count < 0 || (body != columns.stop_body && !coordinate_motion_ready(model, data, q, body, columns.stop_body))) return false;
-  zero_columns(out, columns);
-  for (int b = body; b != columns.stop_body && b != 0;) {   // (the path's columns hold every coordinate walked)
-    const Joint& j = model.joints[static_cast<std::size_t>(model.bodies[static_cast<std::size_t>(b)].parent_joint)];
-    for (int c : j.coordinates) {
-      const auto& m = data.coordinate_motion[static_cast<std::size_t>(c)];
-      out.col(c).noalias() += m.leftCols<3>() * point + m.col(3);   // (body_point_jacobian's expression)
-    }
-    b = j.parent_body;
-  }
-  return true;
-}
-bool column_point_jacobians(const Model& model, const Data& data, int body, const Vec3* points, int count, const Eigen::VectorXd& q,
-                            const PathColumns& columns, Jacobian* const* out) {
-  if (columns.count < 0 || (body != columns.stop_body && !coordinate_motion_ready(model, data, q, body, columns.stop_body))) return false;
-  for (int k = 0; k < count; ++k) zero_columns(*out[k], columns);
-  for (int b = body; b != columns.stop_body && b != 0;) {
-    const Joint& j = model.joints[static_cast<std::size_t>(model.bodies[static_cast<std::size_t>(b)].parent_joint)];
-    for (int c : j.coordinates) {
-      const auto& m = data.coordinate_motion[static_cast<std::size_t>(c)];
-      for (int k = 0; k < count; ++k) {   // (body_point_jacobians' sums)
-        const Vec3& x = points[k];
-        double* o = out[k]->col(c).data();
-        for (int r = 0; r < 3; ++r) o[r] += m(r, 0) * x[0] + m(r, 1) * x[1] + m(r, 2) * x[2] + m(r, 3);
-      }
-    }
-    b = j.parent_body;
-  }
-  return true;
-}
-
 // The wrap of one segment (ends n1, n2; x1, x2 in the wrap frame), with dual numbers seeded as above. `maps`: the
 // wrap body's (wrap_body_maps) when coordinate_motion_ready for it, else null (the same for every candidate of a
 // wrap: the caller finds them once).
@@ -284,7 +244,7 @@ WrapResult values_of(const BasicWrapResult<Dual<N>>& w) {
 // few columns (PathColumns), for which that is cheaper than forming the ground-frame blocks R·∂r/∂x·Rᵀ first.
 // Columns where neither end moves relative to the wrap body add nothing.
 // With narrow duals the wrap's derivatives are d/dq of the columns already: J_t = J_fixed(t) + R·dr/dq.
-// `columns_only`: the Jacobians and the arc gradient zeroed in the path's columns alone (column_point_jacobians).
+// `columns_only`: the Jacobians and the arc gradient zeroed in the path's columns alone (body_point_jacobians' `read`).
 template <int N>
 void differentiate_wrap(const Model& model, Data& d, const WrapObject& wo, const BasicWrapResult<Dual<N>>& wr,
                         const Transform& ground_wrap, const PathNode& n1, const PathNode& n2, const Eigen::VectorXd& q, PathNode& t1,
@@ -300,8 +260,7 @@ void differentiate_wrap(const Model& model, Data& d, const WrapObject& wo, const
   if constexpr (N != 6) {
     const std::array<Vec3, 2> fixed_points{t1.ground, t2.ground};
     const std::array<Jacobian*, 2> fixed_out{&j1, &j2};
-    if (!columns_only || !column_point_jacobians(model, d, wo.body, fixed_points.data(), 2, q, columns, fixed_out.data()))
-      body_point_jacobians(model, d, wo.body, fixed_points.data(), 2, q, fixed_out.data(), columns.stop_body);
+    body_point_jacobians(model, d, wo.body, fixed_points.data(), 2, q, fixed_out.data(), columns.stop_body, columns_only ? &columns : nullptr);
     for (int k = 0; k < columns.count; ++k) {
       const auto c = static_cast<Eigen::Index>(columns.index[static_cast<std::size_t>(k)]);
       const Vec3 dr1(wr.r1[0].derivatives()[k], wr.r1[1].derivatives()[k], wr.r1[2].derivatives()[k]);
@@ -324,8 +283,7 @@ void differentiate_wrap(const Model& model, Data& d, const WrapObject& wo, const
     // The four points' motion with the wrap body (end nodes held in it, then the tangent points), in one walk.
     const std::array<Vec3, 4> fixed_points{n1.ground, n2.ground, t1.ground, t2.ground};
     const std::array<Jacobian*, 4> fixed_out{&rel1, &rel2, &j1, &j2};
-    if (!columns_only || !column_point_jacobians(model, d, wo.body, fixed_points.data(), 4, q, columns, fixed_out.data()))
-      body_point_jacobians(model, d, wo.body, fixed_points.data(), 4, q, fixed_out.data(), columns.stop_body);
+    body_point_jacobians(model, d, wo.body, fixed_points.data(), 4, q, fixed_out.data(), columns.stop_body, columns_only ? &columns : nullptr);
     for_each_column(columns, nq, [&](Eigen::Index c) {
       const Vec3 in1 = node1.col(c) - rel1.col(c), in2 = node2.col(c) - rel2.col(c);   // d(segment ends)/dq_c, relative
       if (in1.isZero(0.0) && in2.isZero(0.0)) return;
@@ -341,7 +299,7 @@ void differentiate_wrap(const Model& model, Data& d, const WrapObject& wo, const
 }
 
 // N: the dual width of derivative mode (above); no duals without `derivatives`. `columns_only`: the Jacobians
-// are path_length_derivative's, read in the path's columns alone (column_point_jacobians).
+// are path_length_derivative's, read in the path's columns alone (body_point_jacobian's `read`).
 template <int N>
 int build_path(const Model& model, const Data& data, const GeometryPath& path, const Eigen::VectorXd& q,
                std::vector<PathNode>& nodes, Data* derivatives, const PathColumns* columns, bool columns_only) {
@@ -358,8 +316,7 @@ int build_path(const Model& model, const Data& data, const GeometryPath& path, c
     if (derivatives) {
       n.slot = static_cast<int>(i);
       Jacobian& j = derivatives->node_jacobians[i];
-      if (!columns_only || !column_point_jacobian(model, data, p.body, n.ground, q, *columns, j))
-        body_point_jacobian(model, data, p.body, n.ground, q, j, stop_body);
+      body_point_jacobian(model, data, p.body, n.ground, q, j, stop_body, columns_only ? columns : nullptr);
       add_moving_point_jacobian(data, p, q, j);
     }
     nodes.push_back(n);

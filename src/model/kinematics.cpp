@@ -243,9 +243,20 @@ void update_coordinate_motion(const Model& model, Data& data, const Eigen::Vecto
   }
 }
 
+namespace {
+// Zeroes what a point Jacobian's caller reads: the listed columns, or all of it.
+void zero_read(Eigen::Matrix<double, 3, Eigen::Dynamic>& out, const PathColumns* read) {
+  if (!read || read->count < 0) {
+    out.setZero();
+    return;
+  }
+  for (int k = 0; k < read->count; ++k) out.col(static_cast<Eigen::Index>(read->index[static_cast<std::size_t>(k)])).setZero();
+}
+}  // namespace
+
 void body_point_jacobian(const Model& model, const Data& data, int body, const Vec3& ground_point, const Eigen::VectorXd& q,
-                         Eigen::Matrix<double, 3, Eigen::Dynamic>& out, int stop_body) {
-  out.setZero();
+                         Eigen::Matrix<double, 3, Eigen::Dynamic>& out, int stop_body, const PathColumns* read) {
+  zero_read(out, read);
   if (body == stop_body) return;   // nothing to walk (e.g. a path's points on the body all its others lie below)
   if (coordinate_motion_ready(model, data, q, body, stop_body)) {
     for (int b = body; b != stop_body && b != 0;) {
@@ -269,12 +280,13 @@ void body_point_jacobian(const Model& model, const Data& data, int body, const V
 }
 
 void body_point_jacobians(const Model& model, const Data& data, int body, const Vec3* ground_points, int count,
-                          const Eigen::VectorXd& q, Eigen::Matrix<double, 3, Eigen::Dynamic>* const* out, int stop_body) {
+                          const Eigen::VectorXd& q, Eigen::Matrix<double, 3, Eigen::Dynamic>* const* out, int stop_body,
+                          const PathColumns* read) {
   if (body == stop_body || !coordinate_motion_ready(model, data, q, body, stop_body)) {
-    for (int k = 0; k < count; ++k) body_point_jacobian(model, data, body, ground_points[k], q, *out[k], stop_body);
+    for (int k = 0; k < count; ++k) body_point_jacobian(model, data, body, ground_points[k], q, *out[k], stop_body, read);
     return;
   }
-  for (int k = 0; k < count; ++k) out[k]->setZero();
+  for (int k = 0; k < count; ++k) zero_read(*out[k], read);
   for (int b = body; b != stop_body && b != 0;) {
     const Joint& j = model.joints[static_cast<std::size_t>(model.bodies[static_cast<std::size_t>(b)].parent_joint)];
     for (int c : j.coordinates) {

@@ -67,12 +67,16 @@ double path_length_derivative(const Model& model, Data& data, const GeometryPath
 // otherwise it walks the joints' derivatives itself. Same numbers either way (to rounding).
 // `stop_body` (an ancestor of `body`; else the walk goes to ground): only the joints between the two are walked, the
 // other columns left zero — those give one rigid motion of everything below stop_body, which changes no path length.
+// `read` (optional, listing every coordinate the walk meets, as a path's PathColumns do): the caller reads only
+// those columns, so only they are zeroed first and the others keep what they held (a whole 3 × nq zeroing per
+// point was ~2 % of the rotator cuff's moment-arm time); the numbers in them are the same.
 void body_point_jacobian(const Model& model, const Data& data, int body, const Vec3& ground_point, const Eigen::VectorXd& q,
-                         Eigen::Matrix<double, 3, Eigen::Dynamic>& out, int stop_body = 0);
+                         Eigen::Matrix<double, 3, Eigen::Dynamic>& out, int stop_body = 0, const PathColumns* read = nullptr);
 // body_point_jacobian of `count` points fixed in one body (ground positions `ground_points`, into *out[k]): one
 // walk of the body's joints for all of them.
 void body_point_jacobians(const Model& model, const Data& data, int body, const Vec3* ground_points, int count,
-                          const Eigen::VectorXd& q, Eigen::Matrix<double, 3, Eigen::Dynamic>* const* out, int stop_body = 0);
+                          const Eigen::VectorXd& q, Eigen::Matrix<double, 3, Eigen::Dynamic>* const* out, int stop_body = 0,
+                          const PathColumns* read = nullptr);
 // Gathers every joint's point derivative at q into data.coordinate_motion (a no-op when already current);
 // `data` must hold forward_kinematics(q).
 void update_coordinate_motion(const Model& model, Data& data, const Eigen::VectorXd& q);
