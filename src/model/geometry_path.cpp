@@ -4,6 +4,8 @@
 #include <cmath>
 #include <cstdint>
 #include <limits>
+#include <new>
+#include <type_traits>
 
 #include "cuffwatch/model/kinematics.hpp"
 #include "cuffwatch/common/error.hpp"
@@ -245,10 +247,18 @@ WrapResult values_of(const BasicWrapResult<Dual<N>>& w) {
 // Columns where neither end moves relative to the wrap body add nothing.
 // With narrow duals the wrap's derivatives are d/dq of the columns already: J_t = J_fixed(t) + R·dr/dq.
 // `columns_only`: the Jacobians and the arc gradient zeroed in the path's columns alone (body_point_jacobians' `read`).
+// `body_ready`: coordinate_motion_ready for the wrap body (build_path's `maps_ready`).
 template <int N>
 void differentiate_wrap(const Model& model, Data& d, const WrapObject& wo, const BasicWrapResult<Dual<N>>& wr,
                         const Transform& ground_wrap, const PathNode& n1, const PathNode& n2, const Eigen::VectorXd& q, PathNode& t1,
-                        PathNode& t2, int wrap_index, const PathColumns& columns, bool columns_only) {
+                        PathNode& t2, int wrap_index, const PathColumns& columns, bool columns_only, bool body_ready) {
+  const PathColumns* read = columns_only ? &columns : nullptr;
+  const auto fixed_jacobians = [&](const Vec3* points, int count, Jacobian* const* out) {
+    if (body_ready)
+      body_point_jacobians_by_maps(model, d, wo.body, points, count, out, columns.stop_body, read);
+    else
+      body_point_jacobians(model, d, wo.body, points, count, q, out, columns.stop_body, read);
+  };
   const Mat3 R = ground_wrap.linear();
   Jacobian& j1 = d.node_jacobians[static_cast<std::size_t>(t1.slot)];
   Jacobian& j2 = d.node_jacobians[static_cast<std::size_t>(t2.slot)];
@@ -260,7 +270,7 @@ void differentiate_wrap(const Model& model, Data& d, const WrapObject& wo, const
   if constexpr (N != 6) {
     const std::array<Vec3, 2> fixed_points{t1.ground, t2.ground};
     const std::array<Jacobian*, 2> fixed_out{&j1, &j2};
-    body_point_jacobians(model, d, wo.body, fixed_points.data(), 2, q, fixed_out.data(), columns.stop_body, columns_only ? &columns : nullptr);
+    fixed_jacobians(fixed_points.data(), 2, fixed_out.data());
     for (int k = 0; k < columns.count; ++k) {
       const auto c = static_cast<Eigen::Index>(columns.index[static_cast<std::size_t>(k)]);
       const Vec3 dr1(wr.r1[0].derivatives()[k], wr.r1[1].derivatives()[k], wr.r1[2].derivatives()[k]);
@@ -283,7 +293,7 @@ void differentiate_wrap(const Model& model, Data& d, const WrapObject& wo, const
     // The four points' motion with the wrap body (end nodes held in it, then the tangent points), in one walk.
     const std::array<Vec3, 4> fixed_points{n1.ground, n2.ground, t1.ground, t2.ground};
     const std::array<Jacobian*, 4> fixed_out{&rel1, &rel2, &j1, &j2};
-    body_point_jacobians(model, d, wo.body, fixed_points.data(), 4, q, fixed_out.data(), columns.stop_body, columns_only ? &columns : nullptr);
+    fixed_jacobians(fixed_points.data(), 4, fixed_out.data());
     for_each_column(columns, nq, [&](Eigen::Index c) {
       const Vec3 in1 = node1.col(c) - rel1.col(c), in2 = node2.col(c) - rel2.col(c);   // d(segment ends)/dq_c, relative
       if (in1.isZero(0.0) && in2.isZero(0.0)) return;
@@ -298,11 +308,35 @@ void differentiate_wrap(const Model& model, Data& d, const WrapObject& wo, const
   }
 }
 
+// Room for one result made in place by a call (`make`): no default result first (49 doubles zeroed) and no copy
+// of one (a wrap's candidates are several, its passes a few). Holds a trivially destructible result.
+template <typename T>
+class ResultSlot {
+  static_assert(std::is_trivially_destructible_v<T>);
+  alignas(T) unsigned char bytes_[sizeof(T)];
+
+ public:
+  template <typename F>
+  const T& make(F&& f) {
+    return *::new (static_cast<void*>(bytes_)) T(f());   // (a prvalue: constructed in place)
+  }
+  const T& operator*() const { return *std::launder(reinterpret_cast<const T*>(bytes_)); }
+};
+
+// A wrap's frame in ground (and ground in it) at the pose, and its body's coordinate maps when derivatives take them.
+template <int N>
+struct WrapFrame {
+  Transform ground_wrap, wrap_ground;
+  bool maps_ready = false;   // `maps` taken (derivatives with narrow duals, a wrap body below the columns' stop body)
+  ColumnMaps<N> maps;
+};
+
 // N: the dual width of derivative mode (above); no duals without `derivatives`. `columns_only`: the Jacobians
-// are path_length_derivative's, read in the path's columns alone (body_point_jacobian's `read`).
+// are path_length_derivative's, read in the path's columns alone (body_point_jacobian's `read`). `maps_ready`:
+// coordinate_motion_ready for every body of the path (build_path_with_jacobians checks that once).
 template <int N>
 int build_path(const Model& model, const Data& data, const GeometryPath& path, const Eigen::VectorXd& q,
-               std::vector<PathNode>& nodes, Data* derivatives, const PathColumns* columns, bool columns_only) {
+               std::vector<PathNode>& nodes, Data* derivatives, const PathColumns* columns, bool columns_only, bool maps_ready) {
   nodes.clear();
   const int stop_body = columns ? columns->stop_body : 0;
   for (std::size_t i = 0; i < path.points.size(); ++i) {
@@ -316,7 +350,12 @@ int build_path(const Model& model, const Data& data, const GeometryPath& path, c
     if (derivatives) {
       n.slot = static_cast<int>(i);
       Jacobian& j = derivatives->node_jacobians[i];
-      body_point_jacobian(model, data, p.body, n.ground, q, j, stop_body, columns_only ? columns : nullptr);
+      if (maps_ready) {
+        Jacobian* const out[1] = {&j};
+        body_point_jacobians_by_maps(model, data, p.body, &n.ground, 1, out, stop_body, columns_only ? columns : nullptr);
+      } else {
+        body_point_jacobian(model, data, p.body, n.ground, q, j, stop_body, columns_only ? columns : nullptr);
+      }
       add_moving_point_jacobian(data, p, q, j);
     }
     nodes.push_back(n);
@@ -340,6 +379,10 @@ int build_path(const Model& model, const Data& data, const GeometryPath& path, c
   std::array<int, kStamped> changed_at{}, solved_at{};
   solved_at.fill(-1);
   int clock = 0;
+  // (The wraps' frames, WrapFrame, kept for the first kFramed wraps.)
+  constexpr int kFramed = 4;
+  std::array<WrapFrame<N>, kFramed> frames;
+  std::array<bool, kFramed> framed{};
   const auto unchanged_since_solved = [&](int wi) {
     if (wi >= kStamped || solved_at[static_cast<std::size_t>(wi)] < 0) return false;
     for (int j = 0; j < wraps; ++j)
@@ -374,16 +417,24 @@ int build_path(const Model& model, const Data& data, const GeometryPath& path, c
         end = n;
       }
       if (start < 0 || end < 0) return pass + 1;   // no active point in the range: OpenSim stops applying wraps here
-      const Transform ground_wrap = data.body_pose[static_cast<std::size_t>(wo.body)] * wo.pose;
-      const Transform wrap_ground = ground_wrap.inverse();
-      // The wrap body's coordinate maps for its candidates' dual seeds (none of this changes while the path is built).
-      ColumnMaps<N> body_maps;
-      const bool maps_ready = derivatives && N != 6 && wo.body != columns->stop_body &&
-                              coordinate_motion_ready(model, *derivatives, q, wo.body, columns->stop_body);
-      if (maps_ready) body_maps = wrap_body_maps<N>(model, *derivatives, wo.body, *columns);
-      const ColumnMaps<N>* maps = maps_ready ? &body_maps : nullptr;
+      // The wrap's frame and its body's coordinate maps for its candidates' dual seeds: none of this changes while
+      // the path is built, so a wrap solved again in a later pass finds them where its first solve left them.
+      WrapFrame<N> unkept;
+      WrapFrame<N>& frame = wi < kFramed ? frames[static_cast<std::size_t>(wi)] : unkept;
+      if (wi >= kFramed || !framed[static_cast<std::size_t>(wi)]) {
+        frame.ground_wrap = data.body_pose[static_cast<std::size_t>(wo.body)] * wo.pose;
+        frame.wrap_ground = frame.ground_wrap.inverse();
+        frame.maps_ready = maps_ready && N != 6 && wo.body != columns->stop_body;
+        if (frame.maps_ready) frame.maps = wrap_body_maps<N>(model, *derivatives, wo.body, *columns);
+        if (wi < kFramed) framed[static_cast<std::size_t>(wi)] = true;
+      }
+      const Transform& ground_wrap = frame.ground_wrap;
+      const Transform& wrap_ground = frame.wrap_ground;
+      const ColumnMaps<N>* maps = frame.maps_ready ? &frame.maps : nullptr;
       WrapResult best;
-      BasicWrapResult<Dual<N>> best_with_derivatives;
+      // The dual results: the candidate's and the best so far, made in place in two slots taken in turn.
+      std::array<ResultSlot<BasicWrapResult<Dual<N>>>, 2> dual_results;
+      int next_slot = 0, best_slot = 0;
       Vec3 best_x1, best_x2;
       int best_after = -1;
       double least_increase = std::numeric_limits<double>::infinity();
@@ -395,33 +446,32 @@ int build_path(const Model& model, const Data& data, const GeometryPath& path, c
         const PathNode &n1 = nodes[static_cast<std::size_t>(a)], &n2 = nodes[static_cast<std::size_t>(a + 1)];
         if (n1.wrap_object >= 0 && n1.wrap_object == n2.wrap_object) continue;
         const Vec3 x1 = wrap_ground * n1.ground, x2 = wrap_ground * n2.ground;
-        // (Made in place: a default result and a copy into it would move 2 × 49 doubles per candidate.)
-        const BasicWrapResult<Dual<N>> wd =
-            dual_candidates
-                ? wrap_segment_with_derivatives<N>(model, *derivatives, wo, pw, n1, n2, x1, x2, ground_wrap, q, *columns, maps, wraps == 1)
-                : BasicWrapResult<Dual<N>>{};
-        const WrapResult wr = dual_candidates ? values_of<N>(wd) : wrap_segment<double>(wo, pw, x1, x2, wraps == 1);
+        const WrapResult wr =
+            dual_candidates ? values_of<N>(dual_results[static_cast<std::size_t>(next_slot)].make([&] {
+              return wrap_segment_with_derivatives<N>(model, *derivatives, wo, pw, n1, n2, x1, x2, ground_wrap, q, *columns, maps, wraps == 1);
+            }))
+                            : wrap_segment<double>(wo, pw, x1, x2, wraps == 1);
         if (i < 2) result[static_cast<std::size_t>(i)] = wr.code;
         if (wr.code == WrapCode::mandatory && wr.valid) {
-          best = wr, best_after = a, best_x1 = x1, best_x2 = x2;
-          if (dual_candidates) best_with_derivatives = wd;
+          best = wr, best_after = a, best_x1 = x1, best_x2 = x2, best_slot = next_slot;
           break;
         }
         if (wr.code == WrapCode::wrapped && wr.valid) {
           const double increase = (n1.ground - ground_wrap * wr.r1).norm() + wr.length + (ground_wrap * wr.r2 - n2.ground).norm() -
                                   (n1.ground - n2.ground).norm();
           if (increase < least_increase) {
-            best = wr, best_after = a, least_increase = increase, best_x1 = x1, best_x2 = x2;
-            if (dual_candidates) best_with_derivatives = wd;
+            best = wr, best_after = a, least_increase = increase, best_x1 = x1, best_x2 = x2, best_slot = next_slot;
+            next_slot = 1 - next_slot;   // (the next candidate must not overwrite it)
           }
         }
       }
       if (best_after < 0) continue;
       if (derivatives && !dual_candidates)
-        best_with_derivatives =
-            wrap_segment_with_derivatives<N>(model, *derivatives, wo, pw, nodes[static_cast<std::size_t>(best_after)],
-                                             nodes[static_cast<std::size_t>(best_after + 1)], best_x1, best_x2, ground_wrap, q, *columns,
-                                             maps, wraps == 1);
+        dual_results[static_cast<std::size_t>(best_slot)].make([&] {
+          return wrap_segment_with_derivatives<N>(model, *derivatives, wo, pw, nodes[static_cast<std::size_t>(best_after)],
+                                                  nodes[static_cast<std::size_t>(best_after + 1)], best_x1, best_x2, ground_wrap, q,
+                                                  *columns, maps, wraps == 1);
+        });
       PathNode t1, t2;
       t1.body = t2.body = wo.body;
       t1.local = wo.pose * best.r1;
@@ -434,9 +484,9 @@ int build_path(const Model& model, const Data& data, const GeometryPath& path, c
       t2.wrap_discrete = best.discrete;
       if (derivatives) {
         t1.slot = points + 2 * wi, t2.slot = points + 2 * wi + 1;
-        differentiate_wrap<N>(model, *derivatives, wo, best_with_derivatives, ground_wrap, nodes[static_cast<std::size_t>(best_after)],
+        differentiate_wrap<N>(model, *derivatives, wo, *dual_results[static_cast<std::size_t>(best_slot)], ground_wrap, nodes[static_cast<std::size_t>(best_after)],
                               nodes[static_cast<std::size_t>(best_after + 1)], q, t1, t2, wi, *columns,
-                              columns_only);
+                              columns_only, maps_ready);
       }
       nodes.insert(nodes.begin() + best_after + 1, {t1, t2});
       if (wi < kStamped) changed_at[static_cast<std::size_t>(wi)] = clock;
@@ -460,17 +510,21 @@ int build_path(const Model& model, const Data& data, const GeometryPath& path, c
 
 int compute_path(const Model& model, const Data& data, const GeometryPath& path, const Eigen::VectorXd& q,
                  std::vector<PathNode>& nodes) {
-  return build_path<6>(model, data, path, q, nodes, nullptr, nullptr, false);
+  return build_path<6>(model, data, path, q, nodes, nullptr, nullptr, false, false);
 }
 
 namespace {
 int build_path_with_jacobians(const Model& model, Data& data, const GeometryPath& path, const Eigen::VectorXd& q,
                               const PathColumns& columns, bool columns_only) {
   update_coordinate_motion(model, data, q, columns);
+  // The maps are now q's for every joint between the path's bodies and columns.stop_body (its columns' joints),
+  // unless they could not be used at all: one check here for every point Jacobian of the path (nothing to walk from
+  // the stop body itself, so this asks only whether the maps are current).
+  const bool maps_ready = coordinate_motion_ready(model, data, q, columns.stop_body, columns.stop_body);
   // (A path whose columns are listed and few takes the narrow duals.)
   if (columns.count >= 1 && columns.count <= kNarrowDual)
-    return build_path<kNarrowDual>(model, data, path, q, data.path_nodes, &data, &columns, columns_only);
-  return build_path<6>(model, data, path, q, data.path_nodes, &data, &columns, columns_only);
+    return build_path<kNarrowDual>(model, data, path, q, data.path_nodes, &data, &columns, columns_only, maps_ready);
+  return build_path<6>(model, data, path, q, data.path_nodes, &data, &columns, columns_only, maps_ready);
 }
 }  // namespace
 

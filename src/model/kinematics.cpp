@@ -286,6 +286,11 @@ void body_point_jacobians(const Model& model, const Data& data, int body, const 
     for (int k = 0; k < count; ++k) body_point_jacobian(model, data, body, ground_points[k], q, *out[k], stop_body, read);
     return;
   }
+  body_point_jacobians_by_maps(model, data, body, ground_points, count, out, stop_body, read);
+}
+
+void body_point_jacobians_by_maps(const Model& model, const Data& data, int body, const Vec3* ground_points, int count,
+                                  Eigen::Matrix<double, 3, Eigen::Dynamic>* const* out, int stop_body, const PathColumns* read) {
   for (int k = 0; k < count; ++k) zero_read(*out[k], read);
   for (int b = body; b != stop_body && b != 0;) {
     const Joint& j = model.joints[static_cast<std::size_t>(model.bodies[static_cast<std::size_t>(b)].parent_joint)];

@@ -77,6 +77,12 @@ void body_point_jacobian(const Model& model, const Data& data, int body, const V
 void body_point_jacobians(const Model& model, const Data& data, int body, const Vec3* ground_points, int count,
                           const Eigen::VectorXd& q, Eigen::Matrix<double, 3, Eigen::Dynamic>* const* out, int stop_body = 0,
                           const PathColumns* read = nullptr);
+// body_point_jacobians by the coordinate maps alone, for a caller that has found coordinate_motion_ready(body,
+// stop_body) at q since: the same numbers, without that check at every call (a path's derivatives make it once per
+// path, for all its points' and tangent points' Jacobians).
+void body_point_jacobians_by_maps(const Model& model, const Data& data, int body, const Vec3* ground_points, int count,
+                                  Eigen::Matrix<double, 3, Eigen::Dynamic>* const* out, int stop_body = 0,
+                                  const PathColumns* read = nullptr);
 // Gathers every joint's point derivative at q into data.coordinate_motion (a no-op when already current);
 // `data` must hold forward_kinematics(q).
 void update_coordinate_motion(const Model& model, Data& data, const Eigen::VectorXd& q);
