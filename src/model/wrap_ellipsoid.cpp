@@ -202,6 +202,17 @@ bool ellipsoid_parameter(double av, double bv, double cv, double uv, double vv, 
   return true;
 }
 
+// A start for ellipsoid_parameter at a point p outside the surface: the parameter t of a sphere's closest point,
+// fitted at p's radial projection c₀ = p/ρ (ρ = |p/a| > 1): p − c = t·c/a² there, so t₀ = |p − c₀| / |c₀/a²|.
+// It lands near the root: from the cold start (an upper bound) Newton on Eberly's polynomial (degree six) takes some
+// eight steps to get there, from t₀ about three. NaN (no start) inside, where the cold start stays.
+double outside_start(double av, double bv, double cv, double uv, double vv, double wv) {
+  const Vec3 s(av, bv, cv), p(uv, vv, wv);
+  const double rho = p.cwiseQuotient(s).norm();
+  if (!(rho > 1)) return std::numeric_limits<double>::quiet_NaN();
+  return (rho - 1) * p.norm() / p.cwiseQuotient(s.cwiseProduct(s)).norm();
+}
+
 // Closest point on the ellipsoid (semi-axes s) to p; `axis` (-1: choose) names a coordinate treated as zero.
 // Returns false (leaving `out` untouched) when the Newton iteration does not converge, as OpenSim does.
 template <typename S>
@@ -237,7 +248,8 @@ bool closest_point(const WrapVec3<S>& s, const WrapVec3<S>& p, int axis, WrapVec
   }
   // As in the 2-D case: OpenSim's Newton in plain numbers, then one step in S.
   double tv = 0;
-  if (!ellipsoid_parameter(scalar_value(a), scalar_value(b), scalar_value(c), scalar_value(u), scalar_value(v), scalar_value(w), tv))
+  if (!ellipsoid_parameter(scalar_value(a), scalar_value(b), scalar_value(c), scalar_value(u), scalar_value(v), scalar_value(w), tv,
+                           outside_start(scalar_value(a), scalar_value(b), scalar_value(c), scalar_value(u), scalar_value(v), scalar_value(w))))
     return false;
   if constexpr (wrap_dual_width<S> > 0) {
     // The step's derivative in closed form (the semi-axes are constants): with F_u = −2a²u·Q²R² and
