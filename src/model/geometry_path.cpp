@@ -323,10 +323,13 @@ class ResultSlot {
   const T& operator*() const { return *std::launder(reinterpret_cast<const T*>(bytes_)); }
 };
 
-// A wrap's frame in ground (and ground in it) at the pose, and its body's coordinate maps when derivatives take them.
+// A wrap's frame in ground (and ground in it) at the pose — Data's (Data::wrap_frame) or its own — and its body's
+// coordinate maps when derivatives take them.
 template <int N>
 struct WrapFrame {
-  Transform ground_wrap, wrap_ground;
+  const Transform* ground_wrap = nullptr;
+  const Transform* wrap_ground = nullptr;
+  Transform own_ground_wrap, own_wrap_ground;
   bool maps_ready = false;   // `maps` taken (derivatives with narrow duals, a wrap body below the columns' stop body)
   ColumnMaps<N> maps;
 };
@@ -422,14 +425,26 @@ int build_path(const Model& model, const Data& data, const GeometryPath& path, c
       WrapFrame<N> unkept;
       WrapFrame<N>& frame = wi < kFramed ? frames[static_cast<std::size_t>(wi)] : unkept;
       if (wi >= kFramed || !framed[static_cast<std::size_t>(wi)]) {
-        frame.ground_wrap = data.body_pose[static_cast<std::size_t>(wo.body)] * wo.pose;
-        frame.wrap_ground = frame.ground_wrap.inverse();
+        const auto w = static_cast<std::size_t>(pw.wrap_object);
+        // (With the maps current, Data's frames of the wrap objects are this pose's: paths share their objects.)
+        if (maps_ready && w < derivatives->wrap_frame_filled.size()) {
+          if (!derivatives->wrap_frame_filled[w]) {
+            derivatives->wrap_frame[w] = data.body_pose[static_cast<std::size_t>(wo.body)] * wo.pose;
+            derivatives->wrap_frame_inverse[w] = derivatives->wrap_frame[w].inverse();
+            derivatives->wrap_frame_filled[w] = 1;
+          }
+          frame.ground_wrap = &derivatives->wrap_frame[w], frame.wrap_ground = &derivatives->wrap_frame_inverse[w];
+        } else {
+          frame.own_ground_wrap = data.body_pose[static_cast<std::size_t>(wo.body)] * wo.pose;
+          frame.own_wrap_ground = frame.own_ground_wrap.inverse();
+          frame.ground_wrap = &frame.own_ground_wrap, frame.wrap_ground = &frame.own_wrap_ground;
+        }
         frame.maps_ready = maps_ready && N != 6 && wo.body != columns->stop_body;
         if (frame.maps_ready) frame.maps = wrap_body_maps<N>(model, *derivatives, wo.body, *columns);
         if (wi < kFramed) framed[static_cast<std::size_t>(wi)] = true;
       }
-      const Transform& ground_wrap = frame.ground_wrap;
-      const Transform& wrap_ground = frame.wrap_ground;
+      const Transform& ground_wrap = *frame.ground_wrap;
+      const Transform& wrap_ground = *frame.wrap_ground;
       const ColumnMaps<N>* maps = frame.maps_ready ? &frame.maps : nullptr;
       WrapResult best;
       // The dual results: the candidate's and the best so far, made in place in two slots taken in turn.
@@ -516,11 +531,9 @@ int compute_path(const Model& model, const Data& data, const GeometryPath& path,
 namespace {
 int build_path_with_jacobians(const Model& model, Data& data, const GeometryPath& path, const Eigen::VectorXd& q,
                               const PathColumns& columns, bool columns_only) {
-  update_coordinate_motion(model, data, q, columns);
   // The maps are now q's for every joint between the path's bodies and columns.stop_body (its columns' joints),
-  // unless they could not be used at all: one check here for every point Jacobian of the path (nothing to walk from
-  // the stop body itself, so this asks only whether the maps are current).
-  const bool maps_ready = coordinate_motion_ready(model, data, q, columns.stop_body, columns.stop_body);
+  // unless they cannot be used at all: one answer for every point Jacobian of the path.
+  const bool maps_ready = update_coordinate_motion(model, data, q, columns);
   // (A path whose columns are listed and few takes the narrow duals.)
   if (columns.count >= 1 && columns.count <= kNarrowDual)
     return build_path<kNarrowDual>(model, data, path, q, data.path_nodes, &data, &columns, columns_only, maps_ready);

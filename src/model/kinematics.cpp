@@ -188,6 +188,7 @@ bool start_coordinate_motion(const Model& model, Data& data, const Eigen::Vector
   }
   for (std::size_t ji = 0; ji < model.joints.size(); ++ji)   // (a joint without coordinates has nothing to fill)
     data.coordinate_motion_filled[ji] = model.joints[ji].coordinates.empty() ? 1 : 0;
+  std::fill(data.wrap_frame_filled.begin(), data.wrap_frame_filled.end(), 0);   // (Data::wrap_frame: this pose's too)
   data.coordinate_motion_q = q;
   data.coordinate_motion_stamp = data.kinematics_stamp;
   return true;
@@ -227,20 +228,22 @@ bool coordinate_motion_ready(const Model& model, const Data& data, const Eigen::
   return true;
 }
 
-void update_coordinate_motion(const Model& model, Data& data, const Eigen::VectorXd& q) {
-  if (!start_coordinate_motion(model, data, q)) return;
+bool update_coordinate_motion(const Model& model, Data& data, const Eigen::VectorXd& q) {
+  if (!start_coordinate_motion(model, data, q)) return false;
   for (std::size_t ji = 0; ji < model.joints.size(); ++ji)
     if (!data.coordinate_motion_filled[ji]) fill_joint_coordinate_motion(model, data, q, ji);
+  return true;
 }
 
-void update_coordinate_motion(const Model& model, Data& data, const Eigen::VectorXd& q, const PathColumns& columns) {
+bool update_coordinate_motion(const Model& model, Data& data, const Eigen::VectorXd& q, const PathColumns& columns) {
   if (columns.count < 0) return update_coordinate_motion(model, data, q);
-  if (!start_coordinate_motion(model, data, q)) return;
+  if (!start_coordinate_motion(model, data, q)) return false;
   for (int k = 0; k < columns.count; ++k) {
     const int ji = model.coordinates[static_cast<std::size_t>(columns.index[static_cast<std::size_t>(k)])].joint;
     if (ji >= 0 && !data.coordinate_motion_filled[static_cast<std::size_t>(ji)])
       fill_joint_coordinate_motion(model, data, q, static_cast<std::size_t>(ji));
   }
+  return true;
 }
 
 namespace {

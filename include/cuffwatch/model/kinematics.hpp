@@ -84,12 +84,14 @@ void body_point_jacobians_by_maps(const Model& model, const Data& data, int body
                                   Eigen::Matrix<double, 3, Eigen::Dynamic>* const* out, int stop_body = 0,
                                   const PathColumns* read = nullptr);
 // Gathers every joint's point derivative at q into data.coordinate_motion (a no-op when already current);
-// `data` must hold forward_kinematics(q).
-void update_coordinate_motion(const Model& model, Data& data, const Eigen::VectorXd& q);
+// `data` must hold forward_kinematics(q). False when the maps cannot be used (the Data is not this model's, or a
+// coordinate is shared between joints): the point Jacobians then take their general path.
+bool update_coordinate_motion(const Model& model, Data& data, const Eigen::VectorXd& q);
 // The same for the joints of a path's columns alone (every joint when it could not list them): what
 // compute_path_with_jacobians calls, so that a rotator cuff path does not pay for the shoulder girdle's and the
 // forearm's joints. A point Jacobian walking a joint not filled yet takes its general path (the same to rounding).
-void update_coordinate_motion(const Model& model, Data& data, const Eigen::VectorXd& q, const PathColumns& columns);
+// True: coordinate_motion_ready at q for every body whose walk to columns.stop_body meets only those joints.
+bool update_coordinate_motion(const Model& model, Data& data, const Eigen::VectorXd& q, const PathColumns& columns);
 // Whether body_point_jacobian(body, …, stop_body) at q takes the fast way: the maps hold q's for every joint it walks.
 bool coordinate_motion_ready(const Model& model, const Data& data, const Eigen::VectorXd& q, int body, int stop_body);
 // Adds a MovingPathPoint's own motion (its location functions; flat where its coordinate is clamped) to `out`.

@@ -235,7 +235,9 @@ struct Data {
       : body_pose(m.bodies.size(), Transform::Identity()), joint_parent_frame(m.joints.size(), Transform::Identity()),
         joint_motion(m.joints.size(), Transform::Identity()), joint_frame_inverse(m.joints.size(), Transform::Identity()),
         point_jacobian_a(3, static_cast<Eigen::Index>(m.coordinates.size())),
-        point_jacobian_b(3, static_cast<Eigen::Index>(m.coordinates.size())), dynamics(m) {
+        point_jacobian_b(3, static_cast<Eigen::Index>(m.coordinates.size())),
+        wrap_frame(m.wrap_objects.size(), Transform::Identity()), wrap_frame_inverse(m.wrap_objects.size(), Transform::Identity()),
+        wrap_frame_filled(m.wrap_objects.size(), 0), dynamics(m) {
     size_path_workspaces(m);
   }
   std::vector<Transform> body_pose;            // ground ← body
@@ -259,6 +261,11 @@ struct Data {
   // Per joint: whether its coordinates' entries are filled for that pose yet. A path's derivatives fill only the
   // joints of its own columns (the rotator cuff's: the glenohumeral joint alone of the shoulder model's six).
   std::vector<unsigned char> coordinate_motion_filled;
+  // Per wrap object: its frame in ground and the inverse at that pose too, found by the first path derivative that
+  // wraps over it (wrap_frame_filled, cleared with coordinate_motion_filled): the rotator cuff's eight paths share
+  // four wrap objects, and a path with two wraps solves each of them in two passes.
+  std::vector<Transform> wrap_frame, wrap_frame_inverse;
+  std::vector<unsigned char> wrap_frame_filled;
   // path_columns of each muscle of the model this Data was made from, found once here rather than at every
   // derivative call (like Pinocchio's Data, which keeps the model's Jacobian sparsity: derived from the Model,
   // sized with the workspaces). `columns_muscles` is that model's muscle array: the derivative code uses these only
