@@ -1005,7 +1005,6 @@ WrapVec3<WrapDualN<N>> fan_sum(const WrapVec3<WrapDualN<N>>& s, const WrapVec3<W
 template <typename S>
 void tangent_point(const S& pe, WrapVec3<S>& r, const WrapVec3<S>& p, const WrapVec3<S>& s, const WrapVec3<S>& vs, const S& vs4) {
   using std::abs;
-  using V4 = Eigen::Matrix<S, 4, 1>;
   if (abs(pe) < kSurfaceTolerance) {
     r = p;
     return;
@@ -1033,28 +1032,25 @@ void tangent_point(const S& pe, WrapVec3<S>& r, const WrapVec3<S>& p, const Wrap
     x = trial;
     e = e_trial;
   }
+  // The last step, x − J⁻ᵀe, in plain numbers, and for dual numbers its derivative: at the root it is −J⁻ᵀ·∂e/∂(inputs)
+  // (the implicit function theorem; J's own derivative multiplies the residual, which is at rounding level). With x
+  // held only e₀ = vs·r + vs₄ and e₃ = n·p + x₃ depend on the inputs (s is a constant). J⁻ᵀ in closed form (see
+  // basin_bounds): Jᵀy = b is y₃ = b₂ − 2b₁ and M·y_r = (b₀, b₁, b₃ − b₂ + 2b₁), M's rows vs, m = 2r/a², w = 2p/a², whose
+  // inverse has the columns m×w, w×vs, vs×m over det M — a few cross products where the 4×4 inverse and its product
+  // with 1 + N columns took several times the work. (The step is at rounding level, |e| < 1e-14: its different
+  // rounding seldom reaches the last bit of r, so values stay as they were but for a rare ulp; derivatives move by
+  // rounding.)
+  Vec3 m, w;
+  for (int i = 0; i < 3; ++i) m[i] = 2 * x[i] / a2[i], w[i] = 2 * pv[i] / a2[i];
+  const Vec3 c0 = m.cross(w), c1 = w.cross(vsv), c2 = vsv.cross(m);
+  const double inv_det = 1 / vsv.dot(c0);
+  const Vec3 step = inv_det * (c0 * e[0] + c1 * e[1] + c2 * (e[3] - e[2] + 2 * e[1]));
   if constexpr (wrap_dual_width<S> > 0) {
-    // The same step with the Jacobian in plain numbers: at the root the step's derivative is −J⁻¹·∂e/∂(inputs)
-    // (the implicit function theorem; J's own derivative multiplies the residual, which is at rounding level).
-    // With x held, only e₀ = vs·r + vs₄ and e₃ = n·p + x₃ depend on the inputs (s is a constant).
-    const Eigen::Matrix4d inverse = tangent_jacobian<double>(x, pv, a2, vsv).transpose().inverse();
-    constexpr int N = wrap_dual_width<S>;
-    Eigen::Matrix<double, 4, 1 + N> rhs = Eigen::Matrix<double, 4, 1 + N>::Zero();   // value and derivatives of e
-    rhs.col(0) = e;
     Grad<S> de0 = vs4.derivatives(), de3 = Grad<S>::Zero();
-    for (int i = 0; i < 3; ++i) de0 += x[i] * vs[i].derivatives(), de3 += (2.0 * x[i] / a2[i]) * p[i].derivatives();
-    rhs.row(0).template tail<N>() = de0.transpose();
-    rhs.row(3).template tail<N>() = de3.transpose();
-    const Eigen::Matrix<double, 4, 1 + N> step = inverse * rhs;
-    for (int i = 0; i < 3; ++i) r[i] = S(x[i] - step(i, 0), -step.row(i).template tail<N>().transpose());
+    for (int i = 0; i < 3; ++i) de0 += x[i] * vs[i].derivatives(), de3 += m[i] * p[i].derivatives();
+    for (int i = 0; i < 3; ++i) r[i] = S(x[i] - step[i], -inv_det * (c0[i] * de0 + c2[i] * de3));
   } else {
-    V4 xs;
-    for (int i = 0; i < 4; ++i) xs[i] = S(x[i]);
-    const WrapVec3<S> a2s = s.cwiseProduct(s);
-    const V4 residuals = tangent_residuals<S>(xs, p, a2s, vs, vs4);
-    const Eigen::Matrix<S, 4, 4> Jt = tangent_jacobian<S>(xs, p, a2s, vs).transpose();
-    xs -= Jt.inverse() * residuals;
-    r = xs.template head<3>();
+    r = x.head<3>() - step;
   }
 }
 
