@@ -1,5 +1,6 @@
 // A muscle's path at a pose, as OpenSim's GeometryPath builds it: active points, then every PathWrap
 // applied over its range, iterated when several wraps interact.
+#include <algorithm>
 #include <array>
 #include <cmath>
 #include <cstdint>
@@ -136,6 +137,7 @@ using Dual = WrapDualN<N>;
 
 // The columns' dx/dq of one end node, into `seed` (lane k: column k of `columns`; the lanes past them zero).
 // `fixed`: d/dq of the node's ground point held in the wrap body (without it: the wrap body does not move).
+// (`lanes`: the node Jacobians hold column k of `columns` in their column k, build_path's lanes.)
 template <int N>
 void seed_columns(const Jacobian& node, const Jacobian& fixed, const Mat3& Rt, const PathColumns& columns,
                   Eigen::Matrix<double, 3, N>& seed) {
@@ -146,10 +148,10 @@ void seed_columns(const Jacobian& node, const Jacobian& fixed, const Mat3& Rt, c
   }
 }
 template <int N>
-void seed_columns(const Jacobian& node, const Mat3& Rt, const PathColumns& columns, Eigen::Matrix<double, 3, N>& seed) {
+void seed_columns(const Jacobian& node, const Mat3& Rt, const PathColumns& columns, bool lanes, Eigen::Matrix<double, 3, N>& seed) {
   seed.setZero();
   for (int k = 0; k < columns.count; ++k)
-    seed.col(k) = Rt.lazyProduct(node.col(static_cast<Eigen::Index>(columns.index[static_cast<std::size_t>(k)])));
+    seed.col(k) = Rt.lazyProduct(node.col(lanes ? k : static_cast<Eigen::Index>(columns.index[static_cast<std::size_t>(k)])));
 }
 
 // The coordinate maps of the columns whose joints lie between a wrap body and columns.stop_body (lane k: column
@@ -158,7 +160,7 @@ void seed_columns(const Jacobian& node, const Mat3& Rt, const PathColumns& colum
 template <int N>
 using ColumnMaps = std::array<const Eigen::Matrix<double, 3, 4>*, static_cast<std::size_t>(N)>;
 template <int N>
-ColumnMaps<N> wrap_body_maps(const Model& model, const Data& d, int body, const PathColumns& columns) {
+ColumnMaps<N> body_column_maps(const Model& model, const Data& d, int body, const PathColumns& columns) {
   ColumnMaps<N> maps{};
   for (int b = body; b != columns.stop_body && b != 0;) {
     const Joint& j = model.joints[static_cast<std::size_t>(model.bodies[static_cast<std::size_t>(b)].parent_joint)];
@@ -172,29 +174,36 @@ ColumnMaps<N> wrap_body_maps(const Model& model, const Data& d, int body, const 
   return maps;
 }
 
-// seed_columns with J_fixed of `point` held in the wrap body found lane by lane from its maps, as
-// body_point_jacobians finds it (the same sums: a map's product added to the zero it starts from), without a
-// 3 × nq Jacobian to zero and fill for the few columns read.
+// One lane of a point's Jacobian held in a body, from the lane's map (null: its joint is not on the body's chain),
+// as body_point_jacobians finds it (the same sums: a map's product added to the zero it starts from).
+inline Vec3 fixed_lane(const Eigen::Matrix<double, 3, 4>* m, const Vec3& point) {
+  Vec3 fixed = Vec3::Zero();
+  if (m)
+    for (int r = 0; r < 3; ++r) fixed[r] += (*m)(r, 0) * point[0] + (*m)(r, 1) * point[1] + (*m)(r, 2) * point[2] + (*m)(r, 3);
+  return fixed;
+}
+
+// seed_columns with J_fixed of `point` held in the wrap body found lane by lane from its maps, without a 3 × nq
+// Jacobian to zero and fill for the few columns read.
 template <int N>
 void seed_moving_columns(const ColumnMaps<N>& maps, const Vec3& point, const Jacobian& node, const Mat3& Rt,
-                         const PathColumns& columns, Eigen::Matrix<double, 3, N>& seed) {
+                         const PathColumns& columns, bool lanes, Eigen::Matrix<double, 3, N>& seed) {
   seed.setZero();
   for (int k = 0; k < columns.count; ++k) {
-    Vec3 fixed = Vec3::Zero();
-    if (const auto* m = maps[static_cast<std::size_t>(k)])
-      for (int r = 0; r < 3; ++r) fixed[r] += (*m)(r, 0) * point[0] + (*m)(r, 1) * point[1] + (*m)(r, 2) * point[2] + (*m)(r, 3);
-    seed.col(k) = Rt.lazyProduct(Vec3(node.col(static_cast<Eigen::Index>(columns.index[static_cast<std::size_t>(k)])) - fixed));
+    const Vec3 fixed = fixed_lane(maps[static_cast<std::size_t>(k)], point);
+    seed.col(k) = Rt.lazyProduct(Vec3(node.col(lanes ? k : static_cast<Eigen::Index>(columns.index[static_cast<std::size_t>(k)])) - fixed));
   }
 }
 
 // The wrap of one segment (ends n1, n2; x1, x2 in the wrap frame), with dual numbers seeded as above. `maps`: the
-// wrap body's (wrap_body_maps) when coordinate_motion_ready for it, else null (the same for every candidate of a
+// wrap body's (body_column_maps) when coordinate_motion_ready for it, else null (the same for every candidate of a
 // wrap: the caller finds them once).
 template <int N>
 BasicWrapResult<Dual<N>> wrap_segment_with_derivatives(const Model& model, Data& d, const WrapObject& wo, const PathWrap& pw,
                                                        const PathNode& n1, const PathNode& n2, const Vec3& x1, const Vec3& x2,
                                                        const Transform& ground_wrap, const Eigen::VectorXd& q,
-                                                       const PathColumns& columns, const ColumnMaps<N>* maps, bool single_wrap) {
+                                                       const PathColumns& columns, const ColumnMaps<N>* maps, bool lanes,
+                                                       bool single_wrap) {
   WrapVec3<Dual<N>> p1, p2;
   if constexpr (N == 6) {
     for (int i = 0; i < 3; ++i) {
@@ -209,12 +218,12 @@ BasicWrapResult<Dual<N>> wrap_segment_with_derivatives(const Model& model, Data&
     const Mat3 Rt = ground_wrap.linear().transpose();
     Eigen::Matrix<double, 3, N> s1, s2;
     if (wo.body == columns.stop_body) {
-      seed_columns<N>(node1, Rt, columns, s1);
-      seed_columns<N>(node2, Rt, columns, s2);
+      seed_columns<N>(node1, Rt, columns, lanes, s1);
+      seed_columns<N>(node2, Rt, columns, lanes, s2);
     } else if (maps) {
-      seed_moving_columns<N>(*maps, n1.ground, node1, Rt, columns, s1);
-      seed_moving_columns<N>(*maps, n2.ground, node2, Rt, columns, s2);
-    } else {
+      seed_moving_columns<N>(*maps, n1.ground, node1, Rt, columns, lanes, s1);
+      seed_moving_columns<N>(*maps, n2.ground, node2, Rt, columns, lanes, s2);
+    } else {   // (never with lanes: they need the maps)
       Jacobian& fixed1 = d.point_jacobian_a;
       Jacobian& fixed2 = d.point_jacobian_b;
       const std::array<Vec3, 2> fixed_points{n1.ground, n2.ground};
@@ -247,11 +256,14 @@ WrapResult values_of(const BasicWrapResult<Dual<N>>& w) {
 // Columns where neither end moves relative to the wrap body add nothing.
 // With narrow duals the wrap's derivatives are d/dq of the columns already: J_t = J_fixed(t) + R·dr/dq.
 // `columns_only`: the Jacobians and the arc gradient zeroed in the path's columns alone (body_point_jacobians' `read`).
-// `body_ready`: coordinate_motion_ready for the wrap body (build_path's `maps_ready`).
+// `body_ready`: coordinate_motion_ready for the wrap body (build_path's `maps_ready`). `lanes` (narrow duals): the
+// Jacobians and the arc gradient lane by lane (build_path's lanes), J_fixed(t) from `maps` (the wrap body's, null
+// on the stop body).
 template <int N>
 void differentiate_wrap(const Model& model, Data& d, const WrapObject& wo, const BasicWrapResult<Dual<N>>& wr,
                         const Transform& ground_wrap, const PathNode& n1, const PathNode& n2, const Eigen::VectorXd& q, PathNode& t1,
-                        PathNode& t2, int wrap_index, const PathColumns& columns, bool columns_only, bool body_ready) {
+                        PathNode& t2, int wrap_index, const PathColumns& columns, bool columns_only, bool body_ready,
+                        const ColumnMaps<N>* maps, bool lanes) {
   const PathColumns* read = columns_only ? &columns : nullptr;
   const auto fixed_jacobians = [&](const Vec3* points, int count, Jacobian* const* out) {
     if (body_ready)
@@ -263,6 +275,21 @@ void differentiate_wrap(const Model& model, Data& d, const WrapObject& wo, const
   Jacobian& j1 = d.node_jacobians[static_cast<std::size_t>(t1.slot)];
   Jacobian& j2 = d.node_jacobians[static_cast<std::size_t>(t2.slot)];
   Eigen::RowVectorXd& arc = d.arc_gradients[static_cast<std::size_t>(wrap_index)];
+  if constexpr (N != 6) {
+    if (lanes) {   // (every lane written: nothing to zero first)
+      for (int k = 0; k < columns.count; ++k) {
+        const auto* m = maps ? (*maps)[static_cast<std::size_t>(k)] : nullptr;
+        const Vec3 dr1(wr.r1[0].derivatives()[k], wr.r1[1].derivatives()[k], wr.r1[2].derivatives()[k]);
+        const Vec3 dr2(wr.r2[0].derivatives()[k], wr.r2[1].derivatives()[k], wr.r2[2].derivatives()[k]);
+        j1.col(k) = fixed_lane(m, t1.ground);
+        j2.col(k) = fixed_lane(m, t2.ground);
+        j1.col(k) += R.lazyProduct(dr1);
+        j2.col(k) += R.lazyProduct(dr2);
+        arc[k] = wr.length.derivatives()[k];
+      }
+      return;
+    }
+  }
   if (columns_only && columns.count >= 0)
     for (int k = 0; k < columns.count; ++k) arc[columns.index[static_cast<std::size_t>(k)]] = 0.0;
   else
@@ -337,11 +364,17 @@ struct WrapFrame {
 // N: the dual width of derivative mode (above); no duals without `derivatives`. `columns_only`: the Jacobians
 // are path_length_derivative's, read in the path's columns alone (body_point_jacobian's `read`). `maps_ready`:
 // coordinate_motion_ready for every body of the path (build_path_with_jacobians checks that once).
+// `lanes` (narrow duals, columns_only, maps_ready, no moving point): the Jacobians are kept lane by lane — column k
+// of `columns` in column k of Data::node_jacobians and arc_gradients — found from each body's maps (body_column_maps)
+// with fixed-size lanes and no zeroing, for path_length_derivative alone (the same numbers in other places).
 template <int N>
 int build_path(const Model& model, const Data& data, const GeometryPath& path, const Eigen::VectorXd& q,
-               std::vector<PathNode>& nodes, Data* derivatives, const PathColumns* columns, bool columns_only, bool maps_ready) {
+               std::vector<PathNode>& nodes, Data* derivatives, const PathColumns* columns, bool columns_only, bool maps_ready,
+               bool lanes) {
   nodes.clear();
   const int stop_body = columns ? columns->stop_body : 0;
+  int lanes_body = -1;   // (lanes: the body of body_maps; neighbouring points mostly share one)
+  ColumnMaps<N> body_maps{};
   for (std::size_t i = 0; i < path.points.size(); ++i) {
     const PathPoint& p = path.points[i];
     if (!path_point_active(p, q)) continue;
@@ -353,6 +386,12 @@ int build_path(const Model& model, const Data& data, const GeometryPath& path, c
     if (derivatives) {
       n.slot = static_cast<int>(i);
       Jacobian& j = derivatives->node_jacobians[i];
+      if (lanes) {
+        if (p.body != lanes_body) lanes_body = p.body, body_maps = body_column_maps<N>(model, *derivatives, p.body, *columns);
+        for (int k = 0; k < columns->count; ++k) j.col(k) = fixed_lane(body_maps[static_cast<std::size_t>(k)], n.ground);
+        nodes.push_back(n);
+        continue;   // (no moving point: lanes are not taken for a path with one)
+      }
       if (maps_ready) {
         Jacobian* const out[1] = {&j};
         body_point_jacobians_by_maps(model, data, p.body, &n.ground, 1, out, stop_body, columns_only ? columns : nullptr);
@@ -440,7 +479,7 @@ int build_path(const Model& model, const Data& data, const GeometryPath& path, c
           frame.ground_wrap = &frame.own_ground_wrap, frame.wrap_ground = &frame.own_wrap_ground;
         }
         frame.maps_ready = maps_ready && N != 6 && wo.body != columns->stop_body;
-        if (frame.maps_ready) frame.maps = wrap_body_maps<N>(model, *derivatives, wo.body, *columns);
+        if (frame.maps_ready) frame.maps = body_column_maps<N>(model, *derivatives, wo.body, *columns);
         if (wi < kFramed) framed[static_cast<std::size_t>(wi)] = true;
       }
       const Transform& ground_wrap = *frame.ground_wrap;
@@ -463,7 +502,8 @@ int build_path(const Model& model, const Data& data, const GeometryPath& path, c
         const Vec3 x1 = wrap_ground * n1.ground, x2 = wrap_ground * n2.ground;
         const WrapResult wr =
             dual_candidates ? values_of<N>(dual_results[static_cast<std::size_t>(next_slot)].make([&] {
-              return wrap_segment_with_derivatives<N>(model, *derivatives, wo, pw, n1, n2, x1, x2, ground_wrap, q, *columns, maps, wraps == 1);
+              return wrap_segment_with_derivatives<N>(model, *derivatives, wo, pw, n1, n2, x1, x2, ground_wrap, q, *columns, maps, lanes,
+                                                      wraps == 1);
             }))
                             : wrap_segment<double>(wo, pw, x1, x2, wraps == 1);
         if (i < 2) result[static_cast<std::size_t>(i)] = wr.code;
@@ -485,7 +525,7 @@ int build_path(const Model& model, const Data& data, const GeometryPath& path, c
         dual_results[static_cast<std::size_t>(best_slot)].make([&] {
           return wrap_segment_with_derivatives<N>(model, *derivatives, wo, pw, nodes[static_cast<std::size_t>(best_after)],
                                                   nodes[static_cast<std::size_t>(best_after + 1)], best_x1, best_x2, ground_wrap, q,
-                                                  *columns, maps, wraps == 1);
+                                                  *columns, maps, lanes, wraps == 1);
         });
       PathNode t1, t2;
       t1.body = t2.body = wo.body;
@@ -501,7 +541,7 @@ int build_path(const Model& model, const Data& data, const GeometryPath& path, c
         t1.slot = points + 2 * wi, t2.slot = points + 2 * wi + 1;
         differentiate_wrap<N>(model, *derivatives, wo, *dual_results[static_cast<std::size_t>(best_slot)], ground_wrap, nodes[static_cast<std::size_t>(best_after)],
                               nodes[static_cast<std::size_t>(best_after + 1)], q, t1, t2, wi, *columns,
-                              columns_only, maps_ready);
+                              columns_only, maps_ready, maps, lanes);
       }
       nodes.insert(nodes.begin() + best_after + 1, {t1, t2});
       if (wi < kStamped) changed_at[static_cast<std::size_t>(wi)] = clock;
@@ -525,19 +565,25 @@ int build_path(const Model& model, const Data& data, const GeometryPath& path, c
 
 int compute_path(const Model& model, const Data& data, const GeometryPath& path, const Eigen::VectorXd& q,
                  std::vector<PathNode>& nodes) {
-  return build_path<6>(model, data, path, q, nodes, nullptr, nullptr, false, false);
+  return build_path<6>(model, data, path, q, nodes, nullptr, nullptr, false, false, false);
 }
 
 namespace {
+// `lanes` (optional, with columns_only): whether the Jacobians were kept lane by lane (build_path).
 int build_path_with_jacobians(const Model& model, Data& data, const GeometryPath& path, const Eigen::VectorXd& q,
-                              const PathColumns& columns, bool columns_only) {
+                              const PathColumns& columns, bool columns_only, bool* lanes = nullptr) {
   // The maps are now q's for every joint between the path's bodies and columns.stop_body (its columns' joints),
   // unless they cannot be used at all: one answer for every point Jacobian of the path.
   const bool maps_ready = update_coordinate_motion(model, data, q, columns);
   // (A path whose columns are listed and few takes the narrow duals.)
-  if (columns.count >= 1 && columns.count <= kNarrowDual)
-    return build_path<kNarrowDual>(model, data, path, q, data.path_nodes, &data, &columns, columns_only, maps_ready);
-  return build_path<6>(model, data, path, q, data.path_nodes, &data, &columns, columns_only, maps_ready);
+  if (columns.count >= 1 && columns.count <= kNarrowDual) {
+    const bool by_lanes = lanes && columns_only && maps_ready &&
+                          std::none_of(path.points.begin(), path.points.end(), [](const PathPoint& p) { return p.kind == PathPointKind::moving; });
+    if (lanes) *lanes = by_lanes;
+    return build_path<kNarrowDual>(model, data, path, q, data.path_nodes, &data, &columns, columns_only, maps_ready, by_lanes);
+  }
+  if (lanes) *lanes = false;
+  return build_path<6>(model, data, path, q, data.path_nodes, &data, &columns, columns_only, maps_ready, false);
 }
 }  // namespace
 
@@ -551,11 +597,38 @@ double path_length_derivative(const Model& model, Data& data, const GeometryPath
   PathColumns scratch;
   const PathColumns& columns = columns_of(model, data, path, scratch);
   // (data.node_jacobians and arc_gradients as its workspace: only the path's columns are read, so only those are
-  // zeroed; compute_path_with_jacobians gives them whole.)
-  build_path_with_jacobians(model, data, path, q, columns, true);
+  // zeroed — or, for a narrow path, only its lanes written; compute_path_with_jacobians gives them whole.)
+  bool lanes = false;
+  build_path_with_jacobians(model, data, path, q, columns, true, &lanes);
   const auto& nodes = data.path_nodes;
   const auto nq = static_cast<Eigen::Index>(q.size());
   dl_dq.setZero();
+  if (lanes) {   // The same sums lane by lane (each column's in the same order), then into their columns.
+    std::array<double, kNarrowDual> dl{};
+    double length = 0.0;
+    for (std::size_t k = 0; k + 1 < nodes.size(); ++k) {
+      const PathNode &a = nodes[k], &b = nodes[k + 1];
+      if (a.wrap_object >= 0 && a.wrap_object == b.wrap_object) {
+        length += b.wrap_length;
+        const Eigen::RowVectorXd& arc = data.arc_gradients[static_cast<std::size_t>(b.wrap)];
+        for (int l = 0; l < columns.count; ++l) dl[static_cast<std::size_t>(l)] += arc[l];
+        continue;
+      }
+      const Vec3 seg = b.ground - a.ground;
+      const double len = seg.norm();
+      length += len;
+      if (len < 1e-15) continue;
+      const Vec3 u = seg / len;
+      const Jacobian& jb = data.node_jacobians[static_cast<std::size_t>(b.slot)];
+      const Jacobian& ja = data.node_jacobians[static_cast<std::size_t>(a.slot)];
+      for (int l = 0; l < columns.count; ++l) {
+        dl[static_cast<std::size_t>(l)] += jb.col(l).dot(u);
+        dl[static_cast<std::size_t>(l)] -= ja.col(l).dot(u);
+      }
+    }
+    for (int l = 0; l < columns.count; ++l) dl_dq[columns.index[static_cast<std::size_t>(l)]] = dl[static_cast<std::size_t>(l)];
+    return length;
+  }
   // The length summed on the way, as path_nodes_length sums it (the same numbers in the same order), so that each
   // straight segment's norm is taken once.
   double length = 0.0;

@@ -249,7 +249,8 @@ struct Data {
   // Derivative mode of compute_path: d(ground position)/dq of every node (slot: path point i → i, the tangent
   // points of wrap w → points + 2w, +1), and d(surface length)/dq of each wrap. compute_path_with_jacobians
   // leaves them whole; path_length_derivative, which reads only the path's columns (PathColumns), writes only
-  // those, and the other columns keep what earlier paths left.
+  // those (a narrow path: column k of its PathColumns in column k, geometry_path.cpp's lanes), and the other
+  // columns keep what earlier paths left.
   std::vector<Eigen::Matrix<double, 3, Eigen::Dynamic>> node_jacobians;
   std::vector<Eigen::RowVectorXd> arc_gradients;
   // Per coordinate c: the velocity per unit q̇_c of a ground point g fixed on its joint's child side is
