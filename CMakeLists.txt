@@ -65,10 +65,11 @@ find_package(ZLIB REQUIRED)
 target_link_libraries(cuffwatch_core PUBLIC ZLIB::ZLIB)
 target_compile_definitions(cuffwatch_core PRIVATE CUFFWATCH_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
 # The ellipsoid wrap's fan (298 Newton solves per wrap) gains 10-15 % from -O3; the numbers are bit-identical
-# (no fast-math; no FMA without -march, so nothing to contract). -fno-math-errno lets its square roots be SIMD
-# instructions (errno is never read). No -march: the binary must run on any x86-64 (the fan's loops carry
-# target_clones for AVX2, chosen at load time).
-set_source_files_properties(src/model/wrap_ellipsoid.cpp PROPERTIES COMPILE_OPTIONS "-O3;-fno-math-errno")
+# (no fast-math). -fno-math-errno lets its square roots be SIMD instructions (errno is never read). No -march: the
+# binary must run on any x86-64; the fan's loops have versions for AVX-512 (x86-64-v4) and AVX2, chosen at load
+# time, and -ffp-contract=off keeps the AVX-512 version from fusing multiply-adds the others cannot: every version
+# gives the same bits (elsewhere in the file nothing could be fused: no FMA in the targets).
+set_source_files_properties(src/model/wrap_ellipsoid.cpp PROPERTIES COMPILE_OPTIONS "-O3;-fno-math-errno;-ffp-contract=off")
 # The wraps' dual numbers (Eigen's AutoDiff, 6 derivatives) are small inline functions that GCC's default growth
 # limits leave as calls in these large functions (a quarter of the moment-arm time); larger limits inline them.
 # Same operations, same numbers.

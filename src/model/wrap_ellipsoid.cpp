@@ -576,29 +576,46 @@ WrapVec3<WrapDualN<N>> fan_sum(const WrapVec3<WrapDualN<N>>& s, const WrapVec3<W
 // decreasing on (−min a², ∞), with no near-double root near the interior's medial surface, so the step size bounds
 // the error (below). t(τ) is smooth along the segment, so each Newton starts from a cubic extrapolation of the four
 // samples before it (error O(h⁴), h = 1/300) and nearly always needs one step. A sample's Newton depends on the
-// one before, so the 298 samples are cut into eight runs solved side by side, four per SIMD vector: independent
-// chains the processor overlaps instead of waiting on each division in turn. Where the runs begin is a choice:
-// the same roots, each converged to machine precision from its own start, so a different cut moves results by
-// rounding only (eight runs instead of four moved lengths by ≤ 2.1e-15 m, moment arms by ≤ 5e-14 m/rad over the
+// one before, so the 298 samples are cut into eight runs solved side by side in SIMD lanes: independent chains the
+// processor overlaps instead of waiting on each division in turn. Where the runs begin is a choice: the same
+// roots, each converged to machine precision from its own start, so a different cut moves results by rounding
+// only (eight runs instead of four moved lengths by ≤ 2.1e-15 m, moment arms by ≤ 5e-14 m/rad over the
 // glenohumeral sweep and by ≤ 1.4e-12 m/rad, 4e-13 of its value, over 18,000 random poses).
+// A root depends on its own run alone (a lane's Newton stops when its own step is small, whatever the lanes beside
+// it do), so the runs can share vectors any way: eight lanes in one AVX-512 vector, or two vectors of four
+// elsewhere, give the same bits.
 // The roots go to a table first; the unit vectors (and, for moment arms, their Jacobians) are then summed over
-// the table four samples at a time, without branches.
+// the table eight samples at a time, without branches.
 constexpr int kFanCount = kFanSamples - 2;   // samples k = 1 … 298 at τ = k/300, stored at index k − 1
-constexpr int kFanPadded = (kFanCount + 3) / 4 * 4;   // whole groups of four
+constexpr int kFanPadded = (kFanCount + 7) / 8 * 8;   // whole groups of eight
 constexpr std::array<double, kFanPadded> kFanTau = [] {
   std::array<double, kFanPadded> tau{};
   for (int i = 0; i < kFanPadded; ++i) tau[static_cast<std::size_t>(i)] = static_cast<double>(i + 1) / kFanSamples;
   return tau;
 }();
-// The fan's runs (solve_fan_roots): eight, as two vectors of four lanes; run r holds samples r·kFanRun + step.
-constexpr int kFanBanks = 2, kFanRuns = 4 * kFanBanks;
-constexpr int kFanRun = (kFanCount + kFanRuns - 1) / kFanRuns;
-// The runs' sample positions τ by step (the same divisions as kFanTau, done at compile time).
-constexpr std::array<std::array<double, kFanRuns>, kFanRun> kFanStepTau = [] {
-  std::array<std::array<double, kFanRuns>, kFanRun> tau{};
-  for (int step = 0; step < kFanRun; ++step)
+// The fan's eight runs (solve_fan_roots): the first kFanCount % 8 one sample longer than the rest, so that they all
+// end at the same step but the last. Run r holds the samples kFanRunStart[r] + step, step < kFanRunEnd[r] − start.
+constexpr int kFanRuns = 8;
+constexpr int kFanShortRun = kFanCount / kFanRuns, kFanLongRuns = kFanCount % kFanRuns;
+constexpr int kFanSteps = kFanShortRun + (kFanLongRuns > 0 ? 1 : 0);
+constexpr std::array<double, kFanRuns> kFanRunStart = [] {
+  std::array<double, kFanRuns> start{};
+  for (int r = 0; r < kFanRuns; ++r) start[static_cast<std::size_t>(r)] = r * kFanShortRun + (r < kFanLongRuns ? r : kFanLongRuns);
+  return start;
+}();
+constexpr std::array<double, kFanRuns> kFanRunEnd = [] {
+  std::array<double, kFanRuns> end{};
+  for (int r = 0; r < kFanRuns; ++r) end[static_cast<std::size_t>(r)] = kFanRunStart[static_cast<std::size_t>(r)] + kFanShortRun + (r < kFanLongRuns ? 1 : 0);
+  return end;
+}();
+// The runs' sample positions τ by step (the same divisions as kFanTau, done at compile time; past a run's end a
+// harmless position that is never read).
+constexpr std::array<std::array<double, kFanRuns>, kFanSteps> kFanStepTau = [] {
+  std::array<std::array<double, kFanRuns>, kFanSteps> tau{};
+  for (int step = 0; step < kFanSteps; ++step)
     for (int r = 0; r < kFanRuns; ++r)
-      tau[static_cast<std::size_t>(step)][static_cast<std::size_t>(r)] = static_cast<double>(r * kFanRun + step + 1) / kFanSamples;
+      tau[static_cast<std::size_t>(step)][static_cast<std::size_t>(r)] =
+          (kFanRunStart[static_cast<std::size_t>(r)] + step + 1) / kFanSamples;
   return tau;
 }();
 struct FanRoots {
@@ -609,12 +626,14 @@ struct FanRoots {
   std::array<short, kFanCount> special_sample;   // case, summed apart): usually none; those samples, in order
 };
 
-// Four samples at a time in GCC vector types (SSE2 pairs in the default clone, AVX2 registers where the processor
-// has them; the same operations either way). The helpers taking and returning them are always inlined, so no
+// Four or eight samples at a time in GCC vector types (D4: SSE2 pairs in the default version, AVX2 registers where
+// the processor has them; D8: AVX-512 registers). The helpers taking and returning them are always inlined, so no
 // call passes a vector and the ABI note GCC gives for them does not apply.
 #pragma GCC diagnostic ignored "-Wpsabi"
 using D4 = double __attribute__((vector_size(32)));
 using M4 = long __attribute__((vector_size(32)));   // lane masks of D4 comparisons (−1 true, 0 false)
+using D8 = double __attribute__((vector_size(64)));
+using M8 = long __attribute__((vector_size(64)));
 inline D4 splat(double x) { return D4{x, x, x, x}; }
 [[gnu::always_inline]] inline D4 load4(const double* p) {
   D4 v;
@@ -630,117 +649,173 @@ inline D4 splat(double x) { return D4{x, x, x, x}; }
   return r;
 }
 
-// Newton on G from t, on the lanes `newton` (the others step along and are not read), until every one of them has
-// taken a small step; `done`: the lanes whose last step was small (below).
-[[gnu::always_inline]] inline void fan_newton(const Vec3& sv, const double* a2, double pole, const D4* qn, const D4& lo, const M4& newton,
-                                            D4& t, M4& done) {
-  done = M4{0, 0, 0, 0};
-  // All lanes step until every lane's step is small (one more step at the root changes nothing).
+// The roots' lanes, W of them (V their values, M their masks). Written so that every mask is one comparison, or a
+// comparison with masks already made: GCC 12 turns the and/or of two 8-lane comparisons into scalar code lane by
+// lane, so two conditions are joined as one comparison of a max or min (the sign of a difference of doubles is that
+// of the difference, so max(a − b, c − d) ≤ 0 is exactly a ≤ b and c ≤ d).
+template <int W>
+struct FanLaneTypes;
+template <>
+struct FanLaneTypes<4> {
+  using V = D4;
+  using M = M4;
+};
+template <>
+struct FanLaneTypes<8> {
+  using V = D8;
+  using M = M8;
+};
+template <class V>
+[[gnu::always_inline]] inline V lanes_abs(const V& x) { return x < 0 ? -x : x; }
+template <class V>
+[[gnu::always_inline]] inline V lanes_max(const V& a, const V& b) { return a < b ? b : a; }   // std::max, lane by lane
+template <class V>
+[[gnu::always_inline]] inline V lanes_min(const V& a, const V& b) { return b < a ? b : a; }   // std::min, lane by lane
+template <class M>
+[[gnu::always_inline]] inline bool lanes_all(const M& m) {
+  long all = m[0];
+  for (int l = 1; l < static_cast<int>(sizeof(M) / sizeof(long)); ++l) all &= m[l];
+  return all != 0;
+}
+template <class M>
+[[gnu::always_inline]] inline bool lanes_any(const M& m) {
+  long any = m[0];
+  for (int l = 1; l < static_cast<int>(sizeof(M) / sizeof(long)); ++l) any |= m[l];
+  return any != 0;
+}
+template <class V>
+[[gnu::always_inline]] inline V lanes_load(const double* p) {
+  V v;
+  std::memcpy(&v, p, sizeof v);
+  return v;
+}
+
+// Newton on G from t, lane by lane, until each lane has taken a small step; a lane keeps its t from then on, so its
+// root does not depend on the lanes beside it. `slack` ≤ 0 marks a lane done: set it ≤ 0 beforehand for lanes that
+// are not to be solved (they step along on a harmless point and are not read); > 0 after the loop: not converged.
+template <class V>
+[[gnu::always_inline]] inline void fan_newton(const Vec3& sv, const double* a2, double pole, const V* qn, const V& lo, V& t, V& slack) {
+  using M = decltype(t < t);
   for (int it = 0; it < 60; ++it) {
-    const D4 s0 = t + a2[0], s1 = t + a2[1], s2 = t + a2[2];
+    const V s0 = t + a2[0], s1 = t + a2[1], s2 = t + a2[2];
     // G and G' times powers of P = s0·s1·s2, so that the step takes one division: with pᵢ = P/sᵢ and
     // Aᵢ = aᵢqᵢpᵢ (= gᵢ·P), G·P² = ΣAᵢ² − P² and (−G'/2)·P³ = ΣAᵢ²pᵢ.
-    const D4 p0 = s1 * s2, p1 = s0 * s2, p2 = s0 * s1, P = s0 * p0;
-    const D4 A0 = sv[0] * qn[0] * p0, A1 = sv[1] * qn[1] * p1, A2 = sv[2] * qn[2] * p2;
+    const V p0 = s1 * s2, p1 = s0 * s2, p2 = s0 * s1, P = s0 * p0;
+    const V A0 = sv[0] * qn[0] * p0, A1 = sv[1] * qn[1] * p1, A2 = sv[2] * qn[2] * p2;
     // (Summed in pairs: the two halves of G·P² are ready together, one addition sooner.)
-    const D4 GP2 = (A0 * A0 + A1 * A1) + (A2 * A2 - P * P);
-    const D4 HP3 = A0 * A0 * p0 + A1 * A1 * p1 + A2 * A2 * p2;
-    const D4 dt = -(GP2 * (0.5 * P)) / HP3;
+    const V GP2 = (A0 * A0 + A1 * A1) + (A2 * A2 - P * P);
+    const V HP3 = A0 * A0 * p0 + A1 * A1 * p1 + A2 * A2 * p2;
+    const V dt = -(GP2 * (0.5 * P)) / HP3;
     // An overshoot from the right is held at the midpoint between the bound and t (G is convex, so from
     // there on Newton climbs monotonically).
-    const D4 next = t - dt, mid = 0.5 * (t + lo);
+    const V next = t - dt, mid = 0.5 * (t + lo);
     // Quadratic convergence with |G''/2G'| ≤ 1.5/(t − pole): after a step below 1e-8·(t − pole) the error is
-    // below 1.5e-16·(t − pole), i.e. every t + aᵢ² to machine precision.
-    done = (abs4(dt) <= 1e-8 * (t - pole)) & (next >= mid);
-    t = max4(next, mid);
-    const M4 finished = done | ~newton;
-    if ((finished[0] & finished[1] & finished[2] & finished[3]) != 0) break;
+    // below 1.5e-16·(t − pole), i.e. every t + aᵢ² to machine precision. Done: that step, not held at the midpoint.
+    // (A NaN step stays NaN here and never counts as done.)
+    const V step_slack = lanes_max<V>(lanes_abs<V>(dt) - 1e-8 * (t - pole), mid - next);
+    const M was_done = slack <= 0;
+    t = was_done ? t : lanes_max<V>(next, mid);
+    slack = was_done ? slack : step_slack;
+    if (lanes_all<M>(slack <= 0)) break;
   }
 }
 
-// Four runs of the fan, one per lane: the last roots (newest first) and how many of them each lane has (up to 4);
+// W runs of the fan, one per lane: the last roots (newest first) and how many of them each lane has (up to 4);
 // `uniform`: that count where every lane has the same (what the short way of fan_step needs), else −1.
+template <int W>
 struct FanLanes {
-  D4 h0, h1, h2, h3, known;
+  typename FanLaneTypes<W>::V h0, h1, h2, h3, known;
   int uniform;
 };
 
-// One step of four runs (bank b: runs 4b … 4b + 3) into the table.
-[[gnu::always_inline]] inline void fan_step(FanLanes& L, int bank, int step, const Vec3& sv, const double* a2, double pole, const Vec3& r1,
+// The guess from a lane's `known` last roots: the polynomial through them, one step on (cubic at most), else lo.
+// (Only 4·h0 − older after h0: the critical path.)
+template <class V>
+[[gnu::always_inline]] inline V extrapolate(int known, const V& h0, const V& h1, const V& h2, const V& h3, const V& lo) {
+  switch (known) {
+    case 4: return 4 * h0 - (6 * h1 - 4 * h2 + h3);
+    case 3: return 3 * h0 - (3 * h1 - h2);
+    case 2: return 2 * h0 - h1;
+    case 1: return h0;
+    default: return lo;
+  }
+}
+
+// One step of W runs (bank b: runs W·b … W·b + W − 1) into the table.
+template <int W>
+[[gnu::always_inline]] inline void fan_step(FanLanes<W>& L, int bank, int step, const Vec3& sv, const double* a2, double pole, const Vec3& r1,
                                             const Vec3& d, FanRoots& roots) {
-  constexpr int kLanes = 4, run = kFanRun;
-  const int first_run = kLanes * bank;
-  D4 tau;
-  std::memcpy(&tau, &kFanStepTau[static_cast<std::size_t>(step)][static_cast<std::size_t>(first_run)], sizeof tau);
-  D4 q[3], aq[3];
-  for (int i = 0; i < 3; ++i) q[i] = r1[i] + tau * d[i], aq[i] = abs4(q[i]);
-  const M4 on_plane = (aq[0] <= kRoundoff) | (aq[1] <= kRoundoff) | (aq[2] <= kRoundoff);
+  using V = typename FanLaneTypes<W>::V;
+  using M = typename FanLaneTypes<W>::M;
+  const int first_run = W * bank;
+  const V tau = lanes_load<V>(&kFanStepTau[static_cast<std::size_t>(step)][static_cast<std::size_t>(first_run)]);
+  V q[3], aq[3];
+  for (int i = 0; i < 3; ++i) q[i] = r1[i] + tau * d[i], aq[i] = lanes_abs<V>(q[i]);
+  const V plane_distance = lanes_min<V>(lanes_min<V>(aq[0], aq[1]), aq[2]);   // on a coordinate plane: ≤ kRoundoff
+  const V inf = V{} + std::numeric_limits<double>::infinity();
   // At the root every term of G is at most 1, so t ≥ aᵢ|qᵢ| − aᵢ² for each i: a bound > −min a² (q is off the
   // coordinate planes) where G ≥ 0, from which Newton climbs monotonically to the root.
   // The short way, nearly every step: every lane with the same count of roots before it (the warm-up of all
   // runs is in step), in its run and off the coordinate planes, and every lane's Newton finishing. It computes
   // what the long way below computes there (the same guess, the same Newton), without its selects and lane by
   // lane writes: the fan's loop is bound by the instructions it issues as much as by each Newton's division.
-  M4 in_run, newton, done;
-  D4 t;
-  if (L.uniform >= 0 && (first_run + kLanes - 1) * run + step < kFanCount && !any4(on_plane)) [[likely]] {
-    const D4 lo = max4(max4(sv[0] * aq[0] - a2[0], sv[1] * aq[1] - a2[1]), sv[2] * aq[2] - a2[2]);
-    D4 guess;
-    switch (L.uniform) {
-      case 4: guess = 4 * L.h0 - (6 * L.h1 - 4 * L.h2 + L.h3); break;   // (only 4·h0 − older after h0: the critical path)
-      case 3: guess = 3 * L.h0 - 3 * L.h1 + L.h2; break;
-      case 2: guess = 2 * L.h0 - L.h1; break;
-      case 1: guess = L.h0; break;
-      default: guess = lo;
-    }
+  V t, slack;
+  M newton;
+  if (L.uniform >= 0 && step < kFanShortRun && !lanes_any<M>(plane_distance <= kRoundoff)) [[likely]] {
+    const V lo = lanes_max<V>(lanes_max<V>(sv[0] * aq[0] - a2[0], sv[1] * aq[1] - a2[1]), sv[2] * aq[2] - a2[2]);
+    const V guess = extrapolate<V>(L.uniform, L.h0, L.h1, L.h2, L.h3, lo);
     t = guess > lo ? guess : lo;   // (also when the guess is NaN)
-    in_run = newton = M4{-1, -1, -1, -1};
-    fan_newton(sv, a2, pole, q, lo, newton, t, done);
-    if ((done[0] & done[1] & done[2] & done[3]) != 0) [[likely]] {
+    slack = inf;
+    fan_newton<V>(sv, a2, pole, q, lo, t, slack);
+    if (lanes_all<M>(slack <= 0)) [[likely]] {
       L.h3 = L.h2, L.h2 = L.h1, L.h1 = L.h0, L.h0 = t;
       L.uniform = L.uniform < 4 ? L.uniform + 1 : 4;
-      for (int l = 0; l < kLanes; ++l) roots.t[static_cast<std::size_t>((first_run + l) * run + step)] = t[l];
+      for (int l = 0; l < W; ++l)
+        roots.t[static_cast<std::size_t>(kFanRunStart[static_cast<std::size_t>(first_run + l)]) + static_cast<std::size_t>(step)] = t[l];
       return;
     }
-    L.known = splat(static_cast<double>(L.uniform));   // (what every lane's count was)
+    L.known = V{} + static_cast<double>(L.uniform);   // (what every lane's count was)
+    newton = ~M{};   // (every lane)
   } else {
-    if (L.uniform >= 0) L.known = splat(static_cast<double>(L.uniform));
-    // The long way: the warm-up of each run, its last steps, samples on a coordinate plane.
-    const D4 index = D4{0.0, 1.0 * run, 2.0 * run, 3.0 * run} + static_cast<double>(first_run * run + step);   // (exact)
-    in_run = index < static_cast<double>(kFanCount);
-    newton = in_run & ~on_plane;
+    if (L.uniform >= 0) L.known = V{} + static_cast<double>(L.uniform);
+    // The long way: the warm-up of each run, its last step, samples on a coordinate plane.
+    const V index = lanes_load<V>(&kFanRunStart[static_cast<std::size_t>(first_run)]) + static_cast<double>(step);   // (exact)
+    const V end = lanes_load<V>(&kFanRunEnd[static_cast<std::size_t>(first_run)]);
+    // Solved by Newton: in its run (index < end) and off the coordinate planes (plane_distance > kRoundoff).
+    newton = lanes_max<V>(index - end, kRoundoff - plane_distance) < 0;
     // A lane past its run's end or on a coordinate plane steps along on a harmless point (half-way to the
     // surface along the axes) and is not read.
-    D4 qn[3];
-    for (int i = 0; i < 3; ++i) qn[i] = newton ? q[i] : splat(0.5 * sv[i]);
-    L.known = newton ? L.known : splat(0.0);
-    const D4 lo = max4(max4(sv[0] * abs4(qn[0]) - a2[0], sv[1] * abs4(qn[1]) - a2[1]), sv[2] * abs4(qn[2]) - a2[2]);
-    const D4 guess = L.known >= 4 ? 4 * L.h0 - 6 * L.h1 + 4 * L.h2 - L.h3
-                     : L.known == 3 ? 3 * L.h0 - 3 * L.h1 + L.h2
-                     : L.known == 2 ? 2 * L.h0 - L.h1
-                     : L.known == 1 ? L.h0
-                                    : lo;
+    V qn[3];
+    for (int i = 0; i < 3; ++i) qn[i] = newton ? q[i] : V{} + 0.5 * sv[i];
+    L.known = newton ? L.known : V{};
+    const V lo = lanes_max<V>(lanes_max<V>(sv[0] * lanes_abs<V>(qn[0]) - a2[0], sv[1] * lanes_abs<V>(qn[1]) - a2[1]), sv[2] * lanes_abs<V>(qn[2]) - a2[2]);
+    const V guess = L.known >= 4 ? extrapolate<V>(4, L.h0, L.h1, L.h2, L.h3, lo)
+                    : L.known == 3 ? extrapolate<V>(3, L.h0, L.h1, L.h2, L.h3, lo)
+                    : L.known == 2 ? extrapolate<V>(2, L.h0, L.h1, L.h2, L.h3, lo)
+                    : L.known == 1 ? extrapolate<V>(1, L.h0, L.h1, L.h2, L.h3, lo)
+                                   : lo;
     t = guess > lo ? guess : lo;   // (also when the guess is NaN)
-    fan_newton(sv, a2, pole, qn, lo, newton, t, done);
+    slack = newton ? inf : V{} - 1.0;
+    fan_newton<V>(sv, a2, pole, qn, lo, t, slack);
   }
   // The lanes' bookkeeping: history, counts, the table, and OpenSim's own (cold, Eberly) iteration where the warm
   // Newton did not end.
-  const M4 solved = newton & done;
+  const M solved = (newton ? slack : V{} + 1.0) <= 0;
   L.h3 = solved ? L.h2 : L.h3, L.h2 = solved ? L.h1 : L.h2, L.h1 = solved ? L.h0 : L.h1, L.h0 = solved ? t : L.h0;
-  const D4 more = L.known + 1.0;
-  L.known = solved ? (more < 4.0 ? more : splat(4.0)) : newton ? splat(0.0) : L.known;
-  const bool same = (L.known[0] == L.known[1]) & (L.known[0] == L.known[2]) & (L.known[0] == L.known[3]);
-  L.uniform = same ? static_cast<int>(L.known[0]) : -1;
-  for (int l = 0; l < kLanes; ++l) {
-    if (!in_run[l]) continue;
-    const int i = (first_run + l) * run + step;
+  const V more = L.known + 1.0;
+  L.known = solved ? (more < 4.0 ? more : V{} + 4.0) : newton ? V{} : L.known;
+  L.uniform = lanes_all<M>(L.known == L.known[0]) ? static_cast<int>(L.known[0]) : -1;
+  for (int l = 0; l < W; ++l) {
+    const std::size_t run = static_cast<std::size_t>(first_run + l);
+    const int i = static_cast<int>(kFanRunStart[run]) + step;
+    if (i >= static_cast<int>(kFanRunEnd[run])) continue;
     const std::size_t ii = static_cast<std::size_t>(i);
     if (!newton[l]) {
       roots.special_sample[static_cast<std::size_t>(roots.special++)] = static_cast<short>(i);
       roots.t[ii] = roots.solved[ii] = roots.counts[ii] = 0.0;
       continue;
     }
-    if (done[l]) {
+    if (solved[l]) {
       roots.t[ii] = t[l];
       continue;
     }
@@ -756,10 +831,13 @@ struct FanLanes {
   }
 }
 
-// The roots of the table: eight runs of the fan side by side, as two vectors of four lanes stepped in turn. Each
-// run's Newton waits for its last root (the guess), so one vector's steps form a chain of dependent divisions;
-// two vectors give the processor two chains to overlap.
-[[gnu::target_clones("avx2", "default")]] void solve_fan_roots(const Vec3& sv, const Vec3& r1, const Vec3& d, FanRoots& roots) {
+// The roots of the table: the eight runs side by side, as W-lane vectors (8 / W of them) stepped in turn. Each
+// run's Newton waits for its last root (the guess), so one run's steps form a chain of dependent divisions; the
+// processor overlaps the runs' chains.
+template <int W>
+[[gnu::always_inline]] inline void fan_roots(const Vec3& sv, const Vec3& r1, const Vec3& d, FanRoots& roots) {
+  using V = typename FanLaneTypes<W>::V;
+  constexpr int kBanks = kFanRuns / W;
   const double a2[3] = {sv[0] * sv[0], sv[1] * sv[1], sv[2] * sv[2]};
   const double pole = -std::min({a2[0], a2[1], a2[2]});
   // Every sample is taken as solved and counted, the padding as neither; the rare samples that are not are
@@ -772,52 +850,111 @@ struct FanLanes {
   roots.special = 0;
   // Lane state stays in registers: the lanes are built and updated with vector operations (writing one lane of a
   // vector and then reading it whole would stall on the store).
-  FanLanes a{splat(0.0), splat(0.0), splat(0.0), splat(0.0), splat(0.0), 0}, b = a;
-  for (int step = 0; step < kFanRun; ++step) {
-    fan_step(a, 0, step, sv, a2, pole, r1, d, roots);
-    fan_step(b, 1, step, sv, a2, pole, r1, d, roots);
-  }
+  FanLanes<W> lanes[kBanks];
+  for (auto& l : lanes) l = FanLanes<W>{V{}, V{}, V{}, V{}, V{}, 0};
+  for (int step = 0; step < kFanSteps; ++step)
+    for (int b = 0; b < kBanks; ++b) fan_step<W>(lanes[b], b, step, sv, a2, pole, r1, d, roots);
   std::sort(roots.special_sample.begin(), roots.special_sample.begin() + roots.special);   // (found run by run)
 }
+[[gnu::target("arch=x86-64-v4")]] void solve_fan_roots(const Vec3& sv, const Vec3& r1, const Vec3& d, FanRoots& roots) {
+  fan_roots<8>(sv, r1, d, roots);
+}
+[[gnu::target("avx2")]] void solve_fan_roots(const Vec3& sv, const Vec3& r1, const Vec3& d, FanRoots& roots) { fan_roots<4>(sv, r1, d, roots); }
+[[gnu::target("default")]] void solve_fan_roots(const Vec3& sv, const Vec3& r1, const Vec3& d, FanRoots& roots) { fan_roots<4>(sv, r1, d, roots); }
 
-// The sums over the table, four samples at a time. Where a sample does not count its weights are zero: `solved`
-// (1 or 0) zeroes its reciprocals (c at the origin), and 1/n is zeroed for padding, special cases and c at q.
+// The sums over the table, in groups of eight samples. Lane j of a running sum adds the samples 8g + j in turn,
+// and the lanes are added pairwise at the end. With AVX-512 a group is one register (V = D8); otherwise (V = D4)
+// the four-lane loop runs twice, over the groups' first and second halves, and the two halves' lanes are added in
+// the same pairs (GCC 12 would lower a 64-byte vector's comparisons for AVX2 lane by lane in scalar code). Each
+// lane does the same operations in the same order either way, and the file is built without floating-point
+// contraction (so the AVX-512 version has no fused multiply-adds the others lack): every version gives the same
+// bits. Where a sample does not count its weights are zero: `solved` (1 or 0) zeroes its reciprocals (c at the
+// origin), and 1/n is zeroed for padding, special cases and c at q.
 
-// One group of four samples: q, the reciprocals 1/(t + aᵢ²) (0 unless solved), u = c − q and 1/|u| (0 where
-// the sample does not count).
-struct FanGroup {
-  D4 q[3], inv[3], u[3], inv_n;
+// What the sums need of V beyond arithmetic (V = D8 or D4).
+template <class V>
+struct Lanes8;
+template <>
+struct Lanes8<D8> {
+  static D8 splat(double x) { return D8{x, x, x, x, x, x, x, x}; }
+  static D8 load(const double* p) {
+    D8 v;
+    std::memcpy(&v, p, sizeof v);
+    return v;
+  }
+  static D8 sqrt(const D8& x) {
+    D8 r;
+    for (int i = 0; i < 8; ++i) r[i] = __builtin_sqrt(x[i]);
+    return r;
+  }
+  // where x ≥ y: a, else b
+  static D8 select_at_least(const D8& x, const D8& y, const D8& a, const D8& b) { return x >= y ? a : b; }
 };
-[[gnu::always_inline]] inline FanGroup fan_group(const double* a2, const Vec3& r1, const Vec3& d, const FanRoots& roots, int k) {
-  FanGroup g;
-  const D4 tau = load4(&kFanTau[static_cast<std::size_t>(k)]), t = load4(&roots.t[static_cast<std::size_t>(k)]);
-  const D4 solved = load4(&roots.solved[static_cast<std::size_t>(k)]), counts = load4(&roots.counts[static_cast<std::size_t>(k)]);
-  const D4 s0 = t + a2[0], s1 = t + a2[1], s2 = t + a2[2];
-  const D4 r = solved / (s0 * s1 * s2);   // t is the root or 0: every s > 0
+template <>
+struct Lanes8<D4> {
+  static D4 splat(double x) { return ::cuffwatch::model::splat(x); }
+  static D4 load(const double* p) { return load4(p); }
+  static D4 sqrt(const D4& x) { return sqrt4(x); }
+  static D4 select_at_least(const D4& x, const D4& y, const D4& a, const D4& b) { return x >= y ? a : b; }
+};
+// The lanes' sum of a running sum: one D8, or the two D4 halves.
+inline double lanes_total(const D8& x) { return ((x[0] + x[1]) + (x[2] + x[3])) + ((x[4] + x[5]) + (x[6] + x[7])); }
+inline double lanes_total(const D4& lo, const D4& hi) { return ((lo[0] + lo[1]) + (lo[2] + lo[3])) + ((hi[0] + hi[1]) + (hi[2] + hi[3])); }
+
+// One group of eight samples: q, the reciprocals 1/(t + aᵢ²) (0 unless solved), u = c − q and 1/|u| (0 where
+// the sample does not count).
+template <class V>
+struct FanGroup {
+  V q[3], inv[3], u[3], inv_n;
+};
+template <class V>
+[[gnu::always_inline]] inline FanGroup<V> fan_group(const double* a2, const Vec3& r1, const Vec3& d, const FanRoots& roots, int k) {
+  using L = Lanes8<V>;
+  FanGroup<V> g;
+  const V tau = L::load(&kFanTau[static_cast<std::size_t>(k)]), t = L::load(&roots.t[static_cast<std::size_t>(k)]);
+  const V solved = L::load(&roots.solved[static_cast<std::size_t>(k)]), counts = L::load(&roots.counts[static_cast<std::size_t>(k)]);
+  const V s0 = t + a2[0], s1 = t + a2[1], s2 = t + a2[2];
+  const V r = solved / (s0 * s1 * s2);   // t is the root or 0: every s > 0
   g.inv[0] = s1 * s2 * r, g.inv[1] = s0 * s2 * r, g.inv[2] = s0 * s1 * r;
-  D4 nn = splat(0.0);
+  V nn = L::splat(0.0);
   for (int i = 0; i < 3; ++i) {
     g.q[i] = r1[i] + tau * d[i];
     g.u[i] = a2[i] * g.q[i] * g.inv[i] - g.q[i];
     nn += g.u[i] * g.u[i];
   }
-  const D4 n = sqrt4(nn), one = splat(1.0), zero = splat(0.0);
-  const auto big = n >= splat(std::numeric_limits<double>::epsilon());
-  g.inv_n = (big ? counts : zero) / (big ? n : one);
+  const V n = L::sqrt(nn), one = L::splat(1.0), zero = L::splat(0.0), eps = L::splat(std::numeric_limits<double>::epsilon());
+  g.inv_n = L::select_at_least(n, eps, counts, zero) / L::select_at_least(n, eps, n, one);
   return g;
 }
 
-// Σ unit(c − q) over the table's solved and unsolved samples (special cases are added by the caller).
-[[gnu::target_clones("avx2", "default")]] Vec3 fan_unit_sum(const Vec3& sv, const Vec3& r1, const Vec3& d, const FanRoots& roots) {
+// Σ unit(c − q) over the table's solved and unsolved samples (special cases are added by the caller): the
+// running sums of the samples 8g + offset + lane.
+template <class V>
+[[gnu::always_inline]] inline void add_units(const Vec3& sv, const Vec3& r1, const Vec3& d, const FanRoots& roots, int offset, V (&acc)[3]) {
+  using L = Lanes8<V>;
   const double a2[3] = {sv[0] * sv[0], sv[1] * sv[1], sv[2] * sv[2]};
-  D4 acc[3] = {splat(0.0), splat(0.0), splat(0.0)};
-  for (int k = 0; k < kFanPadded; k += 4) {
-    const FanGroup g = fan_group(a2, r1, d, roots, k);
+  for (int i = 0; i < 3; ++i) acc[i] = L::splat(0.0);
+  for (int k = offset; k < kFanPadded; k += 8) {
+    const FanGroup<V> g = fan_group<V>(a2, r1, d, roots, k);
     for (int i = 0; i < 3; ++i) acc[i] += g.u[i] * g.inv_n;
   }
-  Vec3 sum;
-  for (int i = 0; i < 3; ++i) sum[i] = (acc[i][0] + acc[i][1]) + (acc[i][2] + acc[i][3]);
-  return sum;
+}
+[[gnu::target("arch=x86-64-v4")]] Vec3 fan_unit_sum(const Vec3& sv, const Vec3& r1, const Vec3& d, const FanRoots& roots) {
+  D8 acc[3];
+  add_units<D8>(sv, r1, d, roots, 0, acc);
+  return Vec3(lanes_total(acc[0]), lanes_total(acc[1]), lanes_total(acc[2]));
+}
+[[gnu::always_inline]] inline Vec3 unit_sum_in_halves(const Vec3& sv, const Vec3& r1, const Vec3& d, const FanRoots& roots) {
+  D4 lo[3], hi[3];
+  add_units<D4>(sv, r1, d, roots, 0, lo);
+  add_units<D4>(sv, r1, d, roots, 4, hi);
+  return Vec3(lanes_total(lo[0], hi[0]), lanes_total(lo[1], hi[1]), lanes_total(lo[2], hi[2]));
+}
+[[gnu::target("avx2")]] Vec3 fan_unit_sum(const Vec3& sv, const Vec3& r1, const Vec3& d, const FanRoots& roots) {
+  return unit_sum_in_halves(sv, r1, d, roots);
+}
+[[gnu::target("default")]] Vec3 fan_unit_sum(const Vec3& sv, const Vec3& r1, const Vec3& d, const FanRoots& roots) {
+  return unit_sum_in_halves(sv, r1, d, roots);
 }
 
 // The same sum, with Σ ∂unit/∂q in `all` and Σ τ·∂unit/∂q in `toward_r2`. Per sample, with e = u/n (u = c − q),
@@ -832,50 +969,59 @@ struct FanGroup {
 // Each group is a chain of the divider's operations with products on either side: 1/P, then √(u·u), 1/n and
 // 1/(n·H) (they need it), then the Jacobian sums. Done group by group, the chain of one group filled the
 // processor's window and the divider and the multipliers took turns. Instead the groups go through three stages at
-// once, each stage kFanLead groups ahead of the next (one ahead was 12 % slower): stage A (the reciprocals, u, v,
-// α − 1 and H), stage B (1/n and 1/(n·H)), stage C (e, the sums of e, ∂e and τ·∂e), handed over in a ring of groups
-// on the stack. (The 15 running sums live in memory either way; each value written to the ring costs a store, so
-// stage B writes only its two reciprocals: e written back there was 5 % slower.) Every expression and the order of
-// every sum are those of the loop before — only the first terms of u·u and H are no longer added to a zero, which
-// changes nothing (a square or H's term is never −0) — so the results are the same bit for bit.
+// once, each stage kFanLead groups ahead of the next (one ahead was 10 % slower, three no faster): stage A (the
+// reciprocals, u, v, α − 1 and H), stage B (1/n and 1/(n·H)), stage C (e, the sums of e, ∂e and τ·∂e), handed
+// over in a ring of groups on the stack. (With AVX-512's 32 registers the 15 running sums stay in registers; in
+// the other versions they live in memory. Stage B writes back only its two reciprocals: e written there was slower.)
+template <class V>
 struct FanStages {
   static constexpr int kRing = 8;   // ≥ 2·kFanLead + 1, a power of two
   struct Group {
-    D4 u[3], diag[3], v[3];   // u = c − q, α − 1, v
-    D4 uu_inv_n;              // u·u; from stage B on 1/n (0 where the sample does not count)
-    D4 H_v_scale;             // H; from stage B on 1/(n·H) (0 where unsolved)
+    V u[3], diag[3], v[3];   // u = c − q, α − 1, v
+    V uu_inv_n;              // u·u; from stage B on 1/n (0 where the sample does not count)
+    V H_v_scale;             // H; from stage B on 1/(n·H) (0 where unsolved)
   };
   Group ring[kRing];
 };
 constexpr int kFanLead = 2;
-[[gnu::target_clones("avx2", "default")]] Vec3 fan_unit_sum_with_jacobians(const Vec3& sv, const Vec3& r1, const Vec3& d,
-                                                                          const FanRoots& roots, Mat3& all, Mat3& toward_r2) {
+// The running sums of e, ∂e and τ·∂e (the upper triangle) over the samples 8g + offset + lane.
+template <class V>
+struct FanJacobianSums {
+  V e[3], all[6], tau[6];
+};
+template <class V>
+[[gnu::always_inline]] inline void add_unit_jacobians(const Vec3& sv, const Vec3& r1, const Vec3& d, const FanRoots& roots, int offset,
+                                                      FanJacobianSums<V>& out) {
+  using L = Lanes8<V>;
+  using Stages = FanStages<V>;
   const double a2[3] = {sv[0] * sv[0], sv[1] * sv[1], sv[2] * sv[2]};
   constexpr int kUpper = 6;   // (0,0) (1,1) (2,2) (0,1) (0,2) (1,2)
   constexpr int kRow[kUpper] = {0, 1, 2, 0, 0, 1}, kCol[kUpper] = {0, 1, 2, 1, 2, 2};
-  constexpr int kGroups = kFanPadded / 4;
-  static_assert(FanStages::kRing >= 2 * kFanLead + 1 && kGroups > 2 * kFanLead);
-  FanStages stages;
-  D4 acc[3], acc_all[kUpper], acc_tau[kUpper];
-  for (int i = 0; i < 3; ++i) acc[i] = splat(0.0);
-  for (int m = 0; m < kUpper; ++m) acc_all[m] = acc_tau[m] = splat(0.0);
-  const auto group = [&](int g) __attribute__((always_inline)) -> FanStages::Group& { return stages.ring[g % FanStages::kRing]; };
+  constexpr int kGroups = kFanPadded / 8;
+  static_assert(Stages::kRing >= 2 * kFanLead + 1 && kGroups > 2 * kFanLead);
+  Stages stages;
+  V (&acc)[3] = out.e;
+  V (&acc_all)[kUpper] = out.all;
+  V (&acc_tau)[kUpper] = out.tau;
+  for (int i = 0; i < 3; ++i) acc[i] = L::splat(0.0);
+  for (int m = 0; m < kUpper; ++m) acc_all[m] = acc_tau[m] = L::splat(0.0);
+  const auto group = [&](int g) __attribute__((always_inline)) -> typename Stages::Group& { return stages.ring[g % Stages::kRing]; };
   const auto stage_a = [&](int g) __attribute__((always_inline)) {
-    const std::size_t k = static_cast<std::size_t>(4 * g);
-    FanStages::Group& p = group(g);
-    const D4 tau = load4(&kFanTau[k]), t = load4(&roots.t[k]), solved = load4(&roots.solved[k]);
-    const D4 s0 = t + a2[0], s1 = t + a2[1], s2 = t + a2[2];
-    const D4 r = solved / (s0 * s1 * s2);   // t is the root or 0: every s > 0
-    const D4 inv[3] = {s1 * s2 * r, s0 * s2 * r, s0 * s1 * r};
-    D4 uu, H;
+    const std::size_t k = static_cast<std::size_t>(8 * g + offset);
+    typename Stages::Group& p = group(g);
+    const V tau = L::load(&kFanTau[k]), t = L::load(&roots.t[k]), solved = L::load(&roots.solved[k]);
+    const V s0 = t + a2[0], s1 = t + a2[1], s2 = t + a2[2];
+    const V r = solved / (s0 * s1 * s2);   // t is the root or 0: every s > 0
+    const V inv[3] = {s1 * s2 * r, s0 * s2 * r, s0 * s1 * r};
+    V uu, H;
     for (int i = 0; i < 3; ++i) {
-      const D4 q = r1[i] + tau * d[i];
-      const D4 c = a2[i] * q * inv[i];
+      const V q = r1[i] + tau * d[i];
+      const V c = a2[i] * q * inv[i];
       p.u[i] = c - q;
-      p.diag[i] = a2[i] * inv[i] - 1;
+      p.diag[i] = a2[i] * inv[i] - 1.0;
       p.v[i] = c * inv[i];
-      const D4 gi = sv[i] * q * inv[i];
-      const D4 uu_i = p.u[i] * p.u[i], H_i = gi * gi * inv[i];
+      const V gi = sv[i] * q * inv[i];
+      const V uu_i = p.u[i] * p.u[i], H_i = gi * gi * inv[i];
       uu = i == 0 ? uu_i : uu + uu_i;
       H = i == 0 ? H_i : H + H_i;
     }
@@ -883,19 +1029,18 @@ constexpr int kFanLead = 2;
     p.H_v_scale = H;
   };
   const auto stage_b = [&](int g) __attribute__((always_inline)) {
-    const std::size_t k = static_cast<std::size_t>(4 * g);
-    FanStages::Group& p = group(g);
-    const D4 solved = load4(&roots.solved[k]), counts = load4(&roots.counts[k]);
-    const D4 n = sqrt4(p.uu_inv_n), one = splat(1.0), zero = splat(0.0);
-    const auto big = n >= splat(std::numeric_limits<double>::epsilon());
-    const D4 inv_n = (big ? counts : zero) / (big ? n : one);
+    const std::size_t k = static_cast<std::size_t>(8 * g + offset);
+    typename Stages::Group& p = group(g);
+    const V solved = L::load(&roots.solved[k]), counts = L::load(&roots.counts[k]);
+    const V n = L::sqrt(p.uu_inv_n), one = L::splat(1.0), zero = L::splat(0.0), eps = L::splat(std::numeric_limits<double>::epsilon());
+    const V inv_n = L::select_at_least(n, eps, counts, zero) / L::select_at_least(n, eps, n, one);
     p.uu_inv_n = inv_n;
-    p.H_v_scale = inv_n / (p.H_v_scale + (1 - solved));   // (unsolved: H = 0 and v = 0)
+    p.H_v_scale = inv_n / (p.H_v_scale + (1.0 - solved));   // (unsolved: H = 0 and v = 0)
   };
   const auto stage_c = [&](int g) __attribute__((always_inline)) {
-    const D4 tau = load4(&kFanTau[static_cast<std::size_t>(4 * g)]);
-    const FanStages::Group& p = group(g);
-    D4 e[3], en[3], vn[3];
+    const V tau = L::load(&kFanTau[static_cast<std::size_t>(8 * g + offset)]);
+    const typename Stages::Group& p = group(g);
+    V e[3], en[3], vn[3];
     for (int i = 0; i < 3; ++i) {
       e[i] = p.u[i] * p.uu_inv_n;
       en[i] = e[i] * p.uu_inv_n;
@@ -904,7 +1049,7 @@ constexpr int kFanLead = 2;
     }
     for (int m = 0; m < kUpper; ++m) {
       const int i = kRow[m], j = kCol[m];
-      D4 de = e[i] * en[j] - p.v[i] * vn[j];
+      V de = e[i] * en[j] - p.v[i] * vn[j];
       if (i == j) de += p.diag[i] * p.uu_inv_n;
       acc_all[m] += de;
       acc_tau[m] += tau * de;
@@ -924,15 +1069,38 @@ constexpr int kFanLead = 2;
     if (g + kFanLead < kGroups) stage_b(g + kFanLead);
     stage_c(g);
   }
-  Vec3 sum;
-  auto total = [](const D4& x) { return (x[0] + x[1]) + (x[2] + x[3]); };
-  for (int i = 0; i < 3; ++i) sum[i] = total(acc[i]);
-  for (int m = 0; m < kUpper; ++m) {
+}
+// The lanes' totals into the caller's sums (`total`: the lanes of one running sum, or of its two halves).
+template <class F>
+[[gnu::always_inline]] inline Vec3 jacobian_totals(F&& total, Mat3& all, Mat3& toward_r2) {
+  constexpr int kRow[6] = {0, 1, 2, 0, 0, 1}, kCol[6] = {0, 1, 2, 1, 2, 2};
+  for (int m = 0; m < 6; ++m) {
     const int i = kRow[m], j = kCol[m];
-    all(i, j) = all(j, i) = total(acc_all[m]);
-    toward_r2(i, j) = toward_r2(j, i) = total(acc_tau[m]);
+    all(i, j) = all(j, i) = total([](const auto& s) { return s.all; }, m);
+    toward_r2(i, j) = toward_r2(j, i) = total([](const auto& s) { return s.tau; }, m);
   }
-  return sum;
+  return Vec3(total([](const auto& s) { return s.e; }, 0), total([](const auto& s) { return s.e; }, 1), total([](const auto& s) { return s.e; }, 2));
+}
+[[gnu::target("arch=x86-64-v4")]] Vec3 fan_unit_sum_with_jacobians(const Vec3& sv, const Vec3& r1, const Vec3& d, const FanRoots& roots,
+                                                                 Mat3& all, Mat3& toward_r2) {
+  FanJacobianSums<D8> sums;
+  add_unit_jacobians<D8>(sv, r1, d, roots, 0, sums);
+  return jacobian_totals([&](auto field, int m) { return lanes_total(field(sums)[m]); }, all, toward_r2);
+}
+[[gnu::always_inline]] inline Vec3 unit_jacobians_in_halves(const Vec3& sv, const Vec3& r1, const Vec3& d, const FanRoots& roots, Mat3& all,
+                                                            Mat3& toward_r2) {
+  FanJacobianSums<D4> lo, hi;
+  add_unit_jacobians<D4>(sv, r1, d, roots, 0, lo);
+  add_unit_jacobians<D4>(sv, r1, d, roots, 4, hi);
+  return jacobian_totals([&](auto field, int m) { return lanes_total(field(lo)[m], field(hi)[m]); }, all, toward_r2);
+}
+[[gnu::target("avx2")]] Vec3 fan_unit_sum_with_jacobians(const Vec3& sv, const Vec3& r1, const Vec3& d, const FanRoots& roots, Mat3& all,
+                                                       Mat3& toward_r2) {
+  return unit_jacobians_in_halves(sv, r1, d, roots, all, toward_r2);
+}
+[[gnu::target("default")]] Vec3 fan_unit_sum_with_jacobians(const Vec3& sv, const Vec3& r1, const Vec3& d, const FanRoots& roots, Mat3& all,
+                                                          Mat3& toward_r2) {
+  return unit_jacobians_in_halves(sv, r1, d, roots, all, toward_r2);
 }
 
 Vec3 fan_sum(const Vec3& s, const Vec3& r1, const Vec3& d) {
