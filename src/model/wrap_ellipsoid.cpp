@@ -1292,6 +1292,40 @@ struct Polyline {
   }
 }
 
+// The reverse pass's sums over rays 1 … n − 1 (polyline_with_derivative), four rays at a time: each lane sums its own
+// rays and the lanes are added at the end, so the sums are the scalar loop's in another order (rounding only). Per
+// ray j: g = u_j − u_{j+1}, w = s_j/s², h = g − (g·ρ/w·ρ)·w, λh toward ρ (ρ = cos(jφ)·b1 + sin(jφ)·y). Lanes past
+// n − 1 read points, rays and units polyline_points wrote (finite or not) and are masked out.
+struct RayGradient {
+  Vec3 a0, b1, y;
+  double phi;
+};
+[[gnu::target_clones("avx2", "default")]] RayGradient ray_gradient(const Polyline& p, const Vec3& inv_s2, const Vec3& b1v, const Vec3& yv) {
+  D4 a0[3] = {}, b1[3] = {}, y[3] = {}, phi = splat(0.0);
+  const D4 zero = splat(0.0), last = splat(static_cast<double>(p.n - 1));
+  for (int j0 = 1; j0 < p.n; j0 += 4) {
+    const std::size_t j = static_cast<std::size_t>(j0);
+    const D4 jj = splat(static_cast<double>(j0)) + D4{0, 1, 2, 3};
+    const M4 valid = jj <= last;
+    D4 g[3], rho[3], w[3];
+    for (int i = 0; i < 3; ++i)
+      g[i] = load4(&p.u[i][j]) - load4(&p.u[i][j + 1]), rho[i] = load4(&p.rho[i][j]), w[i] = load4(&p.point[i][j]) * inv_s2[i];
+    const D4 kappa = ((g[0] * rho[0] + g[1] * rho[1]) + g[2] * rho[2]) / ((w[0] * rho[0] + w[1] * rho[1]) + w[2] * rho[2]);
+    const D4 lambda = load4(&p.lambda[j]), c = load4(&p.c[j]), sn = load4(&p.sn[j]);
+    D4 dphi = zero;
+    for (int i = 0; i < 3; ++i) {
+      const D4 h = valid ? g[i] - kappa * w[i] : zero, grho = valid ? lambda * h : zero;
+      a0[i] += h;
+      b1[i] += c * grho;
+      y[i] += sn * grho;
+      dphi += grho * (yv[i] * c - b1v[i] * sn);
+    }
+    phi += valid ? jj * dphi : zero;
+  }
+  auto sum = [](const D4& v) { return (v[0] + v[1]) + (v[2] + v[3]); };
+  return {Vec3(sum(a0[0]), sum(a0[1]), sum(a0[2])), Vec3(sum(b1[0]), sum(b1[1]), sum(b1[2])), Vec3(sum(y[0]), sum(y[1]), sum(y[2])), sum(phi)};
+}
+
 // The surface polyline with dual numbers, differentiated in reverse instead of carried forward through up to
 // 499 points: L = Σ|s_j − s_{j−1}| (s_0 = r1, s_n = r2) with s_j = a0 + λ_j·ρ_j, ρ_j = cos(jφ)·b1 + sin(jφ)·y and λ_j
 // the ray's root on the surface (|s_j/s|² = 1, so dλ = −(λ·w·dρ + w·da0)/(w·ρ), w = s_j/s²). With ∂L/∂s_j =
@@ -1311,20 +1345,10 @@ D polyline_with_derivative(const WrapVec3<D>& r1, const WrapVec3<D>& r2, const W
   double length = 0;
   for (int k = 1; k <= n; ++k) length += p.length[static_cast<std::size_t>(k)];
   // Point j's share of the gradient: ∂L/∂s_j = g = u_j − u_{j+1}.
-  Vec3 g_a0 = Vec3::Zero(), g_b1 = Vec3::Zero(), g_y = Vec3::Zero();
-  double g_phi = 0;
+  const RayGradient rg = ray_gradient(p, inv_s2, b1v, yv);
+  const Vec3 &g_a0 = rg.a0, &g_b1 = rg.b1, &g_y = rg.y;
+  const double g_phi = rg.phi;
   const auto column = [](const std::array<double, Polyline::kCapacity>* x, std::size_t j) { return Vec3(x[0][j], x[1][j], x[2][j]); };
-  for (int jj = 1; jj < n; ++jj) {
-    const std::size_t j = static_cast<std::size_t>(jj);
-    const Vec3 g = column(p.u, j) - column(p.u, j + 1), rho = column(p.rho, j), w = column(p.point, j).cwiseProduct(inv_s2);
-    const double kappa = g.dot(rho) / w.dot(rho);
-    const Vec3 h = g - kappa * w;
-    g_a0 += h;
-    const Vec3 grho = p.lambda[j] * h;
-    g_b1 += p.c[j] * grho;
-    g_y += p.sn[j] * grho;
-    g_phi += jj * grho.dot(yv * p.c[j] - b1v * p.sn[j]);
-  }
   points = n + 1;
   const Vec3 u_first = column(p.u, 1), u_last = column(p.u, static_cast<std::size_t>(n));
   const Vec3 sec = n > 1 ? column(p.point, 1) : r2v, pen = n > 1 ? column(p.point, static_cast<std::size_t>(n - 1)) : r1v;
