@@ -567,9 +567,12 @@ bool quick_tangent_point(Eigen::Vector4d& x_out, const Vec3& p, const Vec3& a2, 
 // the surface (a point whose Newton does not converge contributes from the origin, as in OpenSim).
 // Neighbouring samples are close, so each Newton starts from the previous samples' roots (solve_fan_roots); the
 // root on (−min a², ∞) is unique, so it is the one OpenSim's cold start finds (see ellipsoid_parameter).
-Vec3 fan_sum(const Vec3& s, const Vec3& r1, const Vec3& d);
+// `portable`: by the four-lane versions of its loops whatever the processor (the test that every version gives the
+// same bits compares them with the version the processor picks).
+Vec3 fan_sum(const Vec3& s, const Vec3& r1, const Vec3& d, bool portable = false);
 template <int N>
-WrapVec3<WrapDualN<N>> fan_sum(const WrapVec3<WrapDualN<N>>& s, const WrapVec3<WrapDualN<N>>& r1, const WrapVec3<WrapDualN<N>>& d);
+WrapVec3<WrapDualN<N>> fan_sum(const WrapVec3<WrapDualN<N>>& s, const WrapVec3<WrapDualN<N>>& r1, const WrapVec3<WrapDualN<N>>& d,
+                               bool portable = false);
 
 // The fan's closest points. Sample k's parameter t is the root of G(t) = Σ(aᵢqᵢ/(t+aᵢ²))² − 1 (q = r1 + τ_k·d),
 // found by Newton on G rather than on Eberly's polynomial F = −G·P²Q²R²: the same root, but G is convex and strictly
@@ -860,7 +863,10 @@ template <int W>
   fan_roots<8>(sv, r1, d, roots);
 }
 [[gnu::target("avx2")]] void solve_fan_roots(const Vec3& sv, const Vec3& r1, const Vec3& d, FanRoots& roots) { fan_roots<4>(sv, r1, d, roots); }
-[[gnu::target("default")]] void solve_fan_roots(const Vec3& sv, const Vec3& r1, const Vec3& d, FanRoots& roots) { fan_roots<4>(sv, r1, d, roots); }
+void portable_fan_roots(const Vec3& sv, const Vec3& r1, const Vec3& d, FanRoots& roots) { fan_roots<4>(sv, r1, d, roots); }
+[[gnu::target("default")]] void solve_fan_roots(const Vec3& sv, const Vec3& r1, const Vec3& d, FanRoots& roots) {
+  portable_fan_roots(sv, r1, d, roots);
+}
 
 // The sums over the table, in groups of eight samples. Lane j of a running sum adds the samples 8g + j in turn,
 // and the lanes are added pairwise at the end. With AVX-512 a group is one register (V = D8); otherwise (V = D4)
@@ -953,8 +959,11 @@ template <class V>
 [[gnu::target("avx2")]] Vec3 fan_unit_sum(const Vec3& sv, const Vec3& r1, const Vec3& d, const FanRoots& roots) {
   return unit_sum_in_halves(sv, r1, d, roots);
 }
-[[gnu::target("default")]] Vec3 fan_unit_sum(const Vec3& sv, const Vec3& r1, const Vec3& d, const FanRoots& roots) {
+Vec3 portable_fan_unit_sum(const Vec3& sv, const Vec3& r1, const Vec3& d, const FanRoots& roots) {
   return unit_sum_in_halves(sv, r1, d, roots);
+}
+[[gnu::target("default")]] Vec3 fan_unit_sum(const Vec3& sv, const Vec3& r1, const Vec3& d, const FanRoots& roots) {
+  return portable_fan_unit_sum(sv, r1, d, roots);
 }
 
 // The same sum, with Σ ∂unit/∂q in `all` and Σ τ·∂unit/∂q in `toward_r2`. Per sample, with e = u/n (u = c − q),
@@ -1098,15 +1107,19 @@ template <class F>
                                                        Mat3& toward_r2) {
   return unit_jacobians_in_halves(sv, r1, d, roots, all, toward_r2);
 }
-[[gnu::target("default")]] Vec3 fan_unit_sum_with_jacobians(const Vec3& sv, const Vec3& r1, const Vec3& d, const FanRoots& roots, Mat3& all,
-                                                          Mat3& toward_r2) {
+Vec3 portable_fan_unit_sum_with_jacobians(const Vec3& sv, const Vec3& r1, const Vec3& d, const FanRoots& roots, Mat3& all,
+                                          Mat3& toward_r2) {
   return unit_jacobians_in_halves(sv, r1, d, roots, all, toward_r2);
 }
+[[gnu::target("default")]] Vec3 fan_unit_sum_with_jacobians(const Vec3& sv, const Vec3& r1, const Vec3& d, const FanRoots& roots, Mat3& all,
+                                                          Mat3& toward_r2) {
+  return portable_fan_unit_sum_with_jacobians(sv, r1, d, roots, all, toward_r2);
+}
 
-Vec3 fan_sum(const Vec3& s, const Vec3& r1, const Vec3& d) {
+Vec3 fan_sum(const Vec3& s, const Vec3& r1, const Vec3& d, bool portable) {
   FanRoots roots;
-  solve_fan_roots(s, r1, d, roots);
-  Vec3 sum = fan_unit_sum(s, r1, d, roots);
+  portable ? portable_fan_roots(s, r1, d, roots) : solve_fan_roots(s, r1, d, roots);
+  Vec3 sum = portable ? portable_fan_unit_sum(s, r1, d, roots) : fan_unit_sum(s, r1, d, roots);
   for (int sp = 0; sp < roots.special; ++sp) {
       const Vec3 q = r1 + kFanTau[static_cast<std::size_t>(roots.special_sample[static_cast<std::size_t>(sp)])] * d;
       Vec3 c = Vec3::Zero();
@@ -1144,13 +1157,15 @@ Vec3 fan_sum(const Vec3& s, const Vec3& r1, const Vec3& d) {
 // closed form from the implicit function theorem, and the sums Σ(1−τ)J, ΣτJ chain to r1 and r1 + d. Same values,
 // same derivatives, a fraction of the work.
 template <int N>
-WrapVec3<WrapDualN<N>> fan_sum(const WrapVec3<WrapDualN<N>>& s, const WrapVec3<WrapDualN<N>>& r1, const WrapVec3<WrapDualN<N>>& d) {
+WrapVec3<WrapDualN<N>> fan_sum(const WrapVec3<WrapDualN<N>>& s, const WrapVec3<WrapDualN<N>>& r1, const WrapVec3<WrapDualN<N>>& d,
+                               bool portable) {
   const Vec3 sv(s[0].value(), s[1].value(), s[2].value()), r1v(r1[0].value(), r1[1].value(), r1[2].value()),
       dv(d[0].value(), d[1].value(), d[2].value());
   FanRoots roots;
-  solve_fan_roots(sv, r1v, dv, roots);
+  portable ? portable_fan_roots(sv, r1v, dv, roots) : solve_fan_roots(sv, r1v, dv, roots);
   Mat3 all, toward_r2;   // Σ ∂unit/∂q and Σ τ·∂unit/∂q
-  Vec3 sum = fan_unit_sum_with_jacobians(sv, r1v, dv, roots, all, toward_r2);
+  Vec3 sum = portable ? portable_fan_unit_sum_with_jacobians(sv, r1v, dv, roots, all, toward_r2)
+                      : fan_unit_sum_with_jacobians(sv, r1v, dv, roots, all, toward_r2);
   for (int sp = 0; sp < roots.special; ++sp) {
       const double tau = kFanTau[static_cast<std::size_t>(roots.special_sample[static_cast<std::size_t>(sp)])];
       special_fan_sample(sv, Vec3(r1v + tau * dv), tau, sum, all, toward_r2);   // let the duals do it
@@ -1559,11 +1574,11 @@ BasicWrapResult<S> wrap_ellipsoid(const WrapObject& o, const PathWrap& wrap, con
 }
 
 template <typename S>
-WrapVec3<S> ellipsoid_fan_sum(const WrapVec3<S>& semi_axes, const WrapVec3<S>& r1, const WrapVec3<S>& d) {
-  return fan_sum(semi_axes, r1, d);
+WrapVec3<S> ellipsoid_fan_sum(const WrapVec3<S>& semi_axes, const WrapVec3<S>& r1, const WrapVec3<S>& d, bool portable) {
+  return fan_sum(semi_axes, r1, d, portable);
 }
-template WrapVec3<double> ellipsoid_fan_sum(const WrapVec3<double>&, const WrapVec3<double>&, const WrapVec3<double>&);
-template WrapVec3<WrapDual> ellipsoid_fan_sum(const WrapVec3<WrapDual>&, const WrapVec3<WrapDual>&, const WrapVec3<WrapDual>&);
+template WrapVec3<double> ellipsoid_fan_sum(const WrapVec3<double>&, const WrapVec3<double>&, const WrapVec3<double>&, bool);
+template WrapVec3<WrapDual> ellipsoid_fan_sum(const WrapVec3<WrapDual>&, const WrapVec3<WrapDual>&, const WrapVec3<WrapDual>&, bool);
 
 template BasicWrapResult<double> wrap_ellipsoid(const WrapObject&, const PathWrap&, const WrapVec3<double>&, const WrapVec3<double>&);
 template BasicWrapResult<WrapDual> wrap_ellipsoid(const WrapObject&, const PathWrap&, const WrapVec3<WrapDual>&, const WrapVec3<WrapDual>&);

@@ -137,3 +137,33 @@ TEST(EllipsoidFan, JacobianEqualsCentralDifferencesOfTheDirectSum) {
     }
   }
 }
+
+// The fan's loops have an eight-lane version for processors with AVX-512 and a four-lane one for the others, picked
+// at load time; they must give the same numbers bit for bit (the same operations lane by lane, sums in the same
+// pairs, no fused multiply-adds), so that a clinic's results do not depend on its processor. On a processor with
+// AVX-512 this compares the two; elsewhere both calls take the four-lane version. Chords through ellipsoids of
+// every shape, also with samples exactly on a coordinate plane (the loops' long way), values and derivatives.
+TEST(EllipsoidFan, EveryVectorVersionGivesTheSameBits) {
+  std::mt19937_64 rng(23);
+  std::uniform_real_distribution<double> axis(0.5, 1.5), direction(-1, 1);
+  int compared = 0;
+  for (int trial = 0; trial < 300; ++trial) {
+    Vec3 s(axis(rng), axis(rng), axis(rng));
+    s *= 3 / s.sum();
+    Vec3 from(direction(rng), direction(rng), direction(rng)), to(direction(rng), direction(rng), direction(rng));
+    if (trial % 3 == 1) from[trial % 2] = 0, to[trial % 2] = 0;   // the chord in a coordinate plane
+    Vec3 r1, d;
+    chord(s, from, to, r1, d);
+    const Vec3 fast = ellipsoid_fan_sum<double>(s, r1, d), portable = ellipsoid_fan_sum<double>(s, r1, d, true);
+    for (int i = 0; i < 3; ++i) EXPECT_EQ(fast[i], portable[i]) << "trial " << trial;
+    WrapVec3<WrapDual> sd, r1d, dd;
+    for (int i = 0; i < 3; ++i) sd[i] = WrapDual(s[i]), r1d[i] = WrapDual(r1[i], 6, i), dd[i] = WrapDual(d[i], 6, 3 + i);
+    const WrapVec3<WrapDual> fast_d = ellipsoid_fan_sum<WrapDual>(sd, r1d, dd), portable_d = ellipsoid_fan_sum<WrapDual>(sd, r1d, dd, true);
+    for (int i = 0; i < 3; ++i) {
+      EXPECT_EQ(fast_d[i].value(), portable_d[i].value()) << "trial " << trial;
+      for (int j = 0; j < 6; ++j) EXPECT_EQ(fast_d[i].derivatives()[j], portable_d[i].derivatives()[j]) << "trial " << trial << " d/d" << j;
+    }
+    ++compared;
+  }
+  EXPECT_EQ(compared, 300);
+}

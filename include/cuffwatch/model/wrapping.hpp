@@ -58,9 +58,11 @@ BasicWrapResult<S> wrap_ellipsoid(const WrapObject& object, const PathWrap& wrap
 // vectors from q_k = r1 + (k/300)·d to their closest points on the ellipsoid of semi-axes s (a point whose Newton
 // does not converge contributes from the origin, as in OpenSim); with dual numbers also its derivative through r1
 // and d (s held constant). On its own so that tests can check it sample by sample: wrap_ellipsoid.cpp solves it in
-// vector lanes with shortcuts. Instantiated for double and WrapDual.
+// vector lanes with shortcuts. Instantiated for double and WrapDual. `portable`: by the four-lane versions of its
+// loops (AVX2 and older processors) whatever the processor, instead of the version it picks (eight lanes with
+// AVX-512): every version gives the same bits, which the tests check by comparing the two.
 template <typename S>
-WrapVec3<S> ellipsoid_fan_sum(const WrapVec3<S>& semi_axes, const WrapVec3<S>& r1, const WrapVec3<S>& d);
+WrapVec3<S> ellipsoid_fan_sum(const WrapVec3<S>& semi_axes, const WrapVec3<S>& r1, const WrapVec3<S>& d, bool portable = false);
 
 // Dispatch on the object's shape (a torus is refused: not used by any supported model).
 template <typename S>
