@@ -592,6 +592,30 @@ int compute_path_with_jacobians(const Model& model, Data& data, const GeometryPa
   return build_path_with_jacobians(model, data, path, q, columns_of(model, data, path, scratch), false);
 }
 
+namespace {
+// The path's length, summed as path_nodes_length sums it (the same numbers in the same order, so that each straight
+// segment's norm is taken once), and its dl/dq by the caller: add_arc(arc gradient) for a stretch over a surface,
+// add_segment(J_a, J_b, u) for a straight one from a to b (u its direction; none when it has no length).
+template <typename AddArc, typename AddSegment>
+double sum_path_derivative(const Data& data, const std::vector<PathNode>& nodes, AddArc&& add_arc, AddSegment&& add_segment) {
+  double length = 0.0;
+  for (std::size_t k = 0; k + 1 < nodes.size(); ++k) {
+    const PathNode &a = nodes[k], &b = nodes[k + 1];
+    if (a.wrap_object >= 0 && a.wrap_object == b.wrap_object) {   // over the surface
+      length += b.wrap_length;
+      add_arc(data.arc_gradients[static_cast<std::size_t>(b.wrap)]);
+      continue;
+    }
+    const Vec3 seg = b.ground - a.ground;
+    const double len = seg.norm();
+    length += len;
+    if (len < 1e-15) continue;
+    add_segment(data.node_jacobians[static_cast<std::size_t>(a.slot)], data.node_jacobians[static_cast<std::size_t>(b.slot)], Vec3(seg / len));
+  }
+  return length;
+}
+}  // namespace
+
 double path_length_derivative(const Model& model, Data& data, const GeometryPath& path, const Eigen::VectorXd& q,
                               Eigen::Ref<Eigen::VectorXd> dl_dq) {
   PathColumns scratch;
@@ -605,54 +629,27 @@ double path_length_derivative(const Model& model, Data& data, const GeometryPath
   dl_dq.setZero();
   if (lanes) {   // The same sums lane by lane (each column's in the same order), then into their columns.
     std::array<double, kNarrowDual> dl{};
-    double length = 0.0;
-    for (std::size_t k = 0; k + 1 < nodes.size(); ++k) {
-      const PathNode &a = nodes[k], &b = nodes[k + 1];
-      if (a.wrap_object >= 0 && a.wrap_object == b.wrap_object) {
-        length += b.wrap_length;
-        const Eigen::RowVectorXd& arc = data.arc_gradients[static_cast<std::size_t>(b.wrap)];
-        for (int l = 0; l < columns.count; ++l) dl[static_cast<std::size_t>(l)] += arc[l];
-        continue;
-      }
-      const Vec3 seg = b.ground - a.ground;
-      const double len = seg.norm();
-      length += len;
-      if (len < 1e-15) continue;
-      const Vec3 u = seg / len;
-      const Jacobian& jb = data.node_jacobians[static_cast<std::size_t>(b.slot)];
-      const Jacobian& ja = data.node_jacobians[static_cast<std::size_t>(a.slot)];
-      for (int l = 0; l < columns.count; ++l) {
-        dl[static_cast<std::size_t>(l)] += jb.col(l).dot(u);
-        dl[static_cast<std::size_t>(l)] -= ja.col(l).dot(u);
-      }
-    }
+    const double length = sum_path_derivative(
+        data, nodes, [&](const Eigen::RowVectorXd& arc) {
+          for (int l = 0; l < columns.count; ++l) dl[static_cast<std::size_t>(l)] += arc[l];
+        },
+        [&](const Jacobian& ja, const Jacobian& jb, const Vec3& u) {
+          for (int l = 0; l < columns.count; ++l) {
+            dl[static_cast<std::size_t>(l)] += jb.col(l).dot(u);
+            dl[static_cast<std::size_t>(l)] -= ja.col(l).dot(u);
+          }
+        });
     for (int l = 0; l < columns.count; ++l) dl_dq[columns.index[static_cast<std::size_t>(l)]] = dl[static_cast<std::size_t>(l)];
     return length;
   }
-  // The length summed on the way, as path_nodes_length sums it (the same numbers in the same order), so that each
-  // straight segment's norm is taken once.
-  double length = 0.0;
-  for (std::size_t k = 0; k + 1 < nodes.size(); ++k) {
-    const PathNode &a = nodes[k], &b = nodes[k + 1];
-    if (a.wrap_object >= 0 && a.wrap_object == b.wrap_object) {   // over the surface
-      length += b.wrap_length;
-      const Eigen::RowVectorXd& arc = data.arc_gradients[static_cast<std::size_t>(b.wrap)];
-      for_each_column(columns, nq, [&](Eigen::Index c) { dl_dq[c] += arc[c]; });
-      continue;
-    }
-    const Vec3 seg = b.ground - a.ground;
-    const double len = seg.norm();
-    length += len;
-    if (len < 1e-15) continue;
-    const Vec3 u = seg / len;
-    const Jacobian& jb = data.node_jacobians[static_cast<std::size_t>(b.slot)];
-    const Jacobian& ja = data.node_jacobians[static_cast<std::size_t>(a.slot)];
-    for_each_column(columns, nq, [&](Eigen::Index c) {
-      dl_dq[c] += jb.col(c).dot(u);
-      dl_dq[c] -= ja.col(c).dot(u);
-    });
-  }
-  return length;
+  return sum_path_derivative(
+      data, nodes, [&](const Eigen::RowVectorXd& arc) { for_each_column(columns, nq, [&](Eigen::Index c) { dl_dq[c] += arc[c]; }); },
+      [&](const Jacobian& ja, const Jacobian& jb, const Vec3& u) {
+        for_each_column(columns, nq, [&](Eigen::Index c) {
+          dl_dq[c] += jb.col(c).dot(u);
+          dl_dq[c] -= ja.col(c).dot(u);
+        });
+      });
 }
 
 template <typename S>
