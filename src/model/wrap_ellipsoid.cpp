@@ -643,9 +643,6 @@ inline D4 splat(double x) { return D4{x, x, x, x}; }
   std::memcpy(&v, p, sizeof v);
   return v;
 }
-[[gnu::always_inline]] inline D4 abs4(const D4& x) { return x < 0 ? -x : x; }
-[[gnu::always_inline]] inline bool any4(const M4& m) { return ((m[0] | m[1]) | (m[2] | m[3])) != 0; }
-[[gnu::always_inline]] inline D4 max4(const D4& a, const D4& b) { return a < b ? b : a; }   // std::max, lane by lane
 [[gnu::always_inline]] inline D4 sqrt4(const D4& x) {
   D4 r;
   for (int i = 0; i < 4; ++i) r[i] = __builtin_sqrt(x[i]);
