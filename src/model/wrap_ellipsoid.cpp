@@ -577,10 +577,11 @@ WrapVec3<WrapDualN<N>> fan_sum(const WrapVec3<WrapDualN<N>>& s, const WrapVec3<W
 // The fan's closest points. Sample k's parameter t is the root of G(t) = Σ(aᵢqᵢ/(t+aᵢ²))² − 1 (q = r1 + τ_k·d),
 // found by Newton on G rather than on Eberly's polynomial F = −G·P²Q²R²: the same root, but G is convex and strictly
 // decreasing on (−min a², ∞), with no near-double root near the interior's medial surface, so the step size bounds
-// the error (below). t(τ) is smooth along the segment, so each Newton starts from a cubic extrapolation of the four
-// samples before it (error O(h⁴), h = 1/300) and nearly always needs one step. A sample's Newton depends on the
-// one before, so the 298 samples are cut into eight runs solved side by side in SIMD lanes: independent chains the
-// processor overlaps instead of waiting on each division in turn. Where the runs begin is a choice: the same
+// the error (below). t(τ) is smooth along the segment, so each Newton starts from a quintic extrapolation of the six
+// roots before it (error O(h⁶), h = 1/300) and mostly needs one step. A sample's Newton depends on the roots
+// before it, so the 298 samples are cut into eight runs solved side by side in SIMD lanes, two samples of each run
+// at a time (fan_pair_step): independent chains the processor overlaps instead of waiting on each division in
+// turn. Where the runs begin, and which roots a guess is made from, are choices: the same
 // roots, each converged to machine precision from its own start, so a different cut moves results by rounding
 // only (eight runs instead of four moved lengths by ≤ 2.1e-15 m, moment arms by ≤ 5e-14 m/rad over the
 // glenohumeral sweep and by ≤ 1.4e-12 m/rad, 4e-13 of its value, over 18,000 random poses).
@@ -690,49 +691,63 @@ template <class V>
   return v;
 }
 
-// Newton on G from t, lane by lane, until each lane has taken a small step; a lane keeps its t from then on, so its
-// root does not depend on the lanes beside it. `slack` ≤ 0 marks a lane done: set it ≤ 0 beforehand for lanes that
-// are not to be solved (they step along on a harmless point and are not read); > 0 after the loop: not converged.
-template <class V>
-[[gnu::always_inline]] inline void fan_newton(const Vec3& sv, const double* a2, double pole, const V* qn, const V& lo, V& t, V& slack) {
-  using M = decltype(t < t);
+// Newton on G from t, lane by lane, for C vectors of lanes at once (a pair's two samples: independent chains the
+// processor overlaps), until each lane has taken a small step; a lane keeps its t from then on, so its root does
+// not depend on the lanes beside it, in its vector or the other. `slack` ≤ 0 marks a lane done: set it ≤ 0
+// beforehand for lanes that are not to be solved (they step along on a harmless point and are not read); > 0
+// after the loop: not converged.
+template <class V, int C>
+[[gnu::always_inline]] inline void fan_newton(const Vec3& sv, const double* a2, double pole, const V (&qn)[C][3], const V (&lo)[C], V (&t)[C],
+                                              V (&slack)[C]) {
+  using M = decltype(t[0] < t[0]);
   for (int it = 0; it < 60; ++it) {
-    const V s0 = t + a2[0], s1 = t + a2[1], s2 = t + a2[2];
-    // G and G' times powers of P = s0·s1·s2, so that the step takes one division: with pᵢ = P/sᵢ and
-    // Aᵢ = aᵢqᵢpᵢ (= gᵢ·P), G·P² = ΣAᵢ² − P² and (−G'/2)·P³ = ΣAᵢ²pᵢ.
-    const V p0 = s1 * s2, p1 = s0 * s2, p2 = s0 * s1, P = s0 * p0;
-    const V A0 = sv[0] * qn[0] * p0, A1 = sv[1] * qn[1] * p1, A2 = sv[2] * qn[2] * p2;
-    // (Summed in pairs: the two halves of G·P² are ready together, one addition sooner.)
-    const V GP2 = (A0 * A0 + A1 * A1) + (A2 * A2 - P * P);
-    const V HP3 = A0 * A0 * p0 + A1 * A1 * p1 + A2 * A2 * p2;
-    const V dt = -(GP2 * (0.5 * P)) / HP3;
-    // An overshoot from the right is held at the midpoint between the bound and t (G is convex, so from
-    // there on Newton climbs monotonically).
-    const V next = t - dt, mid = 0.5 * (t + lo);
-    // Quadratic convergence with |G''/2G'| ≤ 1.5/(t − pole): after a step below 1e-8·(t − pole) the error is
-    // below 1.5e-16·(t − pole), i.e. every t + aᵢ² to machine precision. Done: that step, not held at the midpoint.
-    // (A NaN step stays NaN here and never counts as done.)
-    const V step_slack = lanes_max<V>(lanes_abs<V>(dt) - 1e-8 * (t - pole), mid - next);
-    const M was_done = slack <= 0;
-    t = was_done ? t : lanes_max<V>(next, mid);
-    slack = was_done ? slack : step_slack;
-    if (lanes_all<M>(slack <= 0)) break;
+    for (int c = 0; c < C; ++c) {
+      const V s0 = t[c] + a2[0], s1 = t[c] + a2[1], s2 = t[c] + a2[2];
+      // G and G' times powers of P = s0·s1·s2, so that the step takes one division: with pᵢ = P/sᵢ and
+      // Aᵢ = aᵢqᵢpᵢ (= gᵢ·P), G·P² = ΣAᵢ² − P² and (−G'/2)·P³ = ΣAᵢ²pᵢ.
+      const V p0 = s1 * s2, p1 = s0 * s2, p2 = s0 * s1, P = s0 * p0;
+      const V A0 = sv[0] * qn[c][0] * p0, A1 = sv[1] * qn[c][1] * p1, A2 = sv[2] * qn[c][2] * p2;
+      // (Summed in pairs: the two halves of G·P² are ready together, one addition sooner.)
+      const V GP2 = (A0 * A0 + A1 * A1) + (A2 * A2 - P * P);
+      const V HP3 = A0 * A0 * p0 + A1 * A1 * p1 + A2 * A2 * p2;
+      const V dt = -(GP2 * (0.5 * P)) / HP3;
+      // An overshoot from the right is held at the midpoint between the bound and t (G is convex, so from
+      // there on Newton climbs monotonically).
+      const V next = t[c] - dt, mid = 0.5 * (t[c] + lo[c]);
+      // Quadratic convergence with |G''/2G'| ≤ 1.5/(t − pole): after a step below 1e-8·(t − pole) the error is
+      // below 1.5e-16·(t − pole), i.e. every t + aᵢ² to machine precision. Done: that step, not held at the
+      // midpoint. (A NaN step stays NaN here and never counts as done.)
+      const V step_slack = lanes_max<V>(lanes_abs<V>(dt) - 1e-8 * (t[c] - pole), mid - next);
+      const M was_done = slack[c] <= 0;
+      t[c] = was_done ? t[c] : lanes_max<V>(next, mid);
+      slack[c] = was_done ? slack[c] : step_slack;
+    }
+    V worst = slack[0];
+    for (int c = 1; c < C; ++c) worst = lanes_max<V>(worst, slack[c]);
+    if (lanes_all<M>(worst <= 0)) break;
   }
 }
 
 // W runs of the fan, one per lane: the last roots (newest first) and how many of them each lane has (up to 4);
-// `uniform`: that count where every lane has the same (what the short way of fan_step needs), else −1.
+// `uniform`: that count where every lane has the same (what the short way of fan_pair_step needs), else −1.
 template <int W>
 struct FanLanes {
-  typename FanLaneTypes<W>::V h0, h1, h2, h3, known;
+  typename FanLaneTypes<W>::V h0, h1, h2, h3, h4, h5, known;
   int uniform;
 };
 
-// The guess from a lane's `known` last roots: the polynomial through them, one step on (cubic at most), else lo.
-// (Only 4·h0 − older after h0: the critical path.)
+// The guesses for the two samples k, k + 1 of a pair, from a lane's `known` last roots before k (h0 = t(k − 1),
+// newest first): the polynomial through them (quintic at most) one step on, at k, and two steps on, at k + 1; else
+// lo. So k + 1 does not wait for k's root, and a pair's two Newtons run side by side: each run is two chains, with
+// no second warm-up. Quintic, not cubic: over random poses of both shoulder models the cubic's guess is off by
+// more than the 1e-8 one Newton step absorbs for 42 % of the samples one step on (56 % two steps on), the
+// quintic's for 6 % (11 %); the weights (up to 321 in sum) cost ~1e-13 of t in rounding, far below that.
+// (The newest roots last: the critical path.)
 template <class V>
-[[gnu::always_inline]] inline V extrapolate(int known, const V& h0, const V& h1, const V& h2, const V& h3, const V& lo) {
+[[gnu::always_inline]] inline V extrapolate_one(int known, const V& h0, const V& h1, const V& h2, const V& h3, const V& h4, const V& h5, const V& lo) {
   switch (known) {
+    case 6: return 6 * h0 - ((15 * h1 - 20 * h2) + (15 * h3 - 6 * h4 + h5));
+    case 5: return 5 * h0 - ((10 * h1 - 10 * h2) + (5 * h3 - h4));
     case 4: return 4 * h0 - (6 * h1 - 4 * h2 + h3);
     case 3: return 3 * h0 - (3 * h1 - h2);
     case 2: return 2 * h0 - h1;
@@ -740,71 +755,41 @@ template <class V>
     default: return lo;
   }
 }
+template <class V>
+[[gnu::always_inline]] inline V extrapolate_two(int known, const V& h0, const V& h1, const V& h2, const V& h3, const V& h4, const V& h5, const V& lo) {
+  switch (known) {
+    case 6: return 21 * h0 - ((70 * h1 - 105 * h2) + (84 * h3 - 35 * h4 + 6 * h5));
+    case 5: return 15 * h0 - ((40 * h1 - 45 * h2) + (24 * h3 - 5 * h4));
+    case 4: return 10 * h0 - (20 * h1 - 15 * h2 + 4 * h3);
+    case 3: return 6 * h0 - (8 * h1 - 3 * h2);
+    case 2: return 3 * h0 - 2 * h1;
+    case 1: return h0;
+    default: return lo;
+  }
+}
+// The guess of sample k + c of the pair from each lane's own count (the long way: counts differ between lanes).
+template <class V>
+[[gnu::always_inline]] inline V extrapolate_by_lane(int c, const V& known, const FanLanes<static_cast<int>(sizeof(V) / sizeof(double))>& L,
+                                                    const V& lo) {
+  const auto at = [&](int k) __attribute__((always_inline)) {
+    return c == 0 ? extrapolate_one<V>(k, L.h0, L.h1, L.h2, L.h3, L.h4, L.h5, lo) : extrapolate_two<V>(k, L.h0, L.h1, L.h2, L.h3, L.h4, L.h5, lo);
+  };
+  return known >= 6 ? at(6) : known == 5 ? at(5) : known == 4 ? at(4) : known == 3 ? at(3) : known == 2 ? at(2) : known == 1 ? at(1) : lo;
+}
 
-// One step of W runs (bank b: runs W·b … W·b + W − 1) into the table.
+// The bookkeeping of one of a pair's samples (step `step`, lanes' roots t where `newton` and converged): history,
+// count, the table, and OpenSim's own (cold, Eberly) iteration where the warm Newton did not end. A lane's count
+// restarts from nothing after a sample it did not solve.
 template <int W>
-[[gnu::always_inline]] inline void fan_step(FanLanes<W>& L, int bank, int step, const Vec3& sv, const double* a2, double pole, const Vec3& r1,
-                                            const Vec3& d, FanRoots& roots) {
+[[gnu::always_inline]] inline void record_fan_sample(FanLanes<W>& L, int first_run, int step, const typename FanLaneTypes<W>::V& t,
+                                                     const typename FanLaneTypes<W>::V& slack, const typename FanLaneTypes<W>::M& newton,
+                                                     const typename FanLaneTypes<W>::V (&q)[3], const Vec3& sv, FanRoots& roots) {
   using V = typename FanLaneTypes<W>::V;
   using M = typename FanLaneTypes<W>::M;
-  const int first_run = W * bank;
-  const V tau = lanes_load<V>(&kFanStepTau[static_cast<std::size_t>(step)][static_cast<std::size_t>(first_run)]);
-  V q[3], aq[3];
-  for (int i = 0; i < 3; ++i) q[i] = r1[i] + tau * d[i], aq[i] = lanes_abs<V>(q[i]);
-  const V plane_distance = lanes_min<V>(lanes_min<V>(aq[0], aq[1]), aq[2]);   // on a coordinate plane: ≤ kRoundoff
-  const V inf = V{} + std::numeric_limits<double>::infinity();
-  // At the root every term of G is at most 1, so t ≥ aᵢ|qᵢ| − aᵢ² for each i: a bound > −min a² (q is off the
-  // coordinate planes) where G ≥ 0, from which Newton climbs monotonically to the root.
-  // The short way, nearly every step: every lane with the same count of roots before it (the warm-up of all
-  // runs is in step), in its run and off the coordinate planes, and every lane's Newton finishing. It computes
-  // what the long way below computes there (the same guess, the same Newton), without its selects and lane by
-  // lane writes: the fan's loop is bound by the instructions it issues as much as by each Newton's division.
-  V t, slack;
-  M newton;
-  if (L.uniform >= 0 && step < kFanShortRun && !lanes_any<M>(plane_distance <= kRoundoff)) [[likely]] {
-    const V lo = lanes_max<V>(lanes_max<V>(sv[0] * aq[0] - a2[0], sv[1] * aq[1] - a2[1]), sv[2] * aq[2] - a2[2]);
-    const V guess = extrapolate<V>(L.uniform, L.h0, L.h1, L.h2, L.h3, lo);
-    t = guess > lo ? guess : lo;   // (also when the guess is NaN)
-    slack = inf;
-    fan_newton<V>(sv, a2, pole, q, lo, t, slack);
-    if (lanes_all<M>(slack <= 0)) [[likely]] {
-      L.h3 = L.h2, L.h2 = L.h1, L.h1 = L.h0, L.h0 = t;
-      L.uniform = L.uniform < 4 ? L.uniform + 1 : 4;
-      for (int l = 0; l < W; ++l)
-        roots.t[static_cast<std::size_t>(kFanRunStart[static_cast<std::size_t>(first_run + l)]) + static_cast<std::size_t>(step)] = t[l];
-      return;
-    }
-    L.known = V{} + static_cast<double>(L.uniform);   // (what every lane's count was)
-    newton = ~M{};   // (every lane)
-  } else {
-    if (L.uniform >= 0) L.known = V{} + static_cast<double>(L.uniform);
-    // The long way: the warm-up of each run, its last step, samples on a coordinate plane.
-    const V index = lanes_load<V>(&kFanRunStart[static_cast<std::size_t>(first_run)]) + static_cast<double>(step);   // (exact)
-    const V end = lanes_load<V>(&kFanRunEnd[static_cast<std::size_t>(first_run)]);
-    // Solved by Newton: in its run (index < end) and off the coordinate planes (plane_distance > kRoundoff).
-    newton = lanes_max<V>(index - end, kRoundoff - plane_distance) < 0;
-    // A lane past its run's end or on a coordinate plane steps along on a harmless point (half-way to the
-    // surface along the axes) and is not read.
-    V qn[3];
-    for (int i = 0; i < 3; ++i) qn[i] = newton ? q[i] : V{} + 0.5 * sv[i];
-    L.known = newton ? L.known : V{};
-    const V lo = lanes_max<V>(lanes_max<V>(sv[0] * lanes_abs<V>(qn[0]) - a2[0], sv[1] * lanes_abs<V>(qn[1]) - a2[1]), sv[2] * lanes_abs<V>(qn[2]) - a2[2]);
-    const V guess = L.known >= 4 ? extrapolate<V>(4, L.h0, L.h1, L.h2, L.h3, lo)
-                    : L.known == 3 ? extrapolate<V>(3, L.h0, L.h1, L.h2, L.h3, lo)
-                    : L.known == 2 ? extrapolate<V>(2, L.h0, L.h1, L.h2, L.h3, lo)
-                    : L.known == 1 ? extrapolate<V>(1, L.h0, L.h1, L.h2, L.h3, lo)
-                                   : lo;
-    t = guess > lo ? guess : lo;   // (also when the guess is NaN)
-    slack = newton ? inf : V{} - 1.0;
-    fan_newton<V>(sv, a2, pole, qn, lo, t, slack);
-  }
-  // The lanes' bookkeeping: history, counts, the table, and OpenSim's own (cold, Eberly) iteration where the warm
-  // Newton did not end.
   const M solved = (newton ? slack : V{} + 1.0) <= 0;
-  L.h3 = solved ? L.h2 : L.h3, L.h2 = solved ? L.h1 : L.h2, L.h1 = solved ? L.h0 : L.h1, L.h0 = solved ? t : L.h0;
+  L.h5 = solved ? L.h4 : L.h5, L.h4 = solved ? L.h3 : L.h4, L.h3 = solved ? L.h2 : L.h3, L.h2 = solved ? L.h1 : L.h2, L.h1 = solved ? L.h0 : L.h1, L.h0 = solved ? t : L.h0;
   const V more = L.known + 1.0;
-  L.known = solved ? (more < 4.0 ? more : V{} + 4.0) : newton ? V{} : L.known;
-  L.uniform = lanes_all<M>(L.known == L.known[0]) ? static_cast<int>(L.known[0]) : -1;
+  L.known = solved ? (more < 6.0 ? more : V{} + 6.0) : V{};
   for (int l = 0; l < W; ++l) {
     const std::size_t run = static_cast<std::size_t>(first_run + l);
     const int i = static_cast<int>(kFanRunStart[run]) + step;
@@ -831,9 +816,79 @@ template <int W>
   }
 }
 
-// The roots of the table: the eight runs side by side, as W-lane vectors (8 / W of them) stepped in turn. Each
-// run's Newton waits for its last root (the guess), so one run's steps form a chain of dependent divisions; the
-// processor overlaps the runs' chains.
+// One pair of steps (samples 2·pair and 2·pair + 1 of each run) of W runs (bank b: runs W·b … W·b + W − 1) into
+// the table.
+template <int W>
+[[gnu::always_inline]] inline void fan_pair_step(FanLanes<W>& L, int bank, int pair, const Vec3& sv, const double* a2, double pole,
+                                                 const Vec3& r1, const Vec3& d, FanRoots& roots) {
+  using V = typename FanLaneTypes<W>::V;
+  using M = typename FanLaneTypes<W>::M;
+  const int first_run = W * bank, first_step = 2 * pair;
+  V q[2][3], aq[2][3], plane_distance[2];
+  for (int c = 0; c < 2; ++c) {
+    const V tau = lanes_load<V>(&kFanStepTau[static_cast<std::size_t>(first_step + c)][static_cast<std::size_t>(first_run)]);
+    for (int i = 0; i < 3; ++i) q[c][i] = r1[i] + tau * d[i], aq[c][i] = lanes_abs<V>(q[c][i]);
+    plane_distance[c] = lanes_min<V>(lanes_min<V>(aq[c][0], aq[c][1]), aq[c][2]);   // on a coordinate plane: ≤ kRoundoff
+  }
+  const V inf = V{} + std::numeric_limits<double>::infinity();
+  // At the root every term of G is at most 1, so t ≥ aᵢ|qᵢ| − aᵢ² for each i: a bound > −min a² (q is off the
+  // coordinate planes) where G ≥ 0, from which Newton climbs monotonically to the root.
+  // The short way, nearly every pair: every lane with the same count of roots before it (the warm-up of all
+  // runs is in step), both samples in its run and off the coordinate planes, and every lane's Newton finishing.
+  // It computes what the long way below computes there (the same guesses, the same Newton), without its selects
+  // and lane by lane writes: the fan's loop is bound by the instructions it issues as much as by its divisions.
+  V lo[2], t[2], slack[2];
+  M newton[2];
+  if (L.uniform >= 0 && first_step + 1 < kFanShortRun && !lanes_any<M>(lanes_min<V>(plane_distance[0], plane_distance[1]) <= kRoundoff))
+      [[likely]] {
+    for (int c = 0; c < 2; ++c)
+      lo[c] = lanes_max<V>(lanes_max<V>(sv[0] * aq[c][0] - a2[0], sv[1] * aq[c][1] - a2[1]), sv[2] * aq[c][2] - a2[2]);
+    const V guess[2] = {extrapolate_one<V>(L.uniform, L.h0, L.h1, L.h2, L.h3, L.h4, L.h5, lo[0]),
+                        extrapolate_two<V>(L.uniform, L.h0, L.h1, L.h2, L.h3, L.h4, L.h5, lo[1])};
+    for (int c = 0; c < 2; ++c) {
+      t[c] = guess[c] > lo[c] ? guess[c] : lo[c];   // (also when the guess is NaN)
+      slack[c] = inf;
+    }
+    fan_newton<V, 2>(sv, a2, pole, q, lo, t, slack);
+    if (lanes_all<M>(lanes_max<V>(slack[0], slack[1]) <= 0)) [[likely]] {
+      L.h5 = L.h3, L.h4 = L.h2, L.h3 = L.h1, L.h2 = L.h0, L.h1 = t[0], L.h0 = t[1];
+      L.uniform = L.uniform < 4 ? L.uniform + 2 : 6;
+      for (int c = 0; c < 2; ++c)
+        for (int l = 0; l < W; ++l)
+          roots.t[static_cast<std::size_t>(kFanRunStart[static_cast<std::size_t>(first_run + l)]) + static_cast<std::size_t>(first_step + c)] =
+              t[c][l];
+      return;
+    }
+    L.known = V{} + static_cast<double>(L.uniform);   // (what every lane's count was)
+    newton[0] = newton[1] = ~M{};   // (every lane)
+  } else {
+    if (L.uniform >= 0) L.known = V{} + static_cast<double>(L.uniform);
+    // The long way: the warm-up of each run, its last pair, samples on a coordinate plane.
+    const V end = lanes_load<V>(&kFanRunEnd[static_cast<std::size_t>(first_run)]);
+    V qn[2][3];
+    for (int c = 0; c < 2; ++c) {
+      const V index = lanes_load<V>(&kFanRunStart[static_cast<std::size_t>(first_run)]) + static_cast<double>(first_step + c);   // (exact)
+      // Solved by Newton: in its run (index < end) and off the coordinate planes (plane_distance > kRoundoff).
+      newton[c] = lanes_max<V>(index - end, kRoundoff - plane_distance[c]) < 0;
+      // A lane past its run's end or on a coordinate plane steps along on a harmless point (half-way to the
+      // surface along the axes) and is not read.
+      for (int i = 0; i < 3; ++i) qn[c][i] = newton[c] ? q[c][i] : V{} + 0.5 * sv[i];
+      lo[c] = lanes_max<V>(lanes_max<V>(sv[0] * lanes_abs<V>(qn[c][0]) - a2[0], sv[1] * lanes_abs<V>(qn[c][1]) - a2[1]),
+                           sv[2] * lanes_abs<V>(qn[c][2]) - a2[2]);
+      const V guess = extrapolate_by_lane<V>(c, newton[c] ? L.known : V{}, L, lo[c]);
+      t[c] = guess > lo[c] ? guess : lo[c];   // (also when the guess is NaN)
+      slack[c] = newton[c] ? inf : V{} - 1.0;
+    }
+    fan_newton<V, 2>(sv, a2, pole, qn, lo, t, slack);
+  }
+  for (int c = 0; c < 2; ++c) record_fan_sample<W>(L, first_run, first_step + c, t[c], slack[c], newton[c], q[c], sv, roots);
+  L.uniform = lanes_all<M>(L.known == L.known[0]) ? static_cast<int>(L.known[0]) : -1;
+}
+
+// The roots of the table: the eight runs side by side, as W-lane vectors (8 / W of them) stepped in turn, two
+// samples of each run at a time. Each run's Newtons wait for its last pair's roots (the guesses), so one run's
+// pairs form a chain of dependent divisions; the processor overlaps the runs' and the pairs' chains.
+static_assert(kFanSteps % 2 == 0, "whole pairs of steps");
 template <int W>
 [[gnu::always_inline]] inline void fan_roots(const Vec3& sv, const Vec3& r1, const Vec3& d, FanRoots& roots) {
   using V = typename FanLaneTypes<W>::V;
@@ -841,7 +896,7 @@ template <int W>
   const double a2[3] = {sv[0] * sv[0], sv[1] * sv[1], sv[2] * sv[2]};
   const double pole = -std::min({a2[0], a2[1], a2[2]});
   // Every sample is taken as solved and counted, the padding as neither; the rare samples that are not are
-  // rewritten by fan_step (filling the weights whole is cheaper than writing them lane by lane).
+  // rewritten by record_fan_sample (filling the weights whole is cheaper than writing them lane by lane).
   for (int i = 0; i < kFanPadded; ++i) {
     const std::size_t ii = static_cast<std::size_t>(i);
     roots.solved[ii] = roots.counts[ii] = i < kFanCount ? 1.0 : 0.0;
@@ -851,9 +906,9 @@ template <int W>
   // Lane state stays in registers: the lanes are built and updated with vector operations (writing one lane of a
   // vector and then reading it whole would stall on the store).
   FanLanes<W> lanes[kBanks];
-  for (auto& l : lanes) l = FanLanes<W>{V{}, V{}, V{}, V{}, V{}, 0};
-  for (int step = 0; step < kFanSteps; ++step)
-    for (int b = 0; b < kBanks; ++b) fan_step<W>(lanes[b], b, step, sv, a2, pole, r1, d, roots);
+  for (auto& l : lanes) l = FanLanes<W>{V{}, V{}, V{}, V{}, V{}, V{}, V{}, 0};
+  for (int pair = 0; pair < kFanSteps / 2; ++pair)
+    for (int b = 0; b < kBanks; ++b) fan_pair_step<W>(lanes[b], b, pair, sv, a2, pole, r1, d, roots);
   std::sort(roots.special_sample.begin(), roots.special_sample.begin() + roots.special);   // (found run by run)
 }
 [[gnu::target("arch=x86-64-v4")]] void solve_fan_roots(const Vec3& sv, const Vec3& r1, const Vec3& d, FanRoots& roots) {
