@@ -39,6 +39,35 @@ find_package(Ceres 2.0 REQUIRED)
 
 add_compile_options(-Wall -Wextra -Wpedantic -Wshadow -Wno-unused-parameter)
 
+# The instruction set. x86-64-v3 (AVX2, FMA, BMI2: Intel since 2013, AMD since 2015) lets Eigen's fixed-size and
+# dual-number arithmetic take 4-wide packets and fused multiply-adds everywhere: the musculoskeletal core's lengths
+# and moment arms are 5-6 % faster than a build for any x86-64 (docs/performance.md). `auto` (the default) picks it
+# where the build machine has it, else any x86-64; name the level to build for another machine (a package or image
+# for older processors: x86-64). A v3 build started on a processor without it stops with a message saying so
+# (src/common/instruction_set_guard.cpp). Results of the two differ by rounding only (FMA rounds once).
+set(CUFFWATCH_X86_LEVEL "auto" CACHE STRING "x86-64 level to build for: auto (the build machine's: x86-64-v3 or x86-64), x86-64, x86-64-v3")
+set_property(CACHE CUFFWATCH_X86_LEVEL PROPERTY STRINGS auto x86-64 x86-64-v3)
+set(CW_X86_LEVEL "")
+if(CMAKE_SYSTEM_PROCESSOR MATCHES "^(x86_64|AMD64|amd64)$")
+  if(CUFFWATCH_X86_LEVEL STREQUAL "auto")
+    try_run(CW_X86_PROBE_RUN CW_X86_PROBE_COMPILE "${CMAKE_BINARY_DIR}/x86_level_probe" "${CMAKE_SOURCE_DIR}/cmake/x86_level_probe.cpp")
+    if(CW_X86_PROBE_COMPILE AND CW_X86_PROBE_RUN EQUAL 0)
+      set(CW_X86_LEVEL x86-64-v3)
+    else()
+      set(CW_X86_LEVEL x86-64)
+    endif()
+  elseif(CUFFWATCH_X86_LEVEL MATCHES "^x86-64(-v3)?$")
+    set(CW_X86_LEVEL "${CUFFWATCH_X86_LEVEL}")
+  else()
+    message(FATAL_ERROR "CUFFWATCH_X86_LEVEL: '${CUFFWATCH_X86_LEVEL}' is not one of auto, x86-64, x86-64-v3")
+  endif()
+  message(STATUS "cuffwatch: building for ${CW_X86_LEVEL} (CUFFWATCH_X86_LEVEL=${CUFFWATCH_X86_LEVEL})")
+  if(CW_X86_LEVEL STREQUAL "x86-64-v3")
+    add_compile_options(-march=x86-64-v3)
+    add_compile_definitions(CUFFWATCH_REQUIRE_X86_64_V3)
+  endif()
+endif()
+
 # The embedded defaults: config/cuffwatch.json compiled into the binary, so the server runs without the file.
 set(CW_GENERATED "${CMAKE_BINARY_DIR}/generated")
 file(READ "${CMAKE_SOURCE_DIR}/config/cuffwatch.json" CW_DEFAULT_CONFIG_JSON)
@@ -54,6 +83,7 @@ add_custom_command(OUTPUT "${CW_GENERATED}/embedded_migrations.cpp"
 
 # ---- the core library -------------------------------------------------------------------------
 file(GLOB_RECURSE CW_CORE_SOURCES CONFIGURE_DEPENDS src/*.cpp)
+list(FILTER CW_CORE_SOURCES EXCLUDE REGEX ".*/instruction_set_guard\\.cpp$")   # (each program's own: see below)
 add_library(cuffwatch_core STATIC ${CW_CORE_SOURCES} "${CW_GENERATED}/default_config.cpp" "${CW_GENERATED}/embedded_migrations.cpp")
 target_include_directories(cuffwatch_core PUBLIC include "${CW_GENERATED}")
 target_link_libraries(cuffwatch_core PUBLIC nlohmann_json::nlohmann_json SQLite::SQLite3 PkgConfig::SODIUM Threads::Threads
@@ -64,12 +94,17 @@ target_link_libraries(cuffwatch_core PUBLIC cuffwatch_opencv)
 find_package(ZLIB REQUIRED)
 target_link_libraries(cuffwatch_core PUBLIC ZLIB::ZLIB)
 target_compile_definitions(cuffwatch_core PRIVATE CUFFWATCH_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+# Every program that links the core checks the processor first (see CUFFWATCH_X86_LEVEL above).
+target_sources(cuffwatch_core INTERFACE "${CMAKE_SOURCE_DIR}/src/common/instruction_set_guard.cpp")
 # The ellipsoid wrap's fan (298 Newton solves per wrap) gains 10-15 % from -O3; the numbers are bit-identical
-# (no fast-math). -fno-math-errno lets its square roots be SIMD instructions (errno is never read). No -march: the
-# binary must run on any x86-64; the fan's loops have versions for AVX-512 (x86-64-v4) and AVX2, chosen at load
-# time, and -ffp-contract=off keeps the AVX-512 version from fusing multiply-adds the others cannot: every version
-# gives the same bits (elsewhere in the file nothing could be fused: no FMA in the targets).
+# (no fast-math). -fno-math-errno lets its square roots be SIMD instructions (errno is never read). The fan's loops
+# have versions for AVX-512 (x86-64-v4), AVX2 and the build's baseline, chosen at load time, and -ffp-contract=off
+# keeps any of them from fusing multiply-adds the others cannot: every version gives the same bits, whatever
+# CUFFWATCH_X86_LEVEL is.
 set_source_files_properties(src/model/wrap_ellipsoid.cpp PROPERTIES COMPILE_OPTIONS "-O3;-fno-math-errno;-ffp-contract=off")
+# The .osim reader's rotation matrices go into the shipped model files (data/models, a test checks they are a fresh
+# conversion): no contraction there, so they have the same bits whatever CUFFWATCH_X86_LEVEL is.
+set_source_files_properties(src/model/osim_reader.cpp PROPERTIES COMPILE_OPTIONS "-ffp-contract=off")
 # The wraps' dual numbers (Eigen's AutoDiff, 6 derivatives) are small inline functions that GCC's default growth
 # limits leave as calls in these large functions (a quarter of the moment-arm time); larger limits inline them.
 # Same operations, same numbers.

@@ -1,6 +1,7 @@
 # Production image of the cuffwatch server. Packages come from scripts/packages.txt (the same list
 # scripts/setup reads), so the image and a developer machine cannot drift.
 # CI does not build this image (CI has no container engine); build it with: docker build -t cuffwatch .
+# It is built for x86-64-v3 processors (AVX2, FMA; README, "Processors"), whatever machine builds it.
 
 FROM debian:12-slim AS build
 COPY scripts/packages.txt scripts/lib.sh /src/scripts/
@@ -9,7 +10,7 @@ RUN bash -c 'source /src/scripts/lib.sh \
     && DEBIAN_FRONTEND=noninteractive apt-get install -y -q --no-install-recommends $(packages_in build) \
     && rm -rf /var/lib/apt/lists/*'
 COPY . /src
-RUN cmake -S /src -B /build -DCMAKE_BUILD_TYPE=Release -DBUILD_TESTING=OFF -DCUFFWATCH_BUILD_BENCH=OFF \
+RUN cmake -S /src -B /build -DCMAKE_BUILD_TYPE=Release -DBUILD_TESTING=OFF -DCUFFWATCH_BUILD_BENCH=OFF -DCUFFWATCH_X86_LEVEL=x86-64-v3 \
       -DCUFFWATCH_WEB_ROOT=/usr/local/share/cuffwatch/web -DCUFFWATCH_MODELS_DIR=/usr/local/share/cuffwatch/models \
       -DCMAKE_INSTALL_PREFIX=/usr/local \
     && cmake --build /build -j "$(nproc)" --target cuffwatch \

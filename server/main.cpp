@@ -31,7 +31,7 @@ constexpr const char* kUsage = R"(usage: cuffwatch [--host H] [--port P] [--data
   --data-dir DIR  where the database and first-start files live (default var)
   --config FILE   a JSON file overriding config/cuffwatch.json (see docs/configuration.md)
   --no-demo       do not create the demo clinician and patient on first start
-  --version       print the version
+  --version       print the version and the processors it is built for
 On start the server prints one line "listening on http://H:P".
 )";
 
@@ -55,7 +55,7 @@ int main(int argc, char** argv) {
       std::fputs(kUsage, stdout);
       return 0;
     } else if (arg == "--version") {
-      std::printf("cuffwatch %s\n", kVersion);
+      std::printf(*kInstructionSet ? "cuffwatch %s (built for %s)\n" : "cuffwatch %s\n", kVersion, kInstructionSet);
       return 0;
     } else if (arg == "--host") {
       sources.flags["server"]["host"] = value();

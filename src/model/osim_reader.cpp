@@ -73,10 +73,17 @@ class Reader {
     if (t == "false" || t == "0") return false;
     fail(parent.child(name), "'" + t + "' is not true or false");
   }
-  // Frame-fixed X-Y-Z rotation sequence, as OpenSim's orientation properties are defined.
+  // Body-fixed X-Y-Z rotation sequence, as OpenSim's orientation properties are defined: Rx(a0)·Ry(a1)·Rz(a2),
+  // written out in plain products. The file is built without floating-point contraction (CMakeLists.txt), so the
+  // matrix has the same bits whatever instruction set the build targets: the model files converted from it
+  // (data/models) are then the same conversion on every build.
   static Mat3 xyz_body_fixed(const Vec3& a) {
-    return (Eigen::AngleAxisd(a[0], Vec3::UnitX()) * Eigen::AngleAxisd(a[1], Vec3::UnitY()) * Eigen::AngleAxisd(a[2], Vec3::UnitZ()))
-        .toRotationMatrix();
+    const double c0 = std::cos(a[0]), s0 = std::sin(a[0]), c1 = std::cos(a[1]), s1 = std::sin(a[1]), c2 = std::cos(a[2]), s2 = std::sin(a[2]);
+    Mat3 r;
+    r << c1 * c2, -(c1 * s2), s1,                                           //
+        s0 * s1 * c2 + c0 * s2, c0 * c2 - s0 * s1 * s2, -(s0 * c1),          //
+        s0 * s2 - c0 * s1 * c2, c0 * s1 * s2 + s0 * c2, c0 * c1;
+    return r;
   }
   static Transform make_transform(const Vec3& translation, const Vec3& orientation) {
     Transform x = Transform::Identity();
