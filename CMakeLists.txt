@@ -119,8 +119,11 @@ set_property(SOURCE src/model/wrap_cylinder.cpp src/model/wrap_sphere.cpp src/mo
 set_property(SOURCE src/model/geometry_path.cpp src/model/kinematics.cpp APPEND PROPERTY COMPILE_OPTIONS "-O3;-fno-math-errno")
 set_property(SOURCE src/model/kinematics.cpp APPEND PROPERTY COMPILE_OPTIONS ${CW_WRAP_INLINING})
 # And the joints' motion and the functions that drive them (forward kinematics' share of every path benchmark):
-# about 1 % of the moment-arm benchmarks, the same numbers.
-set_property(SOURCE src/model/joint_motion.cpp src/model/function.cpp APPEND PROPERTY COMPILE_OPTIONS "-O3;-fno-math-errno"
+# about 1 % of the moment-arm benchmarks, the same numbers. And the cylinder and the sphere: the cylinder is 11 %
+# of the rotator cuff's moment-arm time; -O3 takes the scaled model's 22 from 20.0 to 19.7-19.8 µs and the cuff's 8
+# from 10.1-10.2 to 10.0-10.1 µs (x86-64-v3). With FMA in the build, -O3 contracts some products differently: the
+# paths move by rounding (lengths ≤ 2.4e-14 m, dl/dq ≤ 3.0e-12 m/rad over 6,000 random poses × 3 models).
+set_property(SOURCE src/model/joint_motion.cpp src/model/function.cpp src/model/wrap_cylinder.cpp src/model/wrap_sphere.cpp APPEND PROPERTY COMPILE_OPTIONS "-O3;-fno-math-errno"
              ${CW_WRAP_INLINING})
 
 # ---- the server ---------------------------------------------------------------------------------
