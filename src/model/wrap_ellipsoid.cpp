@@ -444,7 +444,10 @@ bool nearest_tangent_root(Eigen::Vector4d& x, const Vec3& p, const Vec3& a2, con
   const double d1 = (r - r1).norm(), d2 = (r - r2).norm();
   if (!(std::min(d1, d2) * 4 <= std::max(d1, d2)) || !std::isfinite(d1 + d2)) return false;
   const Vec3& root = d1 < d2 ? r1 : r2;
-  x << root, -(2.0 * root.cwiseQuotient(a2)).dot(root);
+  // (Element by element: a comma initializer assigns through a dynamic-size block, whose unused 4-wide path GCC
+  // then warns reads past the 3-vector in an x86-64-v3 build.)
+  x.head<3>() = root;
+  x[3] = -(2.0 * root.cwiseQuotient(a2)).dot(root);
   return true;
 }
 
@@ -462,7 +465,8 @@ Eigen::Vector4d solve_damped(const Eigen::Matrix4d& H, const Eigen::Vector4d& g)
   const Vec3 c0 = r1.cross(r2), c1 = r2.cross(r0), c2 = r0.cross(r1);
   const Vec3 yr = (c0 * b[0] + c1 * b[1] + c2 * b[2]) / r0.dot(c0);
   Eigen::Vector4d y;
-  y << yr, (g[3] - h.dot(yr)) * i33;
+  y.head<3>() = yr;   // (not a comma initializer: see nearest_tangent_root)
+  y[3] = (g[3] - h.dot(yr)) * i33;
   return y;
 }
 
