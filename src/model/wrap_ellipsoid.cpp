@@ -1103,7 +1103,6 @@ template <class V>
     p.H_v_scale = inv_n / (p.H_v_scale + (1.0 - solved));   // (unsolved: H = 0 and v = 0)
   };
   const auto stage_c = [&](int g) __attribute__((always_inline)) {
-    const V tau = L::load(&kFanTau[static_cast<std::size_t>(8 * g + offset)]);
     const typename Stages::Group& p = group(g);
     V e[3], en[3], vn[3];
     for (int i = 0; i < 3; ++i) {
@@ -1117,7 +1116,7 @@ template <class V>
       V de = e[i] * en[j] - p.v[i] * vn[j];
       if (i == j) de += p.diag[i] * p.uu_inv_n;
       acc_all[m] += de;
-      acc_tau[m] += tau * de;
+      acc_tau[m] += acc_all[m];   // (Σ of the running sums: see below)
     }
   };
   // (Filled and drained apart, so that the steady loop has no branches.)
@@ -1134,6 +1133,11 @@ template <class V>
     if (g + kFanLead < kGroups) stage_b(g + kFanLead);
     stage_c(g);
   }
+  // Σ τ·∂e without a product per sample: lane j's samples are 8g + c − 1 (c = offset + j + 1), at τ = (8g + c)/300,
+  // so with S = Σ ∂e and U = Σ_g (the running sum after group g) = Σ_g (G − g)·∂e_g, Σ τ·∂e = ((8G + c)·S − 8U)/300.
+  V c;
+  for (int l = 0; l < static_cast<int>(sizeof(V) / sizeof(double)); ++l) c[l] = static_cast<double>(8 * kGroups + offset + l + 1);
+  for (int m = 0; m < kUpper; ++m) acc_tau[m] = (c * acc_all[m] - 8.0 * acc_tau[m]) / static_cast<double>(kFanSamples);
 }
 // The lanes' totals into the caller's sums (`total`: the lanes of one running sum, or of its two halves).
 template <class F>
