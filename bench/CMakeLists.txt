@@ -7,6 +7,10 @@ foreach(src ${CW_BENCH_SOURCES})
   target_link_libraries(${name} PRIVATE cuffwatch_server benchmark::benchmark)
   target_compile_definitions(${name} PRIVATE CUFFWATCH_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
 endforeach()
+# GCC 12 with AVX (an x86-64-v3 build) warns, falsely, that Eigen's assignment of a small fixed-size vector to a
+# dynamic one reads a 4-wide packet past it: the assignment loop's vector path, which never runs for 2 or 3
+# elements. The SOCP set-ups here are such assignments (product code avoids them: wrap_ellipsoid.cpp).
+set_source_files_properties(dense_socp_bench.cpp PROPERTIES COMPILE_OPTIONS "-Wno-array-bounds")
 
 # libFuzzer targets for the model and motion readers, when the compiler is clang (how to run them: the comment
 # at the top of bench/fuzz/*_fuzz.cpp). The model sources are compiled again here with coverage

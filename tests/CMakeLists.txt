@@ -7,6 +7,8 @@ target_link_libraries(cuffwatch_unit_tests PRIVATE cuffwatch_server GTest::gtest
 target_compile_definitions(cuffwatch_unit_tests PRIVATE CUFFWATCH_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
 include(GoogleTest)
 gtest_discover_tests(cuffwatch_unit_tests DISCOVERY_TIMEOUT 30)
+# (GCC 12's false -Warray-bounds on Eigen's small fixed-to-dynamic assignments in an AVX build: bench/CMakeLists.txt.)
+set_source_files_properties(unit/dense_socp_test.cpp PROPERTIES COMPILE_OPTIONS "-Wno-array-bounds")
 
 # Every tests/{integration,api,e2e}/*.test.mjs is one CTest test run by node's test runner against the real server.
 find_program(NODE_EXECUTABLE node REQUIRED)

@@ -477,9 +477,15 @@ TEST(DynamicsModels, LockedCoordinatesStayAndPrescribedOnesFollow) {
   const Eigen::VectorXd holding = d.dynamics.holding;
   for (Eigen::Index i = 0; i < n; ++i) {
     const auto r = roles[static_cast<std::size_t>(i)];
-    if (r == CoordinateRole::locked) EXPECT_EQ(qdd[i], 0.0) << m.coordinates[static_cast<std::size_t>(i)].name;
-    if (r == CoordinateRole::prescribed) EXPECT_EQ(qdd[i], prescribed[i]) << m.coordinates[static_cast<std::size_t>(i)].name;
-    if (r == CoordinateRole::free) EXPECT_EQ(holding[i], 0.0);
+    if (r == CoordinateRole::locked) {
+      EXPECT_EQ(qdd[i], 0.0) << m.coordinates[static_cast<std::size_t>(i)].name;
+    }
+    if (r == CoordinateRole::prescribed) {
+      EXPECT_EQ(qdd[i], prescribed[i]) << m.coordinates[static_cast<std::size_t>(i)].name;
+    }
+    if (r == CoordinateRole::free) {
+      EXPECT_EQ(holding[i], 0.0);
+    }
   }
   EXPECT_GT(holding.cwiseAbs().maxCoeff(), 1e-3);   // holding the elbow and the thorax takes force
   const Eigen::VectorXd back = inverse_dynamics(m, d, s.q, s.qdot, qdd);
@@ -630,10 +636,15 @@ TEST(DynamicsIntegration, FreeSwingKeepsItsEnergy) {
       if (elevation >= 0) lowest = std::min(lowest, q[elevation]);
     }
     EXPECT_GT(travelled, 0.3) << which << ": it swings";
-    if (elevation >= 0) EXPECT_GT(lowest, 0.3) << which << ": clear of the gimbal lock";
+    if (elevation >= 0) {
+      EXPECT_GT(lowest, 0.3) << which << ": clear of the gimbal lock";
+    }
     EXPECT_NEAR(energy(), e0, 1e-8 * t0) << which;
-    for (Eigen::Index i = 0; i < n; ++i)
-      if (roles[static_cast<std::size_t>(i)] == CoordinateRole::locked) EXPECT_EQ(v[i], 0.0) << which << " locked coordinate moved";
+    for (Eigen::Index i = 0; i < n; ++i) {
+      if (roles[static_cast<std::size_t>(i)] == CoordinateRole::locked) {
+        EXPECT_EQ(v[i], 0.0) << which << " locked coordinate moved";
+      }
+    }
   }
 }
 

@@ -67,8 +67,11 @@ void expect_same(const ScalarMap& m, const MapLookup& l, double ar, double pe, d
   ASSERT_NEAR(got.gradient[2], want.gradient[2], tol.grad_se);
   ASSERT_NEAR(got.d_activation, want.d_activation, tol.d_activation);
   // A clamped axis has derivative exactly 0 in both.
-  for (int d = 0; d < 3; ++d)
-    if (want.gradient[d] == 0.0) ASSERT_EQ(got.gradient[d], 0.0) << "axis " << d;
+  for (int d = 0; d < 3; ++d) {
+    if (want.gradient[d] == 0.0) {
+      ASSERT_EQ(got.gradient[d], 0.0) << "axis " << d;
+    }
+  }
 }
 
 // Values along one axis worth probing: every node, the midpoints, just inside/outside both ends, far outside.
