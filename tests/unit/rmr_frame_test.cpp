@@ -211,8 +211,9 @@ TEST(RmrFrame, EqualsTheAuthorsProbingConstruction) {
       Eigen::MatrixXd a(3, nx), af(3, nx);
       for (int i = 0; i < nx; ++i) {
         const Probe on = probe(rmr, ms, q, qdot, load, VectorXd::Unit(nx, i));
-        a.col(i) = on.qddot - off.qddot;
-        af.col(i) = on.force - off.force;
+        // (Fixed-size blocks: a dynamic column assigned from a 3-vector draws GCC 12's false -Warray-bounds with AVX.)
+        a.block<3, 1>(0, i) = on.qddot - off.qddot;
+        af.block<3, 1>(0, i) = on.force - off.force;
       }
       worst_a = std::max(worst_a, rel(fp.A_acc, a));
       worst_b = std::max(worst_b, rel(fp.b, p.qddot - off.qddot));

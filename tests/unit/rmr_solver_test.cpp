@@ -565,7 +565,9 @@ TEST(RmrSolver, ConeRaisesRotatorCuffActivationsAndBarelyMovesSuperficialMuscles
     } else {
       EXPECT_GT(cuff_max, cuff_unloaded) << c.name << ": more with the load";
     }
-    if (c.plane_deg == 0) EXPECT_LE(superficial_max, 0.08) << c.name << " " << c.kg << " kg";   // the seed's "≤ 0.08"
+    if (c.plane_deg == 0) {
+      EXPECT_LE(superficial_max, 0.08) << c.name << " " << c.kg << " kg";   // the seed's "≤ 0.08"
+    }
   }
 }
 

@@ -150,8 +150,11 @@ TEST_F(StrainMapsFullGrid, ZonesOfEveryCuffSliceHoldEveryUnsafeCell) {
   double min_precision = 1, min_iou = 1, sum_precision = 0, sum_iou = 0;
   for (int i = 0; i < cuff.grid.ar.count; ++i) {
     const maps::ZoneSet z = maps::compute_zones(maps::slice_of(cuff, i));
-    for (std::size_t c = 0; c < z.unsafe_mask.size(); ++c)
-      if (z.unsafe_mask[c]) ASSERT_TRUE(z.zone_mask[c]) << "AR slice " << i << ": an unsafe cell outside every zone ellipse";
+    for (std::size_t c = 0; c < z.unsafe_mask.size(); ++c) {
+      if (z.unsafe_mask[c]) {
+        ASSERT_TRUE(z.zone_mask[c]) << "AR slice " << i << ": an unsafe cell outside every zone ellipse";
+      }
+    }
     slices_with_zones += !z.zones.empty();
     for (const auto& zone : z.zones) {
       EXPECT_EQ(zone.recall(), 1.0);
