@@ -61,6 +61,16 @@ void chord(const Vec3& s, const Vec3& from, const Vec3& to, Vec3& r1, Vec3& d) {
   d = on_surface(to) - r1;
 }
 
+// Random semi-axes from `axis`, scaled to sum to 3 (the wrap's own units), and a random direction from `component`
+// (the draws in the order the tests always made them).
+Vec3 random_semi_axes(std::mt19937_64& rng, std::uniform_real_distribution<double>& axis) {
+  Vec3 s(axis(rng), axis(rng), axis(rng));
+  return s * (3 / s.sum());
+}
+Vec3 random_direction(std::mt19937_64& rng, std::uniform_real_distribution<double>& component) {
+  return Vec3(component(rng), component(rng), component(rng));
+}
+
 }  // namespace
 
 // Random ellipsoids in the wrap's own units (semi-axes summing to 3) and random chords: the library's fan sum is
@@ -70,10 +80,10 @@ TEST(EllipsoidFan, SumEqualsTheDirectEvaluationOfEverySample) {
   std::uniform_real_distribution<double> axis(0.6, 1.4), direction(-1, 1);
   double worst = 0;
   for (int trial = 0; trial < 200; ++trial) {
-    Vec3 s(axis(rng), axis(rng), axis(rng));
-    s *= 3 / s.sum();
+    const Vec3 s = random_semi_axes(rng, axis);
     Vec3 r1, d;
-    chord(s, Vec3(direction(rng), direction(rng), direction(rng)), Vec3(direction(rng), direction(rng), direction(rng)), r1, d);
+    const Vec3 from = random_direction(rng, direction);
+    chord(s, from, random_direction(rng, direction), r1, d);
     const Vec3 ours = ellipsoid_fan_sum<double>(s, r1, d);
     const Vec3 direct = to_double(direct_fan_sum(s, r1, d));
     worst = std::max(worst, (ours - direct).norm());
@@ -112,10 +122,10 @@ TEST(EllipsoidFan, JacobianEqualsCentralDifferencesOfTheDirectSum) {
   std::mt19937_64 rng(5);
   std::uniform_real_distribution<double> axis(0.7, 1.3), direction(-1, 1);
   for (int trial = 0; trial < 20; ++trial) {
-    Vec3 s(axis(rng), axis(rng), axis(rng));
-    s *= 3 / s.sum();
+    const Vec3 s = random_semi_axes(rng, axis);
     Vec3 r1, d;
-    chord(s, Vec3(direction(rng), direction(rng), direction(rng)), Vec3(direction(rng), direction(rng), direction(rng)), r1, d);
+    const Vec3 from = random_direction(rng, direction);
+    chord(s, from, random_direction(rng, direction), r1, d);
     WrapVec3<WrapDual> sd, r1d, dd;
     for (int i = 0; i < 3; ++i) {
       sd[i] = WrapDual(s[i]);
@@ -148,9 +158,8 @@ TEST(EllipsoidFan, EveryVectorVersionGivesTheSameBits) {
   std::uniform_real_distribution<double> axis(0.5, 1.5), direction(-1, 1);
   int compared = 0;
   for (int trial = 0; trial < 300; ++trial) {
-    Vec3 s(axis(rng), axis(rng), axis(rng));
-    s *= 3 / s.sum();
-    Vec3 from(direction(rng), direction(rng), direction(rng)), to(direction(rng), direction(rng), direction(rng));
+    const Vec3 s = random_semi_axes(rng, axis);
+    Vec3 from = random_direction(rng, direction), to = random_direction(rng, direction);
     if (trial % 3 == 1) from[trial % 2] = 0, to[trial % 2] = 0;   // the chord in a coordinate plane
     Vec3 r1, d;
     chord(s, from, to, r1, d);
