@@ -7,6 +7,7 @@
 #include <array>
 #include <cmath>
 #include <cstring>
+#include <immintrin.h>
 #include <limits>
 #include <numbers>
 
@@ -670,23 +671,29 @@ struct FanLaneTypes<8> {
   using V = D8;
   using M = M8;
 };
+// |x| by clearing the sign bits: one AND, where a select on x < 0 is three instructions (575 → 555 ns for one fan's
+// roots). The two differ only in the sign of a zero, which no use here can tell.
 template <class V>
-[[gnu::always_inline]] inline V lanes_abs(const V& x) { return x < 0 ? -x : x; }
+[[gnu::always_inline]] inline V lanes_abs(const V& x) {
+  using M = decltype(x < x);
+  return reinterpret_cast<V>(reinterpret_cast<M>(x) & (M{} + std::numeric_limits<long>::max()));   // (all bits but the sign)
+}
 template <class V>
 [[gnu::always_inline]] inline V lanes_max(const V& a, const V& b) { return a < b ? b : a; }   // std::max, lane by lane
 template <class V>
 [[gnu::always_inline]] inline V lanes_min(const V& a, const V& b) { return b < a ? b : a; }   // std::min, lane by lane
-template <class M>
-[[gnu::always_inline]] inline bool lanes_all(const M& m) {
-  long all = m[0];
-  for (int l = 1; l < static_cast<int>(sizeof(M) / sizeof(long)); ++l) all &= m[l];
-  return all != 0;
+// Whether every lane / some lane of a mask is true. Eight lanes (only in the AVX-512 version, where these are
+// inlined) by one test of the mask: GCC's own reduction moves all eight lanes to scalar registers, 22 instructions,
+// and the roots' loop takes three of these per pair of samples (one fan's roots: 575 → 525 ns).
+[[gnu::always_inline]] inline bool lanes_all(const M4& m) { return ((m[0] & m[1]) & (m[2] & m[3])) != 0; }
+[[gnu::always_inline]] inline bool lanes_any(const M4& m) { return ((m[0] | m[1]) | (m[2] | m[3])) != 0; }
+// (Not always_inline: a function with a target cannot be forced into the templates above it, which have none; GCC
+// inlines it once they are inlined into the AVX-512 version.)
+[[gnu::target("arch=x86-64-v4")]] inline bool lanes_all(const M8& m) {
+  return _mm512_test_epi64_mask(reinterpret_cast<__m512i>(m), reinterpret_cast<__m512i>(m)) == 0xFF;
 }
-template <class M>
-[[gnu::always_inline]] inline bool lanes_any(const M& m) {
-  long any = m[0];
-  for (int l = 1; l < static_cast<int>(sizeof(M) / sizeof(long)); ++l) any |= m[l];
-  return any != 0;
+[[gnu::target("arch=x86-64-v4")]] inline bool lanes_any(const M8& m) {
+  return _mm512_test_epi64_mask(reinterpret_cast<__m512i>(m), reinterpret_cast<__m512i>(m)) != 0;
 }
 template <class V>
 [[gnu::always_inline]] inline V lanes_load(const double* p) {
@@ -728,7 +735,7 @@ template <class V, int C>
     }
     V worst = slack[0];
     for (int c = 1; c < C; ++c) worst = lanes_max<V>(worst, slack[c]);
-    if (lanes_all<M>(worst <= 0)) break;
+    if (lanes_all(worst <= 0)) break;
   }
 }
 
@@ -843,7 +850,7 @@ template <int W>
   // and lane by lane writes: the fan's loop is bound by the instructions it issues as much as by its divisions.
   V lo[2], t[2], slack[2];
   M newton[2];
-  if (L.uniform >= 0 && first_step + 1 < kFanShortRun && !lanes_any<M>(lanes_min<V>(plane_distance[0], plane_distance[1]) <= kRoundoff))
+  if (L.uniform >= 0 && first_step + 1 < kFanShortRun && !lanes_any(lanes_min<V>(plane_distance[0], plane_distance[1]) <= kRoundoff))
       [[likely]] {
     for (int c = 0; c < 2; ++c)
       lo[c] = lanes_max<V>(lanes_max<V>(sv[0] * aq[c][0] - a2[0], sv[1] * aq[c][1] - a2[1]), sv[2] * aq[c][2] - a2[2]);
@@ -854,7 +861,7 @@ template <int W>
       slack[c] = inf;
     }
     fan_newton<V, 2>(sv, a2, pole, q, lo, t, slack);
-    if (lanes_all<M>(lanes_max<V>(slack[0], slack[1]) <= 0)) [[likely]] {
+    if (lanes_all(lanes_max<V>(slack[0], slack[1]) <= 0)) [[likely]] {
       L.h5 = L.h3, L.h4 = L.h2, L.h3 = L.h1, L.h2 = L.h0, L.h1 = t[0], L.h0 = t[1];
       L.uniform = L.uniform < 4 ? L.uniform + 2 : 6;
       for (int c = 0; c < 2; ++c)
@@ -886,7 +893,7 @@ template <int W>
     fan_newton<V, 2>(sv, a2, pole, qn, lo, t, slack);
   }
   for (int c = 0; c < 2; ++c) record_fan_sample<W>(L, first_run, first_step + c, t[c], slack[c], newton[c], q[c], sv, roots);
-  L.uniform = lanes_all<M>(L.known == L.known[0]) ? static_cast<int>(L.known[0]) : -1;
+  L.uniform = lanes_all(L.known == L.known[0]) ? static_cast<int>(L.known[0]) : -1;
 }
 
 // The roots of the table: the eight runs side by side, as W-lane vectors (8 / W of them) stepped in turn, two
