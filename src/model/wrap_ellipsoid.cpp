@@ -1083,17 +1083,19 @@ template <class V>
     typename Stages::Group& p = group(g);
     const V tau = L::load(&kFanTau[k]), t = L::load(&roots.t[k]), solved = L::load(&roots.solved[k]);
     const V s0 = t + a2[0], s1 = t + a2[1], s2 = t + a2[2];
-    const V r = solved / (s0 * s1 * s2);   // t is the root or 0: every s > 0
-    const V inv[3] = {s1 * s2 * r, s0 * s2 * r, s0 * s1 * r};
+    // (The loop is bound by its multiplications, so they are shared: s₀s₁ and s₂·r for the reciprocals, qᵢ/(t+aᵢ²)
+    // for c and H. 62 → 51 per group; one fan's sums 495 → 461 ns.)
+    const V s01 = s0 * s1, r = solved / (s01 * s2);   // t is the root or 0: every s > 0
+    const V s2r = s2 * r;
+    const V inv[3] = {s1 * s2r, s0 * s2r, s01 * r};
     V uu, H;
     for (int i = 0; i < 3; ++i) {
       const V q = r1[i] + tau * d[i];
-      const V c = a2[i] * q * inv[i];
+      const V qi = q * inv[i], c = a2[i] * qi;
       p.u[i] = c - q;
       p.diag[i] = a2[i] * inv[i] - 1.0;
       p.v[i] = c * inv[i];
-      const V gi = sv[i] * q * inv[i];
-      const V uu_i = p.u[i] * p.u[i], H_i = gi * gi * inv[i];
+      const V uu_i = p.u[i] * p.u[i], H_i = p.v[i] * qi;   // (gᵢ²/(t+aᵢ²) = aᵢ²qᵢ²/(t+aᵢ²)³ = vᵢ·qᵢ/(t+aᵢ²))
       uu = i == 0 ? uu_i : uu + uu_i;
       H = i == 0 ? H_i : H + H_i;
     }
