@@ -41,30 +41,44 @@ add_compile_options(-Wall -Wextra -Wpedantic -Wshadow -Wno-unused-parameter)
 
 # The instruction set. x86-64-v3 (AVX2, FMA, BMI2: Intel since 2013, AMD since 2015) lets Eigen's fixed-size and
 # dual-number arithmetic take 4-wide packets and fused multiply-adds everywhere: the musculoskeletal core's lengths
-# and moment arms are 5-6 % faster than a build for any x86-64 (docs/performance.md). `auto` (the default) picks it
-# where the build machine has it, else any x86-64; name the level to build for another machine (a package or image
-# for older processors: x86-64). A v3 build started on a processor without it stops with a message saying so
-# (src/common/instruction_set_guard.cpp). Results of the two differ by rounding only (FMA rounds once).
-set(CUFFWATCH_X86_LEVEL "auto" CACHE STRING "x86-64 level to build for: auto (the build machine's: x86-64-v3 or x86-64), x86-64, x86-64-v3")
-set_property(CACHE CUFFWATCH_X86_LEVEL PROPERTY STRINGS auto x86-64 x86-64-v3)
+# and moment arms are 5-6 % faster than a build for any x86-64. x86-64-v4 (AVX-512 on top: Intel's server
+# processors since 2017, AMD's since 2022; not Intel's desktop and laptop ones since 2021) gives the compiler 32
+# vector registers and takes another 3-6 % off them (docs/performance.md). `auto` (the default) picks the highest of
+# the three the build machine has; name the level to build for another machine (an image or package for other
+# processors: x86-64-v3, or x86-64 for any). A build started on a processor without its level stops with a message
+# saying so (src/common/instruction_set_guard.cpp). Results of the levels differ by rounding only (FMA rounds once;
+# Eigen sums dynamic-size vectors in wider packets with AVX-512).
+set(CUFFWATCH_X86_LEVEL "auto" CACHE STRING
+    "x86-64 level to build for: auto (the build machine's: x86-64-v4, x86-64-v3 or x86-64), x86-64, x86-64-v3, x86-64-v4")
+set_property(CACHE CUFFWATCH_X86_LEVEL PROPERTY STRINGS auto x86-64 x86-64-v3 x86-64-v4)
 set(CW_X86_LEVEL "")
 if(CMAKE_SYSTEM_PROCESSOR MATCHES "^(x86_64|AMD64|amd64)$")
   if(CUFFWATCH_X86_LEVEL STREQUAL "auto")
-    try_run(CW_X86_PROBE_RUN CW_X86_PROBE_COMPILE "${CMAKE_BINARY_DIR}/x86_level_probe" "${CMAKE_SOURCE_DIR}/cmake/x86_level_probe.cpp")
-    if(CW_X86_PROBE_COMPILE AND CW_X86_PROBE_RUN EQUAL 0)
-      set(CW_X86_LEVEL x86-64-v3)
+    try_run(CW_X86_PROBE_RUN CW_X86_PROBE_COMPILE "${CMAKE_BINARY_DIR}/x86_level_probe" "${CMAKE_SOURCE_DIR}/cmake/x86_level_probe.cpp"
+            RUN_OUTPUT_VARIABLE CW_X86_PROBED)
+    if(CW_X86_PROBE_COMPILE AND CW_X86_PROBE_RUN EQUAL 0 AND CW_X86_PROBED MATCHES "^x86-64(-v[34])?$")
+      set(CW_X86_LEVEL "${CW_X86_PROBED}")
     else()
       set(CW_X86_LEVEL x86-64)
     endif()
-  elseif(CUFFWATCH_X86_LEVEL MATCHES "^x86-64(-v3)?$")
+  elseif(CUFFWATCH_X86_LEVEL MATCHES "^x86-64(-v[34])?$")
     set(CW_X86_LEVEL "${CUFFWATCH_X86_LEVEL}")
   else()
-    message(FATAL_ERROR "CUFFWATCH_X86_LEVEL: '${CUFFWATCH_X86_LEVEL}' is not one of auto, x86-64, x86-64-v3")
+    message(FATAL_ERROR "CUFFWATCH_X86_LEVEL: '${CUFFWATCH_X86_LEVEL}' is not one of auto, x86-64, x86-64-v3, x86-64-v4")
   endif()
   message(STATUS "cuffwatch: building for ${CW_X86_LEVEL} (CUFFWATCH_X86_LEVEL=${CUFFWATCH_X86_LEVEL})")
   if(CW_X86_LEVEL STREQUAL "x86-64-v3")
     add_compile_options(-march=x86-64-v3)
     add_compile_definitions(CUFFWATCH_REQUIRE_X86_64_V3)
+  elseif(CW_X86_LEVEL STREQUAL "x86-64-v4")
+    add_compile_options(-march=x86-64-v4)
+    add_compile_definitions(CUFFWATCH_REQUIRE_X86_64_V4)
+    # GCC 12 warns that its own AVX-512 intrinsics read an uninitialised variable (their _mm512_undefined_* operand,
+    # GCC bug 105593, fixed in 13) wherever Eigen's AVX-512 packets are inlined: hundreds of false warnings in the
+    # dense linear algebra. Silenced for that compiler and level only.
+    if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU" AND CMAKE_CXX_COMPILER_VERSION VERSION_LESS 13)
+      add_compile_options(-Wno-uninitialized -Wno-maybe-uninitialized)
+    endif()
   endif()
 endif()
 

@@ -922,12 +922,13 @@ template <int W>
     for (int b = 0; b < kBanks; ++b) fan_pair_step<W>(lanes[b], b, pair, sv, a2, pole, r1, d, roots);
   std::sort(roots.special_sample.begin(), roots.special_sample.begin() + roots.special);   // (found run by run)
 }
+// (The AVX2 and default versions of these three go unused in a build for x86-64-v4, which always takes the first.)
 [[gnu::target("arch=x86-64-v4")]] void solve_fan_roots(const Vec3& sv, const Vec3& r1, const Vec3& d, FanRoots& roots) {
   fan_roots<8>(sv, r1, d, roots);
 }
-[[gnu::target("avx2")]] void solve_fan_roots(const Vec3& sv, const Vec3& r1, const Vec3& d, FanRoots& roots) { fan_roots<4>(sv, r1, d, roots); }
+[[maybe_unused]] [[gnu::target("avx2")]] void solve_fan_roots(const Vec3& sv, const Vec3& r1, const Vec3& d, FanRoots& roots) { fan_roots<4>(sv, r1, d, roots); }
 void portable_fan_roots(const Vec3& sv, const Vec3& r1, const Vec3& d, FanRoots& roots) { fan_roots<4>(sv, r1, d, roots); }
-[[gnu::target("default")]] void solve_fan_roots(const Vec3& sv, const Vec3& r1, const Vec3& d, FanRoots& roots) {
+[[maybe_unused]] [[gnu::target("default")]] void solve_fan_roots(const Vec3& sv, const Vec3& r1, const Vec3& d, FanRoots& roots) {
   portable_fan_roots(sv, r1, d, roots);
 }
 
@@ -1019,13 +1020,13 @@ template <class V>
   add_units<D4>(sv, r1, d, roots, 4, hi);
   return Vec3(lanes_total(lo[0], hi[0]), lanes_total(lo[1], hi[1]), lanes_total(lo[2], hi[2]));
 }
-[[gnu::target("avx2")]] Vec3 fan_unit_sum(const Vec3& sv, const Vec3& r1, const Vec3& d, const FanRoots& roots) {
+[[maybe_unused]] [[gnu::target("avx2")]] Vec3 fan_unit_sum(const Vec3& sv, const Vec3& r1, const Vec3& d, const FanRoots& roots) {
   return unit_sum_in_halves(sv, r1, d, roots);
 }
 Vec3 portable_fan_unit_sum(const Vec3& sv, const Vec3& r1, const Vec3& d, const FanRoots& roots) {
   return unit_sum_in_halves(sv, r1, d, roots);
 }
-[[gnu::target("default")]] Vec3 fan_unit_sum(const Vec3& sv, const Vec3& r1, const Vec3& d, const FanRoots& roots) {
+[[maybe_unused]] [[gnu::target("default")]] Vec3 fan_unit_sum(const Vec3& sv, const Vec3& r1, const Vec3& d, const FanRoots& roots) {
   return portable_fan_unit_sum(sv, r1, d, roots);
 }
 
@@ -1172,7 +1173,7 @@ template <class F>
   add_unit_jacobians<D4>(sv, r1, d, roots, 4, hi);
   return jacobian_totals([&](auto field, int m) { return lanes_total(field(lo)[m], field(hi)[m]); }, all, toward_r2);
 }
-[[gnu::target("avx2")]] Vec3 fan_unit_sum_with_jacobians(const Vec3& sv, const Vec3& r1, const Vec3& d, const FanRoots& roots, Mat3& all,
+[[maybe_unused]] [[gnu::target("avx2")]] Vec3 fan_unit_sum_with_jacobians(const Vec3& sv, const Vec3& r1, const Vec3& d, const FanRoots& roots, Mat3& all,
                                                        Mat3& toward_r2) {
   return unit_jacobians_in_halves(sv, r1, d, roots, all, toward_r2);
 }
@@ -1180,7 +1181,7 @@ Vec3 portable_fan_unit_sum_with_jacobians(const Vec3& sv, const Vec3& r1, const 
                                           Mat3& toward_r2) {
   return unit_jacobians_in_halves(sv, r1, d, roots, all, toward_r2);
 }
-[[gnu::target("default")]] Vec3 fan_unit_sum_with_jacobians(const Vec3& sv, const Vec3& r1, const Vec3& d, const FanRoots& roots, Mat3& all,
+[[maybe_unused]] [[gnu::target("default")]] Vec3 fan_unit_sum_with_jacobians(const Vec3& sv, const Vec3& r1, const Vec3& d, const FanRoots& roots, Mat3& all,
                                                           Mat3& toward_r2) {
   return portable_fan_unit_sum_with_jacobians(sv, r1, d, roots, all, toward_r2);
 }

@@ -1,8 +1,9 @@
 // The processor level a build targets (CMakeLists.txt, CUFFWATCH_X86_LEVEL; README, "Processors"): a build for
-// x86-64-v3 started on a processor without AVX2 and FMA stops at once with exit code 78 and says how to rebuild,
-// instead of dying of SIGILL in the middle of a computation; a build for any x86-64 runs there. The older and newer
+// x86-64-v3 or x86-64-v4 started on a processor without its instructions stops at once with exit code 78 and says how
+// to rebuild, instead of dying of SIGILL in the middle of a computation; a build for any x86-64 runs there. The older
 // processors are emulated by qemu-user (scripts/packages.txt, [test]): Nehalem (2008, SSE4.2, no AVX) and Haswell
-// (2013, the first with x86-64-v3).
+// (2013, the first with x86-64-v3, no AVX-512). (qemu does not emulate AVX-512: a v4 build runs here natively only,
+// in builtFor, on the processor that built it.)
 import { test } from 'node:test';
 import assert from 'node:assert/strict';
 import { spawnSync } from 'node:child_process';
@@ -17,31 +18,45 @@ function run(command, args) {
 function builtFor() {
   const v = run(serverBinary, ['--version']);
   assert.equal(v.status, 0, `--version: ${v.stderr}`);
-  const m = v.stdout.match(/\(built for (x86-64(?:-v3)?)\)/);
+  const m = v.stdout.match(/\(built for (x86-64(?:-v[34])?)\)/);
   assert.ok(m, `--version names the processor level it is built for: ${v.stdout}`);
   return m[1];
 }
 
 const emulated = (cpu) => run('qemu-x86_64', ['-cpu', cpu, serverBinary, '--version']);
 
+const refusal = (detail, r, level, rebuild) => {
+  assert.equal(r.status, 78, `a ${level} build refuses the processor with exit code 78: ${detail}`);
+  const what = level === 'x86-64-v4' ? /x86-64-v4 instructions \(AVX-512[^)]*\), which this processor does not have/
+                                     : /x86-64-v3 instructions \(AVX2, FMA, BMI2\), which this processor does not have/;
+  assert.match(r.stderr, what, detail);
+  assert.ok(r.stderr.includes(`-DCUFFWATCH_X86_LEVEL=${rebuild} `), `the message says how to rebuild (${rebuild}): ${detail}`);
+  assert.doesNotMatch(r.stdout, /cuffwatch \d/, `nothing ran past the check: ${detail}`);
+};
+const describe = (level, cpu, r) => `built for ${level}; on ${cpu}: status ${r.status} signal ${r.signal}\nstdout: ${r.stdout}\nstderr: ${r.stderr}`;
+
 test('the build names its processor level, and runs or refuses to run on a processor without AVX2 accordingly', () => {
   const level = builtFor();
   const old = emulated('Nehalem');
-  const detail = `built for ${level}; on Nehalem: status ${old.status} signal ${old.signal}\nstdout: ${old.stdout}\nstderr: ${old.stderr}`;
+  const detail = describe(level, 'Nehalem', old);
   assert.equal(old.signal, null, `no crash by signal: ${detail}`);
-  if (level === 'x86-64-v3') {
-    assert.equal(old.status, 78, `a v3 build refuses a pre-AVX processor with exit code 78: ${detail}`);
-    assert.match(old.stderr, /x86-64-v3 instructions \(AVX2, FMA, BMI2\), which this processor does not have/, detail);
-    assert.match(old.stderr, /-DCUFFWATCH_X86_LEVEL=x86-64/, `the message says how to rebuild: ${detail}`);
-    assert.doesNotMatch(old.stdout, /cuffwatch \d/, `nothing ran past the check: ${detail}`);
-  } else {
+  if (level === 'x86-64') {
     assert.equal(old.status, 0, `a build for any x86-64 runs on a pre-AVX processor: ${detail}`);
     assert.match(old.stdout, /cuffwatch \d/, detail);
+  } else {
+    refusal(detail, old, level, 'x86-64');
   }
 });
 
-test('a processor with x86-64-v3 runs the build', () => {
+test('a processor with x86-64-v3 but no AVX-512 runs a v3 build and refuses a v4 one', () => {
+  const level = builtFor();
   const r = emulated('Haswell');
-  assert.equal(r.status, 0, `on Haswell: status ${r.status} signal ${r.signal}\nstderr: ${r.stderr}`);
-  assert.match(r.stdout, /cuffwatch \d+\.\d+\.\d+ \(built for x86-64(-v3)?\)/);
+  const detail = describe(level, 'Haswell', r);
+  assert.equal(r.signal, null, `no crash by signal: ${detail}`);
+  if (level === 'x86-64-v4') {
+    refusal(detail, r, level, 'x86-64-v3');
+  } else {
+    assert.equal(r.status, 0, detail);
+    assert.match(r.stdout, /cuffwatch \d+\.\d+\.\d+ \(built for x86-64(-v3)?\)/);
+  }
 });
