@@ -47,6 +47,9 @@ nlohmann::json map_set_json(App& app, const store::MapSetRecord& s, const store:
     if (!is_final(s.status)) {
       j["status"] = std::string(strain::name(job->state));
       if (job->started_at && !s.started_at) j["started_at"] = common::format_utc(*job->started_at);
+      // A job that has just ended is final a moment before its row is: its end time too (the one the row then
+      // holds), never a ready set without one.
+      if (strain::is_final(job->state) && job->finished_at) j["finished_at"] = common::format_utc(*job->finished_at);
     }
     if (!is_final(s.status) || s.status == "ready") {
       const auto live = strain::job_status_json(*job);   // the jobs' own JSON form; the API shows its progress part

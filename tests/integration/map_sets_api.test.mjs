@@ -455,10 +455,12 @@ describe('build jobs', () => {
   });
 
   test('one long poll waits at a time; a second is answered at once (the blocking pool stays free)', async () => {
-    // 6 activation levels of one element on the standard grid: maps in a few seconds (the long poll returns when
-    // they are ready; the fits follow).
-    const levels = Array.from({ length: 6 }, (_, i) => 0.3 + i / 100);
-    const r = await call(ctx.base, 'POST', '/api/v1/map-sets', { token: ctx.adminToken, body: { elements: ['Infraspinatus_S'], activation_levels: levels } });
+    // 12 activation levels of four elements on the standard grid: maps in one to a few seconds (the long poll
+    // returns when they are ready; the fits follow). The build must outlast the 200 ms below by far: one element at
+    // 6 levels takes under 200 ms on a quiet machine since the musculoskeletal core got faster.
+    const levels = Array.from({ length: 12 }, (_, i) => 0.3 + i / 100);
+    const elements = ['Infraspinatus_S', 'Infraspinatus_I', 'Supraspinatus_A', 'Subscapularis_S'];
+    const r = await call(ctx.base, 'POST', '/api/v1/map-sets', { token: ctx.adminToken, body: { elements, activation_levels: levels } });
     assert.equal(r.status, 202, r.text);
     const first = call(ctx.base, 'GET', `/api/v1/map-sets/${r.body.id}?wait=60`, { token: ctx.adminToken });
     await sleep(200);   // the first is waiting now
@@ -468,7 +470,7 @@ describe('build jobs', () => {
     assert.ok(['queued', 'building'].includes(second.body.status), second.body.status);
     const done = await first;
     assert.equal(done.body.status, 'ready', 'the first waited for the end of the build');
-    // Its fits (6 levels × 48 slices) are not this test's: cancelled, so that the fit tests after it do not queue
+    // Its fits (12 levels × 48 slices of each map) are not this test's: cancelled, so that the fit tests after it do not queue
     // behind them.
     assert.equal((await call(ctx.base, 'POST', `/api/v1/map-sets/${r.body.id}/cancel`, { token: ctx.adminToken })).status, 200);
   });
