@@ -34,12 +34,17 @@ const refusal = (detail, r, level, rebuild) => {
   assert.doesNotMatch(r.stdout, /cuffwatch \d/, `nothing ran past the check: ${detail}`);
 };
 const describe = (level, cpu, r) => `built for ${level}; on ${cpu}: status ${r.status} signal ${r.signal}\nstdout: ${r.stdout}\nstderr: ${r.stderr}`;
+// The build's level, and its --version run on the emulated `cpu`, which ends by an exit code, never by a signal.
+function runAs(cpu) {
+  const level = builtFor();
+  const r = emulated(cpu);
+  const detail = describe(level, cpu, r);
+  assert.equal(r.signal, null, `no crash by signal: ${detail}`);
+  return { level, r, detail };
+}
 
 test('the build names its processor level, and runs or refuses to run on a processor without AVX2 accordingly', () => {
-  const level = builtFor();
-  const old = emulated('Nehalem');
-  const detail = describe(level, 'Nehalem', old);
-  assert.equal(old.signal, null, `no crash by signal: ${detail}`);
+  const { level, r: old, detail } = runAs('Nehalem');
   if (level === 'x86-64') {
     assert.equal(old.status, 0, `a build for any x86-64 runs on a pre-AVX processor: ${detail}`);
     assert.match(old.stdout, /cuffwatch \d/, detail);
@@ -49,10 +54,7 @@ test('the build names its processor level, and runs or refuses to run on a proce
 });
 
 test('a processor with x86-64-v3 but no AVX-512 runs a v3 build and refuses a v4 one', () => {
-  const level = builtFor();
-  const r = emulated('Haswell');
-  const detail = describe(level, 'Haswell', r);
-  assert.equal(r.signal, null, `no crash by signal: ${detail}`);
+  const { level, r, detail } = runAs('Haswell');
   if (level === 'x86-64-v4') {
     refusal(detail, r, level, 'x86-64-v3');
   } else {
