@@ -43,11 +43,12 @@ add_compile_options(-Wall -Wextra -Wpedantic -Wshadow -Wno-unused-parameter)
 # dual-number arithmetic take 4-wide packets and fused multiply-adds everywhere: the musculoskeletal core's lengths
 # and moment arms are 5-6 % faster than a build for any x86-64. x86-64-v4 (AVX-512 on top: Intel's server
 # processors since 2017, AMD's since 2022; not Intel's desktop and laptop ones since 2021) gives the compiler 32
-# vector registers and takes another 3-6 % off them (docs/performance.md). `auto` (the default) picks the highest of
+# vector registers and takes another 1-5 % off them (docs/performance.md). `auto` (the default) picks the highest of
 # the three the build machine has; name the level to build for another machine (an image or package for other
 # processors: x86-64-v3, or x86-64 for any). A build started on a processor without its level stops with a message
-# saying so (src/common/instruction_set_guard.cpp). Results of the levels differ by rounding only (FMA rounds once;
-# Eigen sums dynamic-size vectors in wider packets with AVX-512).
+# saying so (src/common/instruction_set_guard.cpp). Results of the levels differ by rounding only: x86-64 from the
+# others where FMA rounds once; v3 and v4 give the same paths to the bit, and may differ where Eigen sums dynamic-size
+# vectors (in wider packets with AVX-512).
 set(CUFFWATCH_X86_LEVEL "auto" CACHE STRING
     "x86-64 level to build for: auto (the build machine's: x86-64-v4, x86-64-v3 or x86-64), x86-64, x86-64-v3, x86-64-v4")
 set_property(CACHE CUFFWATCH_X86_LEVEL PROPERTY STRINGS auto x86-64 x86-64-v3 x86-64-v4)
